@@ -1,0 +1,127 @@
+//! Fault and event kinds: the label vocabulary of spec/recording.md.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// One kind of event on the rig, spelled as in the `/labels/kind` dataset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// The module pumps only a fraction (`magnitude`) of its nominal heat.
+    PeltierDegraded,
+    /// Open circuit: the module pumps nothing.
+    PeltierOpen,
+    /// The module keeps applying one command (`magnitude`, counts).
+    PeltierStuck,
+    /// Polarity swapped: heats when told to cool.
+    PeltierReversed,
+    /// Power lost to all modules (channel -1).
+    SupplyInterruption,
+    /// Flat-field correction: frames freeze, then the offset shifts by `magnitude` K.
+    CameraFfc,
+    /// No frames arrive.
+    CameraDropout,
+    /// The whole image reads off by `magnitude` K.
+    CameraBias,
+    /// An external thermal load, `magnitude` W/(m^2 K) of extra loss where it acts.
+    Disturbance,
+}
+
+impl FaultKind {
+    /// Every kind, in the order of the spec's table.
+    pub const ALL: [FaultKind; 9] = [
+        FaultKind::PeltierDegraded,
+        FaultKind::PeltierOpen,
+        FaultKind::PeltierStuck,
+        FaultKind::PeltierReversed,
+        FaultKind::SupplyInterruption,
+        FaultKind::CameraFfc,
+        FaultKind::CameraDropout,
+        FaultKind::CameraBias,
+        FaultKind::Disturbance,
+    ];
+
+    /// The label string of this kind (`peltier_degraded`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FaultKind::PeltierDegraded => "peltier_degraded",
+            FaultKind::PeltierOpen => "peltier_open",
+            FaultKind::PeltierStuck => "peltier_stuck",
+            FaultKind::PeltierReversed => "peltier_reversed",
+            FaultKind::SupplyInterruption => "supply_interruption",
+            FaultKind::CameraFfc => "camera_ffc",
+            FaultKind::CameraDropout => "camera_dropout",
+            FaultKind::CameraBias => "camera_bias",
+            FaultKind::Disturbance => "disturbance",
+        }
+    }
+
+    /// True for the kinds that act on one Peltier module and need a channel 0..15.
+    pub fn needs_channel(self) -> bool {
+        matches!(
+            self,
+            FaultKind::PeltierDegraded
+                | FaultKind::PeltierOpen
+                | FaultKind::PeltierStuck
+                | FaultKind::PeltierReversed
+        )
+    }
+
+    /// True for the kinds whose `magnitude` must be a finite number.
+    pub fn needs_magnitude(self) -> bool {
+        matches!(
+            self,
+            FaultKind::PeltierDegraded
+                | FaultKind::PeltierStuck
+                | FaultKind::CameraBias
+                | FaultKind::Disturbance
+        )
+    }
+}
+
+impl fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A label string that names no known kind.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown event kind `{found}`; allowed: {}", FaultKind::ALL.map(|k| k.as_str()).join(", "))]
+pub struct UnknownFaultKind {
+    /// The string that was found.
+    pub found: String,
+}
+
+impl FromStr for FaultKind {
+    type Err = UnknownFaultKind;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        FaultKind::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| UnknownFaultKind { found: s.to_owned() })
+    }
+}
+
+/// One event of a fault schedule or of a recording's `/labels`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    /// What happens.
+    pub kind: FaultKind,
+    /// Peltier index 0..15, or -1 for the whole rig / the camera.
+    pub channel: i32,
+    /// Start of the interval, s.
+    pub t_start_s: f64,
+    /// End of the interval, s (may be +inf).
+    pub t_end_s: f64,
+    /// Kind-specific size (see [`FaultKind`]); NaN if none.
+    pub magnitude: f64,
+}
+
+impl Fault {
+    /// True while the event is active at time `t_s` (start inclusive, end exclusive).
+    pub fn active_at(&self, t_s: f64) -> bool {
+        t_s >= self.t_start_s && t_s < self.t_end_s
+    }
+}
