@@ -106,16 +106,20 @@ impl FromStr for FaultKind {
 
 /// One event of a fault schedule or of a recording's `/labels`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Fault {
     /// What happens.
     pub kind: FaultKind,
     /// Peltier index 0..15, or -1 for the whole rig / the camera.
+    #[serde(default = "minus_one")]
     pub channel: i32,
     /// Start of the interval, s.
     pub t_start_s: f64,
-    /// End of the interval, s (may be +inf).
+    /// End of the interval, s (may be +inf, the default).
+    #[serde(default = "infinity")]
     pub t_end_s: f64,
     /// Kind-specific size (see [`FaultKind`]); NaN if none.
+    #[serde(default = "nan")]
     pub magnitude: f64,
 }
 
@@ -124,4 +128,14 @@ impl Fault {
     pub fn active_at(&self, t_s: f64) -> bool {
         t_s >= self.t_start_s && t_s < self.t_end_s
     }
+}
+
+fn minus_one() -> i32 {
+    -1
+}
+fn infinity() -> f64 {
+    f64::INFINITY
+}
+fn nan() -> f64 {
+    f64::NAN
 }

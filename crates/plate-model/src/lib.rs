@@ -1,16 +1,25 @@
 //! The plate twin's model: geometry, grid, patch layout and overlap,
-//! material and loss parameters, the camera model and input schedules.
-//! No I/O and no solver here: every type is plain data with validation.
+//! material and loss parameters, the camera model, input schedules, the
+//! PI controller and scenarios. No I/O and no solver here: plain data,
+//! pure functions, validation.
 
+pub mod camera;
+pub mod control;
 pub mod fault;
 pub mod geometry;
+pub mod inputs;
 pub mod rig;
+pub mod scenario;
 
+pub use camera::{CameraMapping, CameraParams, PixelFootprints};
+pub use control::{PiController, PiParams, Setpoint};
 pub use fault::{Fault, FaultKind, UnknownFaultKind};
 pub use geometry::{Grid, PlateGeometry, Rect};
+pub use inputs::{InputSpec, TableRow};
 pub use rig::{
     ActuatorModel, ConductivityRegion, Losses, Material, Patches, PeltierParams, PerPatch, RigParams, Sink,
 };
+pub use scenario::{Method, Scenario, ValidationError};
 
 /// Number of Peltier modules (4 x 4).
 pub const N_PATCHES: usize = 16;
