@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 /// The origin is the corner nearest patch 0; x grows toward patch 3 and y
 /// toward patch 12 (spec/recording.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct PlateGeometry {
     /// Length along x, m.
     pub length_x_m: f64,
