@@ -1,1 +1,533 @@
-//! placeholder
+//! Runs a scenario: the plate solver stepped from event to event, the
+//! actuators with their faults, the camera, the controller, and a
+//! [`Recorder`] that receives frames, commands and field snapshots.
+//!
+//! The simulator knows nothing of files or terminals: the recorder decides
+//! what to do with the data (write HDF5, draw a progress bar, check a
+//! residual) and may ask the run to stop.
+//!
+//! ```no_run
+//! # use plate_sim::{Simulation, NullRecorder};
+//! let scenario = plate_model::Scenario::default();
+//! let mut sim = Simulation::new(&scenario, None).expect("valid scenario");
+//! let summary = sim.run(&mut NullRecorder).expect("runs");
+//! println!("{:?}", summary.final_points_c);
+//! ```
+
+pub mod actuators;
+pub mod camera;
+
+use actuators::{effective_commands, module_heat};
+use camera::{CameraSim, Frame};
+use plate_model::inputs::to_pwm_counts;
+use plate_model::{
+    ActuatorModel, Fault, FaultKind, Grid, Method, PerPatch, PiController, Rect, RigParams, Scenario, Sink, N_PATCHES,
+};
+use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper, N_INPUTS};
+use std::ops::ControlFlow;
+
+/// An error a recorder returns; the run stops and hands it back.
+pub type RecorderError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Receives what a run produces, in time order.
+pub trait Recorder {
+    /// A camera frame (not called during a dropout).
+    fn frame(&mut self, _frame: &Frame) -> Result<(), RecorderError> {
+        Ok(())
+    }
+    /// The host commands changed at `t_s` (always called at t = 0).
+    fn command(&mut self, _t_s: f64, _counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
+        Ok(())
+    }
+    /// A snapshot of the plate (cells, deg C) at `t_s`.
+    fn field(&mut self, _t_s: f64, _field_c: &[f64]) -> Result<(), RecorderError> {
+        Ok(())
+    }
+    /// Called after every frame (or event); `Break` stops the run cleanly.
+    fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
+}
+
+/// A recorder that keeps nothing.
+pub struct NullRecorder;
+impl Recorder for NullRecorder {}
+
+/// Why a run could not start or go on.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The scenario has values outside what is allowed.
+    #[error("invalid scenario: {}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("; "))]
+    Invalid(Vec<plate_model::ValidationError>),
+    /// The solver failed.
+    #[error(transparent)]
+    Solver(#[from] SolverError),
+    /// The reduced method cannot represent this scenario.
+    #[error("solver.method = \"reduced\" needs a linear model: {0}; use crank_nicolson or bdf2")]
+    NotLinear(&'static str),
+    /// The recorder failed; what it wrote so far is kept.
+    #[error("recording failed at t = {t_s:.3} s: {source}")]
+    Recorder {
+        /// Simulated time of the failure, s.
+        t_s: f64,
+        /// The recorder's error.
+        source: RecorderError,
+    },
+}
+
+/// What a finished (or stopped) run reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    /// Simulated time reached, s.
+    pub simulated_s: f64,
+    /// Whether the recorder stopped the run before its end.
+    pub stopped_early: bool,
+    /// Noise-free temperature at the 16 measurement points at the end, deg C.
+    pub final_points_c: [f64; N_PATCHES],
+    /// Highest noise-free point temperature seen, per point, deg C.
+    pub peak_points_c: [f64; N_PATCHES],
+    /// RMS of setpoint minus noise-free point temperature while controlled, K (None without controller).
+    pub tracking_rms_k: Option<f64>,
+    /// Heat pumped by all modules (integral of |P|), J.
+    pub pumped_heat_j: f64,
+    /// Frames synthesized.
+    pub frames: u64,
+    /// Solver steps taken.
+    pub steps: u64,
+}
+
+enum Integrator {
+    Full { stepper: Box<dyn Stepper + Send>, source: Vec<f64> },
+    Reduced { model: Box<ReducedModel>, z: ReducedState },
+}
+
+/// A scenario being run.
+pub struct Simulation {
+    scenario: Scenario,
+    rig: RigParams,
+    grid: Grid,
+    op: Operator,
+    integ: Integrator,
+    state: Vec<f64>,
+    state_fresh: bool,
+    t_s: f64,
+    camera: Option<CameraSim>,
+    controller: Option<PiController>,
+    faults: Vec<Fault>,
+    disturbances: Vec<(Fault, Vec<(usize, f64)>)>,
+    point_functionals: Vec<Vec<(usize, f64)>>,
+    point_background: Vec<f64>,
+    breakpoints: Vec<f64>,
+    next_bp: usize,
+    field_times: Vec<f64>,
+    next_field: usize,
+    commands: [i16; N_PATCHES],
+    measured: [Option<f64>; N_PATCHES],
+    last_controller: [f64; N_PATCHES],
+    summary: RunSummary,
+    tracking_sum: f64,
+    tracking_n: u64,
+    started: bool,
+}
+
+/// Events closer than this are one event, s.
+const EVENT_EPS_S: f64 = 1e-9;
+
+impl Simulation {
+    /// Prepares a run; `seed` overrides the scenario's.
+    pub fn new(scenario: &Scenario, seed: Option<u64>) -> Result<Self, SimError> {
+        let errors = scenario.validate();
+        if !errors.is_empty() {
+            return Err(SimError::Invalid(errors));
+        }
+        let seed = seed.unwrap_or(scenario.run.seed);
+        let rig = operator_rig(&scenario.rig());
+        let grid = Grid::new(&rig.plate, scenario.grid.nx, scenario.grid.ny);
+        let op = Operator::new(&rig, &grid)?;
+        let duration = scenario.run.duration_s;
+        let faults = scenario.faults.clone();
+        let camera = scenario.camera.enabled.then(|| {
+            CameraSim::new(&scenario.camera, &rig.plate, &grid, rig.losses.ambient_c, duration, &faults, seed)
+        });
+        let centres = rig.patches.centres(&rig.plate);
+        let (point_functionals, point_background): (Vec<_>, Vec<_>) = match &camera {
+            Some(cam) => {
+                let px = scenario.camera.mapping().point_pixels(&rig.plate, &centres);
+                px.iter().map(|&(c, r)| cam.footprints().pixel_functional(&grid, c, r)).unzip()
+            }
+            None => centres.iter().map(|c| (bilinear_functional(&grid, c[0], c[1]), 0.0)).unzip(),
+        };
+        let mut state = vec![scenario.initial_temperature_c(); op.n_states()];
+        if let Sink::Lumped { initial_c, .. } = rig.sink {
+            if let Some(last) = state.last_mut() {
+                *last = initial_c.unwrap_or(rig.losses.ambient_c);
+            }
+        }
+        let disturbances = faults
+            .iter()
+            .filter(|f| f.kind == FaultKind::Disturbance)
+            .map(|f| (*f, disturbance_cells(&rig, &grid, f.channel)))
+            .collect::<Vec<_>>();
+        let integ = match scenario.solver.method {
+            Method::Reduced => {
+                if matches!(rig.patches.actuator, ActuatorModel::Peltier(_)) {
+                    return Err(SimError::NotLinear("the thermoelectric actuator model is nonlinear"));
+                }
+                if !disturbances.is_empty() {
+                    return Err(SimError::NotLinear("a disturbance fault changes the operator"));
+                }
+                let (model, _info) = ReducedModel::build(&op, &point_functionals, &ReducedParams::default())?;
+                let z = model.init(&state)?;
+                Integrator::Reduced { model: Box::new(model), z }
+            }
+            m => Integrator::Full { stepper: plate_solver::make_stepper(&op, solver_method(m))?, source: vec![0.0; op.n_states()] },
+        };
+        let mut breakpoints: Vec<f64> = scenario.inputs.iter().flat_map(|i| i.breakpoints(duration)).collect();
+        breakpoints.extend(faults.iter().flat_map(|f| [f.t_start_s, f.t_end_s]));
+        if let Some(pi) = &scenario.controller {
+            breakpoints.extend(pi.setpoints.iter().map(|s| s.t_s));
+        }
+        let mut field_times = scenario.run.field_times_s.clone();
+        if scenario.run.field_interval_s > 0.0 {
+            let n = (duration / scenario.run.field_interval_s).floor() as usize;
+            field_times.extend((0..=n).map(|k| k as f64 * scenario.run.field_interval_s));
+        }
+        sort_dedup(&mut field_times, duration);
+        breakpoints.extend(&field_times);
+        breakpoints.push(duration);
+        sort_dedup(&mut breakpoints, duration);
+        Ok(Self {
+            scenario: scenario.clone(),
+            rig,
+            grid,
+            op,
+            integ,
+            state,
+            state_fresh: true,
+            t_s: 0.0,
+            camera,
+            controller: scenario.controller.clone().map(PiController::new),
+            faults,
+            disturbances,
+            point_functionals,
+            point_background,
+            breakpoints,
+            next_bp: 0,
+            field_times,
+            next_field: 0,
+            commands: [0; N_PATCHES],
+            measured: [None; N_PATCHES],
+            last_controller: [0.0; N_PATCHES],
+            summary: RunSummary {
+                simulated_s: 0.0,
+                stopped_early: false,
+                final_points_c: [f64::NAN; N_PATCHES],
+                peak_points_c: [f64::NEG_INFINITY; N_PATCHES],
+                tracking_rms_k: None,
+                pumped_heat_j: 0.0,
+                frames: 0,
+                steps: 0,
+            },
+            tracking_sum: 0.0,
+            tracking_n: 0,
+            started: false,
+        })
+    }
+
+    /// The grid the plate is solved on.
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// The rig as the solver sees it.
+    pub fn rig(&self) -> &RigParams {
+        &self.rig
+    }
+
+    /// The scenario being run.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+
+    /// The labels a recording of this run carries: the fault schedule and
+    /// every flat-field correction (known before the run starts).
+    pub fn labels(&self) -> Vec<Fault> {
+        let mut labels: Vec<Fault> = self.faults.iter().filter(|f| f.kind != FaultKind::CameraFfc).copied().collect();
+        if let Some(cam) = &self.camera {
+            labels.extend(cam.ffc_events().iter().map(|e| Fault {
+                kind: FaultKind::CameraFfc,
+                channel: -1,
+                t_start_s: e.t_start_s,
+                t_end_s: e.t_end_s,
+                magnitude: e.offset_step_k,
+            }));
+        }
+        labels.sort_by(|a, b| a.t_start_s.total_cmp(&b.t_start_s));
+        labels
+    }
+
+    /// The plate's cell temperatures now, deg C.
+    pub fn field_c(&mut self) -> &[f64] {
+        self.refresh_state();
+        &self.state[..self.grid.n_cells()]
+    }
+
+    /// Noise-free temperatures at the 16 measurement points now, deg C.
+    pub fn points_c(&mut self) -> [f64; N_PATCHES] {
+        self.refresh_state();
+        let bg = self.camera.as_ref().map_or(0.0, CameraSim::background_c);
+        std::array::from_fn(|p| {
+            self.point_functionals[p].iter().map(|&(i, w)| w * self.state[i]).sum::<f64>()
+                + self.point_background[p] * bg
+        })
+    }
+
+    fn refresh_state(&mut self) {
+        if !self.state_fresh {
+            if let Integrator::Reduced { model, z } = &self.integ {
+                // Cannot fail: the state has the operator's length.
+                let _ = model.reconstruct(z, &mut self.state);
+            }
+            self.state_fresh = true;
+        }
+    }
+
+    /// Runs to the scenario's end (or until the recorder says stop).
+    pub fn run(&mut self, rec: &mut dyn Recorder) -> Result<RunSummary, SimError> {
+        let end = self.scenario.run.duration_s;
+        self.advance_to(end, rec)?;
+        Ok(self.summary())
+    }
+
+    /// The summary so far.
+    pub fn summary(&mut self) -> RunSummary {
+        let mut s = self.summary.clone();
+        s.simulated_s = self.t_s;
+        s.final_points_c = self.points_c();
+        s.tracking_rms_k = (self.tracking_n > 0).then(|| (self.tracking_sum / self.tracking_n as f64).sqrt());
+        s
+    }
+
+    /// Handles every event up to and including `t_end_s`, stepping between them.
+    pub fn advance_to(&mut self, t_end_s: f64, rec: &mut dyn Recorder) -> Result<(), SimError> {
+        let t_end_s = t_end_s.min(self.scenario.run.duration_s);
+        if !self.started {
+            self.started = true;
+            self.handle_events(rec)?;
+        }
+        while self.t_s < t_end_s - EVENT_EPS_S && !self.summary.stopped_early {
+            let next = self.next_event_time().min(t_end_s);
+            self.integrate_to(next)?;
+            self.handle_events(rec)?;
+        }
+        Ok(())
+    }
+
+    fn next_event_time(&self) -> f64 {
+        let mut t = self.breakpoints.get(self.next_bp).copied().unwrap_or(f64::INFINITY);
+        if let Some(cam) = &self.camera {
+            t = t.min(cam.next_frame_time_s());
+        } else if self.controller.is_some() || self.scenario.inputs.iter().any(|i| i.is_continuous()) {
+            // Without a camera, commands are recomputed every solver step.
+            t = t.min(self.t_s + self.scenario.solver.dt_s);
+        }
+        t
+    }
+
+    /// Everything due at the current time: field snapshot, frame,
+    /// controller, new commands.
+    fn handle_events(&mut self, rec: &mut dyn Recorder) -> Result<(), SimError> {
+        let t = self.t_s;
+        let rec_err = |source| SimError::Recorder { t_s: t, source };
+        while self.breakpoints.get(self.next_bp).is_some_and(|&b| b <= t + EVENT_EPS_S) {
+            self.next_bp += 1;
+        }
+        if self.field_times.get(self.next_field).is_some_and(|&f| f <= t + EVENT_EPS_S) {
+            while self.field_times.get(self.next_field).is_some_and(|&f| f <= t + EVENT_EPS_S) {
+                self.next_field += 1;
+            }
+            self.refresh_state();
+            rec.field(t, &self.state[..self.grid.n_cells()]).map_err(rec_err)?;
+        }
+        let frame_due = self.camera.as_ref().is_some_and(|c| c.next_frame_time_s() <= t + EVENT_EPS_S);
+        if frame_due {
+            self.refresh_state();
+            let cam = self.camera.as_mut().expect("frame_due implies a camera");
+            if let Some(frame) = cam.capture(&self.grid, &self.state[..self.grid.n_cells()]) {
+                let width = cam.size().0;
+                let pts = self.scenario.camera.mapping().point_pixels(&self.rig.plate, &self.rig.patches.centres(&self.rig.plate));
+                self.measured = std::array::from_fn(|p| Some(frame.pixel_c(width, pts[p].0, pts[p].1)));
+                self.summary.frames += 1;
+                rec.frame(&frame).map_err(rec_err)?;
+            } else {
+                self.measured = [None; N_PATCHES];
+            }
+        }
+        let points = self.points_c();
+        for p in 0..N_PATCHES {
+            self.summary.peak_points_c[p] = self.summary.peak_points_c[p].max(points[p]);
+        }
+        if self.camera.is_none() {
+            self.measured = points.map(Some);
+        }
+        let mut counts = [0.0; N_PATCHES];
+        for inp in &self.scenario.inputs {
+            inp.add_counts(t, &mut counts);
+        }
+        let ambient = self.rig.losses.ambient_c;
+        if let Some(ctl) = &mut self.controller {
+            if frame_due || self.camera.is_none() {
+                let u = ctl.update(t, &self.measured, ambient);
+                self.last_controller = u;
+            }
+            for (c, sp) in ctl.setpoints_c(t, ambient).iter().enumerate() {
+                if let Some(sp) = sp {
+                    self.tracking_sum += (sp - points[c]).powi(2);
+                    self.tracking_n += 1;
+                }
+            }
+            counts.iter_mut().zip(self.last_controller).for_each(|(c, u)| *c += u);
+        }
+        let cmd = to_pwm_counts(&counts);
+        if cmd != self.commands || t == 0.0 {
+            self.commands = cmd;
+            rec.command(t, &cmd).map_err(rec_err)?;
+        }
+        if rec.progress(t).is_break() {
+            self.summary.stopped_early = true;
+        }
+        Ok(())
+    }
+
+    /// Steps the plate from the current time to `t_next` with the commands
+    /// now in force, in equal sub-steps no longer than `solver.dt_s`.
+    fn integrate_to(&mut self, t_next: f64) -> Result<(), SimError> {
+        let t0 = self.t_s;
+        let span = t_next - t0;
+        if span <= EVENT_EPS_S {
+            self.t_s = t_next.max(t0);
+            return Ok(());
+        }
+        let linear = matches!(self.rig.patches.actuator, ActuatorModel::Linear);
+        let n = match self.integ {
+            // Exact for piecewise-constant inputs: one step per interval.
+            Integrator::Reduced { .. } => 1,
+            Integrator::Full { .. } => ((span / self.scenario.solver.dt_s) - 1e-9).ceil().max(1.0) as usize,
+        };
+        let h = span / n as f64;
+        let ambient = self.rig.losses.ambient_c;
+        let mut w = [0.0; N_INPUTS];
+        for k in 0..n {
+            let t_mid = t0 + (k as f64 + 0.5) * h;
+            if k == 0 || !linear {
+                let (u, factor) = effective_commands(&self.commands, &self.faults, t_mid);
+                let patch_c: [f64; N_PATCHES] = if linear {
+                    [0.0; N_PATCHES]
+                } else {
+                    std::array::from_fn(|p| self.op.patch_mean(&self.state, p))
+                };
+                let sink_c = match self.rig.sink {
+                    Sink::Constant { temperature_c } => temperature_c,
+                    Sink::Lumped { .. } => self.state[self.state.len() - 1],
+                };
+                let heat = module_heat(&self.rig, &u, &factor, &patch_c, sink_c);
+                w[..N_PATCHES].copy_from_slice(&heat.plate_w);
+                w[N_PATCHES] = ambient;
+                w[N_PATCHES + 1] = match self.rig.sink {
+                    Sink::Constant { temperature_c } => temperature_c,
+                    Sink::Lumped { .. } => heat.sink_w.iter().sum(),
+                };
+            }
+            self.summary.pumped_heat_j += w[..N_PATCHES].iter().map(|q| q.abs()).sum::<f64>() * h;
+            match &mut self.integ {
+                Integrator::Full { stepper, source } => {
+                    self.op.source_into(&w, source)?;
+                    for (f, cells) in &self.disturbances {
+                        if f.active_at(t_mid) {
+                            for &(i, area) in cells {
+                                source[i] -= f.magnitude * area * (self.state[i] - ambient);
+                            }
+                        }
+                    }
+                    stepper.step(&mut self.state, h, source)?;
+                }
+                Integrator::Reduced { model, z } => {
+                    model.step(z, h, &w)?;
+                    self.state_fresh = false;
+                }
+            }
+            self.summary.steps += 1;
+        }
+        self.t_s = t_next;
+        Ok(())
+    }
+}
+
+/// The rig as the operator needs it: with the thermoelectric model, the
+/// module's own conductance K_m takes the place of the patch's sink
+/// conductance (spread over its footprint).
+fn operator_rig(rig: &RigParams) -> RigParams {
+    let mut r = rig.clone();
+    if let ActuatorModel::Peltier(pp) = rig.patches.actuator {
+        let area = rig.patches.size_m[0] * rig.patches.size_m[1];
+        r.patches.sink_conductance_w_per_m2_k = PerPatch::All(pp.conductance_w_per_k / area);
+    }
+    r
+}
+
+/// Bilinear interpolation at (x, y) as a linear functional of the cells.
+fn bilinear_functional(grid: &Grid, x_m: f64, y_m: f64) -> Vec<(usize, f64)> {
+    let mut out = Vec::with_capacity(4);
+    let mut probe = vec![0.0; grid.n_cells()];
+    // The interpolation weights are found by probing the (linear) interpolant
+    // with unit vectors on the 3 x 3 neighbourhood of the nearest cell.
+    let ic = ((x_m / grid.dx_m) as usize).min(grid.nx - 1);
+    let jc = ((y_m / grid.dy_m) as usize).min(grid.ny - 1);
+    for j in jc.saturating_sub(1)..=(jc + 1).min(grid.ny - 1) {
+        for i in ic.saturating_sub(1)..=(ic + 1).min(grid.nx - 1) {
+            let idx = grid.index(i, j);
+            probe[idx] = 1.0;
+            let w = grid.interpolate(&probe, x_m, y_m);
+            probe[idx] = 0.0;
+            if w != 0.0 {
+                out.push((idx, w));
+            }
+        }
+    }
+    out
+}
+
+/// The cells a disturbance acts on, with their areas: a square twice the
+/// patch size around the patch centre, or the whole plate for channel -1.
+fn disturbance_cells(rig: &RigParams, grid: &Grid, channel: i32) -> Vec<(usize, f64)> {
+    let rect = match usize::try_from(channel) {
+        Ok(p) if p < N_PATCHES => {
+            let c = rig.patches.centres(&rig.plate)[p];
+            Rect::centred(c, [2.0 * rig.patches.size_m[0], 2.0 * rig.patches.size_m[1]])
+        }
+        _ => Rect { x_min_m: 0.0, x_max_m: rig.plate.length_x_m, y_min_m: 0.0, y_max_m: rig.plate.length_y_m },
+    };
+    grid.overlap_cells(&rect)
+}
+
+/// The scenario's method as the solver names it.
+fn solver_method(m: Method) -> plate_solver::Method {
+    match m {
+        Method::BackwardEuler => plate_solver::Method::BackwardEuler,
+        Method::CrankNicolson => plate_solver::Method::CrankNicolson,
+        Method::Bdf2 => plate_solver::Method::Bdf2,
+        Method::ExplicitEuler => plate_solver::Method::ExplicitEuler,
+        Method::Reduced => plate_solver::Method::Reduced,
+    }
+}
+
+fn sort_dedup(v: &mut Vec<f64>, end: f64) {
+    v.retain(|t| t.is_finite() && (0.0..=end).contains(t));
+    v.sort_by(f64::total_cmp);
+    v.dedup_by(|a, b| (*a - *b).abs() <= EVENT_EPS_S);
+}

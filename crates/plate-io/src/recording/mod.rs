@@ -36,7 +36,7 @@ mod writer;
 
 pub use error::RecordingError;
 pub use meta::{CameraMeta, ParamValue, RecordingMeta};
-pub use reader::{FieldSeries, RecordingReader};
+pub use reader::{ExtraArray, FieldSeries, RecordingReader};
 pub use schedule::{CommandSchedule, ScheduleError};
 pub use writer::RecordingWriter;
 

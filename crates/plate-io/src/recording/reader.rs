@@ -65,6 +65,9 @@ pub struct RecordingReader {
     _file: hdf5::File,
 }
 
+/// A numeric array of another producer's group: values (C order) and shape.
+pub type ExtraArray = (Vec<f64>, Vec<usize>);
+
 #[derive(Debug)]
 struct Field {
     data: Dataset,
@@ -381,6 +384,23 @@ impl RecordingReader {
     /// the first row; of rows with the same time the last holds).
     pub fn command_at(&self, t_s: f64) -> [i16; N_PATCHES] {
         self.schedule.at(t_s)
+    }
+
+    /// A numeric dataset of a group the spec does not name (another
+    /// producer's, e.g. the twin's `/controller/setpoint_c`), as f64 with
+    /// its shape; None when the group or dataset is absent.
+    pub fn read_extra_f64(&self, group_path: &str, name: &str) -> Result<Option<ExtraArray>, RecordingError> {
+        let ctx = Ctx::new(&self.path);
+        let full = format!("{}/{name}", group_path.trim_end_matches('/'));
+        if !self._file.link_exists(group_path) {
+            return Ok(None);
+        }
+        let group = self._file.group(group_path).map_err(ctx.h5(format!("opening {group_path}")))?;
+        if !group.link_exists(name) {
+            return Ok(None);
+        }
+        let ds = group.dataset(name).map_err(ctx.h5(format!("opening {full}")))?;
+        ctx.numbers(&ds, &full).map(Some)
     }
 
     /// `/labels`, if the file has them.

@@ -1,0 +1,113 @@
+//! From host commands to heat: the actuator faults of the label table and
+//! the linear or thermoelectric module model.
+
+use plate_model::{ActuatorModel, Fault, FaultKind, RigParams, KELVIN_OFFSET, N_PATCHES, PWM_FULL_COUNTS};
+
+/// What the modules do at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModuleOutput {
+    /// Heat pumped into the plate by each module, W.
+    pub plate_w: [f64; N_PATCHES],
+    /// Heat each module puts into the heat sink (pumped heat taken from it,
+    /// negative when heating the plate, plus Joule heat), W.
+    pub sink_w: [f64; N_PATCHES],
+}
+
+/// The commands the modules really act on, after the faults active at `t_s`,
+/// and each module's gain factor (degraded: the remaining fraction; open or
+/// no supply: 0).
+pub fn effective_commands(
+    commands: &[i16; N_PATCHES],
+    faults: &[Fault],
+    t_s: f64,
+) -> ([f64; N_PATCHES], [f64; N_PATCHES]) {
+    let mut u: [f64; N_PATCHES] = std::array::from_fn(|p| commands[p] as f64);
+    let mut factor = [1.0; N_PATCHES];
+    for f in faults.iter().filter(|f| f.active_at(t_s)) {
+        let ch = usize::try_from(f.channel).ok().filter(|&c| c < N_PATCHES);
+        match (f.kind, ch) {
+            (FaultKind::PeltierDegraded, Some(c)) => factor[c] *= f.magnitude,
+            (FaultKind::PeltierOpen, Some(c)) => factor[c] = 0.0,
+            (FaultKind::PeltierStuck, Some(c)) => u[c] = f.magnitude,
+            (FaultKind::PeltierReversed, Some(c)) => u[c] = -u[c],
+            (FaultKind::SupplyInterruption, _) => factor = [0.0; N_PATCHES],
+            _ => {}
+        }
+    }
+    (u, factor)
+}
+
+/// Heat of every module for effective commands `u` (counts) and gain
+/// factors, given the patch-mean plate temperatures and the sink
+/// temperature (used by the thermoelectric model only), deg C.
+pub fn module_heat(
+    rig: &RigParams,
+    u: &[f64; N_PATCHES],
+    factor: &[f64; N_PATCHES],
+    patch_c: &[f64; N_PATCHES],
+    sink_c: f64,
+) -> ModuleOutput {
+    let mut out = ModuleOutput { plate_w: [0.0; N_PATCHES], sink_w: [0.0; N_PATCHES] };
+    let joule = rig.patches.joule_w_at_full_duty.values();
+    for p in 0..N_PATCHES {
+        let duty = u[p] / PWM_FULL_COUNTS as f64;
+        match rig.patches.actuator {
+            ActuatorModel::Linear => {
+                let q = rig.patches.linear_power_w(p, u[p]) * factor[p];
+                out.plate_w[p] = q;
+                // A degraded module still draws its current; an open one none.
+                let powered = if factor[p] > 0.0 { 1.0 } else { 0.0 };
+                out.sink_w[p] = -q + joule[p] * duty * duty * powered;
+            }
+            ActuatorModel::Peltier(pp) => {
+                // A degraded module passes a fraction of its current; an open one none.
+                let i = pp.max_current_a * duty * factor[p];
+                let tp = patch_c[p] + KELVIN_OFFSET;
+                let ts = sink_c + KELVIN_OFFSET;
+                let joule_half = 0.5 * i * i * pp.resistance_ohm;
+                out.plate_w[p] = pp.seebeck_v_per_k * i * tp + joule_half;
+                out.sink_w[p] = -pp.seebeck_v_per_k * i * ts + joule_half;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fault(kind: FaultKind, channel: i32, magnitude: f64) -> Fault {
+        Fault { kind, channel, t_start_s: 10.0, t_end_s: 20.0, magnitude }
+    }
+
+    #[test]
+    fn each_actuator_fault_changes_only_what_it_should() {
+        let cmd = [2000i16; N_PATCHES];
+        let faults = [
+            fault(FaultKind::PeltierDegraded, 1, 0.5),
+            fault(FaultKind::PeltierOpen, 2, f64::NAN),
+            fault(FaultKind::PeltierStuck, 3, -4000.0),
+            fault(FaultKind::PeltierReversed, 4, f64::NAN),
+        ];
+        let (u, f) = effective_commands(&cmd, &faults, 15.0);
+        assert_eq!((f[1], f[2], u[3], u[4], u[0], f[0]), (0.5, 0.0, -4000.0, -2000.0, 2000.0, 1.0));
+        let (u, f) = effective_commands(&cmd, &faults, 25.0);
+        assert_eq!((f[1], u[3], u[4]), (1.0, 2000.0, 2000.0));
+        let (_, f) = effective_commands(&cmd, &[fault(FaultKind::SupplyInterruption, -1, f64::NAN)], 10.0);
+        assert_eq!(f, [0.0; N_PATCHES]);
+    }
+
+    #[test]
+    fn linear_model_uses_heating_and_cooling_gains_and_conserves_pumped_heat() {
+        let mut rig = RigParams::default();
+        rig.patches.gain_w = plate_model::PerPatch::All(2.0);
+        rig.patches.gain_cooling_w = Some(plate_model::PerPatch::All(1.0));
+        let mut u = [0.0; N_PATCHES];
+        u[0] = 4000.0;
+        u[1] = -2000.0;
+        let out = module_heat(&rig, &u, &[1.0; N_PATCHES], &[25.0; N_PATCHES], 25.0);
+        assert_eq!((out.plate_w[0], out.plate_w[1]), (2.0, -0.5));
+        assert_eq!((out.sink_w[0], out.sink_w[1]), (-2.0, 0.5));
+    }
+}

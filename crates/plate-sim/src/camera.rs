@@ -1,0 +1,221 @@
+//! The simulated camera: frame times, noise, quantization, flat-field
+//! corrections (FFC), bias and dropout faults. Every random draw comes from
+//! the run's seed, so the same seed gives the same frames.
+
+use plate_model::{CameraParams, Fault, FaultKind, Grid, PixelFootprints, PlateGeometry, KELVIN_OFFSET};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal, StandardNormal};
+
+/// Flag bits of `/camera/flags` and of the wire protocol.
+pub mod flags {
+    /// FFC imminent (about 2 s before the shutter closes).
+    pub const FFC_IMMINENT: u16 = 1 << 0;
+    /// FFC in progress: the pixels repeat the last image before the shutter closed.
+    pub const FFC_IN_PROGRESS: u16 = 1 << 1;
+    /// FFC finished since the previous frame.
+    pub const FFC_FINISHED: u16 = 1 << 2;
+    /// The FFC bits and FPA temperature come from telemetry.
+    pub const TELEMETRY_VALID: u16 = 1 << 3;
+}
+
+/// One flat-field correction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FfcEvent {
+    /// Shutter closes, s.
+    pub t_start_s: f64,
+    /// Shutter opens again, s.
+    pub t_end_s: f64,
+    /// Offset step applied to every pixel after it, K.
+    pub offset_step_k: f64,
+}
+
+/// One synthesized frame.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Capture time, s.
+    pub time_s: f64,
+    /// Camera frame counter.
+    pub frame_id: u32,
+    /// Flag bits ([`flags`]).
+    pub flags: u16,
+    /// Pixels, TLinear centikelvin, row-major H x W.
+    pub pixels: Vec<u16>,
+}
+
+impl Frame {
+    /// Temperature of pixel (col, row), deg C.
+    pub fn pixel_c(&self, width: usize, col: usize, row: usize) -> f64 {
+        self.pixels[row * width + col] as f64 / 100.0 - KELVIN_OFFSET
+    }
+}
+
+/// The camera's state over a run.
+#[derive(Debug)]
+pub struct CameraSim {
+    params: CameraParams,
+    footprints: PixelFootprints,
+    background_c: f64,
+    period_s: f64,
+    next_index: u64,
+    next_time_s: f64,
+    frame_id: u32,
+    ffc: Vec<FfcEvent>,
+    faults: Vec<Fault>,
+    noise_rng: ChaCha8Rng,
+    jitter_rng: ChaCha8Rng,
+    clean: Vec<f64>,
+    last_image: Vec<u16>,
+    was_frozen: bool,
+}
+
+impl CameraSim {
+    /// The camera of a run: draws the FFC schedule (automatic ones every
+    /// `ffc_interval_s`, the listed `ffc_times_s`, and `camera_ffc` faults)
+    /// and their offset steps up front, so that labels can be written first.
+    pub fn new(
+        params: &CameraParams,
+        plate: &PlateGeometry,
+        grid: &Grid,
+        ambient_c: f64,
+        duration_s: f64,
+        faults: &[Fault],
+        seed: u64,
+    ) -> Self {
+        let mapping = params.mapping();
+        let footprints = PixelFootprints::new(&mapping, plate, grid);
+        let mut ffc_rng = ChaCha8Rng::seed_from_u64(seed);
+        ffc_rng.set_stream(1);
+        let mut noise_rng = ChaCha8Rng::seed_from_u64(seed);
+        noise_rng.set_stream(2);
+        let mut jitter_rng = ChaCha8Rng::seed_from_u64(seed);
+        jitter_rng.set_stream(3);
+        let step = Normal::new(0.0, params.ffc_offset_step_std_k.max(0.0)).unwrap_or(Normal::new(0.0, 0.0).expect("σ=0"));
+        let mut starts: Vec<(f64, Option<f64>, f64)> = Vec::new();
+        if params.ffc_interval_s > 0.0 {
+            let mut t = params.ffc_first_s.unwrap_or(params.ffc_interval_s);
+            while t < duration_s {
+                starts.push((t, None, params.ffc_duration_s));
+                t += params.ffc_interval_s;
+            }
+        }
+        starts.extend(params.ffc_times_s.iter().map(|&t| (t, None, params.ffc_duration_s)));
+        for f in faults.iter().filter(|f| f.kind == FaultKind::CameraFfc) {
+            let dur = if f.t_end_s.is_finite() { f.t_end_s - f.t_start_s } else { params.ffc_duration_s };
+            starts.push((f.t_start_s, f.magnitude.is_finite().then_some(f.magnitude), dur));
+        }
+        starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let ffc = starts
+            .into_iter()
+            .map(|(t, m, dur)| FfcEvent {
+                t_start_s: t,
+                t_end_s: t + dur,
+                offset_step_k: m.unwrap_or_else(|| step.sample(&mut ffc_rng)),
+            })
+            .collect();
+        let period_s = 1.0 / params.frame_rate_hz;
+        let mut cam = Self {
+            params: params.clone(),
+            footprints,
+            background_c: params.background_c.unwrap_or(ambient_c),
+            period_s,
+            next_index: 0,
+            next_time_s: 0.0,
+            frame_id: 0,
+            ffc,
+            faults: faults.iter().filter(|f| matches!(f.kind, FaultKind::CameraBias | FaultKind::CameraDropout)).copied().collect(),
+            noise_rng,
+            jitter_rng,
+            clean: vec![0.0; (params.width * params.height) as usize],
+            last_image: vec![0; (params.width * params.height) as usize],
+            was_frozen: false,
+        };
+        cam.next_time_s = cam.frame_time(0);
+        cam
+    }
+
+    fn frame_time(&mut self, k: u64) -> f64 {
+        let nominal = k as f64 * self.period_s;
+        if self.params.frame_jitter_s > 0.0 && k > 0 {
+            let j: f64 = self.jitter_rng.sample(StandardNormal);
+            nominal + (j * self.params.frame_jitter_s).clamp(-0.25 * self.period_s, 0.25 * self.period_s)
+        } else {
+            nominal
+        }
+    }
+
+    /// Every FFC of the run.
+    pub fn ffc_events(&self) -> &[FfcEvent] {
+        &self.ffc
+    }
+
+    /// Time of the next frame, s.
+    pub fn next_frame_time_s(&self) -> f64 {
+        self.next_time_s
+    }
+
+    /// Image width and height.
+    pub fn size(&self) -> (usize, usize) {
+        (self.footprints.width, self.footprints.height)
+    }
+
+    /// Offset accumulated from the FFCs finished by `t_s`, K.
+    fn ffc_offset_k(&self, t_s: f64) -> f64 {
+        self.ffc.iter().filter(|e| e.t_end_s <= t_s).map(|e| e.offset_step_k).sum()
+    }
+
+    /// Takes the frame due now from the plate field (deg C, cells first);
+    /// None when a dropout fault hides it. Advances to the next frame time.
+    pub fn capture(&mut self, grid: &Grid, field_c: &[f64]) -> Option<Frame> {
+        let t = self.next_time_s;
+        let k = self.next_index;
+        self.next_index += 1;
+        self.next_time_s = self.frame_time(self.next_index);
+        // The sensor counts every frame, sent or not.
+        let frame_id = self.frame_id;
+        self.frame_id = self.frame_id.wrapping_add(1);
+        let _ = k;
+        if self.faults.iter().any(|f| f.kind == FaultKind::CameraDropout && f.active_at(t)) {
+            return None;
+        }
+        let mut fl = if self.params.telemetry { flags::TELEMETRY_VALID } else { 0 };
+        let frozen = self.ffc.iter().any(|e| t >= e.t_start_s && t < e.t_end_s);
+        if self.ffc.iter().any(|e| t >= e.t_start_s - self.params.ffc_imminent_s && t < e.t_start_s) {
+            fl |= flags::FFC_IMMINENT;
+        }
+        if frozen {
+            fl |= flags::FFC_IN_PROGRESS;
+            self.was_frozen = true;
+            return Some(Frame { time_s: t, frame_id, flags: fl, pixels: self.last_image.clone() });
+        }
+        if self.was_frozen {
+            fl |= flags::FFC_FINISHED;
+            self.was_frozen = false;
+        }
+        self.footprints.render(grid, field_c, self.background_c, &mut self.clean);
+        let bias: f64 = self.params.bias_k
+            + self.ffc_offset_k(t)
+            + self.faults.iter().filter(|f| f.kind == FaultKind::CameraBias && f.active_at(t)).map(|f| f.magnitude).sum::<f64>();
+        let sigma = self.params.noise_std_k;
+        let q = self.params.quantization_k;
+        for (px, &clean) in self.last_image.iter_mut().zip(&self.clean) {
+            let noise: f64 = if sigma > 0.0 { sigma * self.noise_rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
+            let mut v = clean + bias + noise;
+            if q > 0.0 {
+                v = (v / q).round() * q;
+            }
+            *px = ((v + KELVIN_OFFSET) * 100.0).round().clamp(0.0, u16::MAX as f64) as u16;
+        }
+        Some(Frame { time_s: t, frame_id, flags: fl, pixels: self.last_image.clone() })
+    }
+
+    /// The pixel footprints (for noise-free point values).
+    pub fn footprints(&self) -> &PixelFootprints {
+        &self.footprints
+    }
+
+    /// Background temperature, deg C.
+    pub fn background_c(&self) -> f64 {
+        self.background_c
+    }
+}
