@@ -1,7 +1,7 @@
 //! From host commands to heat: the actuator faults of the label table and
 //! the linear or thermoelectric module model.
 
-use plate_model::{ActuatorModel, Fault, FaultKind, RigParams, KELVIN_OFFSET, N_PATCHES, PWM_FULL_COUNTS};
+use plate_model::{ActuatorModel, Fault, FaultKind, KELVIN_OFFSET, N_PATCHES, PWM_FULL_COUNTS, RigParams};
 
 /// What the modules do at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -2,7 +2,7 @@
 //! corrections (FFC), bias and dropout faults. Every random draw comes from
 //! the run's seed, so the same seed gives the same frames.
 
-use plate_model::{CameraParams, Fault, FaultKind, Grid, PixelFootprints, PlateGeometry, KELVIN_OFFSET};
+use plate_model::{CameraParams, Fault, FaultKind, Grid, KELVIN_OFFSET, PixelFootprints, PlateGeometry};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
@@ -90,7 +90,8 @@ impl CameraSim {
         noise_rng.set_stream(2);
         let mut jitter_rng = ChaCha8Rng::seed_from_u64(seed);
         jitter_rng.set_stream(3);
-        let step = Normal::new(0.0, params.ffc_offset_step_std_k.max(0.0)).unwrap_or(Normal::new(0.0, 0.0).expect("σ=0"));
+        let step = Normal::new(0.0, params.ffc_offset_step_std_k.max(0.0))
+            .unwrap_or(Normal::new(0.0, 0.0).expect("σ=0"));
         let mut starts: Vec<(f64, Option<f64>, f64)> = Vec::new();
         if params.ffc_interval_s > 0.0 {
             let mut t = params.ffc_first_s.unwrap_or(params.ffc_interval_s);
@@ -123,7 +124,11 @@ impl CameraSim {
             next_time_s: 0.0,
             frame_id: 0,
             ffc,
-            faults: faults.iter().filter(|f| matches!(f.kind, FaultKind::CameraBias | FaultKind::CameraDropout)).copied().collect(),
+            faults: faults
+                .iter()
+                .filter(|f| matches!(f.kind, FaultKind::CameraBias | FaultKind::CameraDropout))
+                .copied()
+                .collect(),
             noise_rng,
             jitter_rng,
             clean: vec![0.0; (params.width * params.height) as usize],
@@ -195,11 +200,17 @@ impl CameraSim {
         self.footprints.render(grid, field_c, self.background_c, &mut self.clean);
         let bias: f64 = self.params.bias_k
             + self.ffc_offset_k(t)
-            + self.faults.iter().filter(|f| f.kind == FaultKind::CameraBias && f.active_at(t)).map(|f| f.magnitude).sum::<f64>();
+            + self
+                .faults
+                .iter()
+                .filter(|f| f.kind == FaultKind::CameraBias && f.active_at(t))
+                .map(|f| f.magnitude)
+                .sum::<f64>();
         let sigma = self.params.noise_std_k;
         let q = self.params.quantization_k;
         for (px, &clean) in self.last_image.iter_mut().zip(&self.clean) {
-            let noise: f64 = if sigma > 0.0 { sigma * self.noise_rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
+            let noise: f64 =
+                if sigma > 0.0 { sigma * self.noise_rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
             let mut v = clean + bias + noise;
             if q > 0.0 {
                 v = (v / q).round() * q;

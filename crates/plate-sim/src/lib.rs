@@ -21,9 +21,10 @@ use actuators::{effective_commands, module_heat};
 use camera::{CameraSim, Frame};
 use plate_model::inputs::to_pwm_counts;
 use plate_model::{
-    ActuatorModel, Fault, FaultKind, Grid, Method, PerPatch, PiController, Rect, RigParams, Scenario, Sink, N_PATCHES,
+    ActuatorModel, Fault, FaultKind, Grid, Method, N_PATCHES, PerPatch, PiController, Rect, RigParams,
+    Scenario, Sink,
 };
-use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper, N_INPUTS};
+use plate_solver::{N_INPUTS, Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper};
 use std::ops::ControlFlow;
 
 /// An error a recorder returns; the run stops and hands it back.
@@ -98,7 +99,7 @@ pub struct RunSummary {
 
 enum Integrator {
     Full { stepper: Box<dyn Stepper + Send>, source: Vec<f64> },
-    Reduced { model: Box<ReducedModel>, z: ReducedState },
+    Reduced { model: Box<ReducedModel>, z: Box<ReducedState> },
 }
 
 /// A scenario being run.
@@ -158,10 +159,8 @@ impl Simulation {
             None => centres.iter().map(|c| (bilinear_functional(&grid, c[0], c[1]), 0.0)).unzip(),
         };
         let mut state = vec![scenario.initial_temperature_c(); op.n_states()];
-        if let Sink::Lumped { initial_c, .. } = rig.sink {
-            if let Some(last) = state.last_mut() {
-                *last = initial_c.unwrap_or(rig.losses.ambient_c);
-            }
+        if let (Sink::Lumped { initial_c, .. }, Some(last)) = (rig.sink, state.last_mut()) {
+            *last = initial_c.unwrap_or(rig.losses.ambient_c);
         }
         let disturbances = faults
             .iter()
@@ -177,12 +176,16 @@ impl Simulation {
                     return Err(SimError::NotLinear("a disturbance fault changes the operator"));
                 }
                 let (model, _info) = ReducedModel::build(&op, &point_functionals, &ReducedParams::default())?;
-                let z = model.init(&state)?;
+                let z = Box::new(model.init(&state)?);
                 Integrator::Reduced { model: Box::new(model), z }
             }
-            m => Integrator::Full { stepper: plate_solver::make_stepper(&op, solver_method(m))?, source: vec![0.0; op.n_states()] },
+            m => Integrator::Full {
+                stepper: plate_solver::make_stepper(&op, solver_method(m))?,
+                source: vec![0.0; op.n_states()],
+            },
         };
-        let mut breakpoints: Vec<f64> = scenario.inputs.iter().flat_map(|i| i.breakpoints(duration)).collect();
+        let mut breakpoints: Vec<f64> =
+            scenario.inputs.iter().flat_map(|i| i.breakpoints(duration)).collect();
         breakpoints.extend(faults.iter().flat_map(|f| [f.t_start_s, f.t_end_s]));
         if let Some(pi) = &scenario.controller {
             breakpoints.extend(pi.setpoints.iter().map(|s| s.t_s));
@@ -257,7 +260,8 @@ impl Simulation {
     /// The labels a recording of this run carries: the fault schedule and
     /// every flat-field correction (known before the run starts).
     pub fn labels(&self) -> Vec<Fault> {
-        let mut labels: Vec<Fault> = self.faults.iter().filter(|f| f.kind != FaultKind::CameraFfc).copied().collect();
+        let mut labels: Vec<Fault> =
+            self.faults.iter().filter(|f| f.kind != FaultKind::CameraFfc).copied().collect();
         if let Some(cam) = &self.camera {
             labels.extend(cam.ffc_events().iter().map(|e| Fault {
                 kind: FaultKind::CameraFfc,
@@ -360,7 +364,11 @@ impl Simulation {
             let cam = self.camera.as_mut().expect("frame_due implies a camera");
             if let Some(frame) = cam.capture(&self.grid, &self.state[..self.grid.n_cells()]) {
                 let width = cam.size().0;
-                let pts = self.scenario.camera.mapping().point_pixels(&self.rig.plate, &self.rig.patches.centres(&self.rig.plate));
+                let pts = self
+                    .scenario
+                    .camera
+                    .mapping()
+                    .point_pixels(&self.rig.plate, &self.rig.patches.centres(&self.rig.plate));
                 self.measured = std::array::from_fn(|p| Some(frame.pixel_c(width, pts[p].0, pts[p].1)));
                 self.summary.frames += 1;
                 rec.frame(&frame).map_err(rec_err)?;
@@ -510,7 +518,9 @@ fn disturbance_cells(rig: &RigParams, grid: &Grid, channel: i32) -> Vec<(usize, 
             let c = rig.patches.centres(&rig.plate)[p];
             Rect::centred(c, [2.0 * rig.patches.size_m[0], 2.0 * rig.patches.size_m[1]])
         }
-        _ => Rect { x_min_m: 0.0, x_max_m: rig.plate.length_x_m, y_min_m: 0.0, y_max_m: rig.plate.length_y_m },
+        _ => {
+            Rect { x_min_m: 0.0, x_max_m: rig.plate.length_x_m, y_min_m: 0.0, y_max_m: rig.plate.length_y_m }
+        }
     };
     grid.overlap_cells(&rect)
 }

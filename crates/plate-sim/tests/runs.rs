@@ -2,8 +2,8 @@
 //! (energy in = energy stored + lost, the plate16 mean), the camera's
 //! determinism, faults acting on the plate, and every shipped scenario.
 
-use plate_model::{Fault, FaultKind, InputSpec, Method, Scenario, N_PATCHES};
-use plate_sim::camera::{flags, Frame};
+use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
+use plate_sim::camera::{Frame, flags};
 use plate_sim::{Recorder, RecorderError, Simulation};
 use std::path::Path;
 
@@ -86,7 +86,13 @@ fn ffc_freezes_frames_flags_them_and_shifts_the_offset() {
     s.camera.noise_std_k = 0.0;
     s.camera.ffc_interval_s = 0.0;
     s.camera.ffc_times_s = vec![5.0];
-    s.faults.push(Fault { kind: FaultKind::CameraFfc, channel: -1, t_start_s: 5.0, t_end_s: 5.5, magnitude: 0.2 });
+    s.faults.push(Fault {
+        kind: FaultKind::CameraFfc,
+        channel: -1,
+        t_start_s: 5.0,
+        t_end_s: 5.5,
+        magnitude: 0.2,
+    });
     s.camera.ffc_times_s.clear();
     let mut sim = Simulation::new(&s, None).expect("valid");
     let mut rec = Collect::default();
@@ -124,10 +130,17 @@ fn an_open_module_stops_heating_its_patch_while_commands_stay_as_sent() {
         (sum, rec)
     };
     let (healthy, _) = run(vec![]);
-    let open = Fault { kind: FaultKind::PeltierOpen, channel: 5, t_start_s: 30.0, t_end_s: f64::INFINITY, magnitude: f64::NAN };
+    let open = Fault {
+        kind: FaultKind::PeltierOpen,
+        channel: 5,
+        t_start_s: 30.0,
+        t_end_s: f64::INFINITY,
+        magnitude: f64::NAN,
+    };
     let (faulty, rec) = run(vec![open]);
     assert!(rec.commands.iter().all(|(_, c)| c[5] == 3000), "the board still reports the command");
-    let drop: Vec<f64> = (0..N_PATCHES).map(|p| healthy.final_points_c[p] - faulty.final_points_c[p]).collect();
+    let drop: Vec<f64> =
+        (0..N_PATCHES).map(|p| healthy.final_points_c[p] - faulty.final_points_c[p]).collect();
     assert!(drop[5] > 1.0, "patch 5 cools by {} K", drop[5]);
     for p in (0..N_PATCHES).filter(|&p| p != 5) {
         assert!(drop[5] > 1.3 * drop[p], "point 5 drops most: {drop:?}");
@@ -155,7 +168,8 @@ fn every_shipped_scenario_runs_shortened_on_a_coarse_grid() {
         if path.extension().is_none_or(|x| x != "toml") {
             continue;
         }
-        let mut s = plate_io::load_scenario(&path, &["grid.nx=12".into(), "grid.ny=12".into()]).expect("loads");
+        let mut s =
+            plate_io::load_scenario(&path, &["grid.nx=12".into(), "grid.ny=12".into()]).expect("loads");
         s.run.duration_s = s.run.duration_s.min(120.0);
         s.run.field_times_s.retain(|&t| t <= s.run.duration_s);
         let sum = Simulation::new(&s, None)

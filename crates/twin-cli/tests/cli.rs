@@ -1,0 +1,114 @@
+//! The `twin` binary as a user runs it: run, info, sweep, bad input.
+
+use assert_cmd::Command;
+use predicates::prelude::*;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn twin() -> Command {
+    let mut c = Command::cargo_bin("twin").expect("binary");
+    c.current_dir(root());
+    c
+}
+
+#[test]
+fn run_writes_a_recording_that_info_reads_back() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("p16.h5");
+    twin()
+        .args(["run", "scenarios/plate16.toml", "--grid", "20x20", "--set", "run.duration_s=29.9", "--set"])
+        .arg("run.field_times_s=[10.0, 29.9]")
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("plate16: 29.9 s simulated"))
+        .stdout(predicate::str::contains("real time"))
+        .stdout(predicate::str::contains("p0 "));
+    twin()
+        .arg("info")
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("recording from `twin`"))
+        .stdout(predicate::str::contains("frames: 261"))
+        .stdout(predicate::str::contains("field: 2 snapshots of 20 x 20 cells"))
+        .stdout(predicate::str::contains("mirrored in y"));
+}
+
+#[test]
+fn info_reads_a_recording_written_by_another_program() {
+    let sample = root().join("../shared/samples/foreign-rig-sample.h5");
+    twin()
+        .arg("info")
+        .arg(&sample)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("frames: 954"))
+        .stdout(predicate::str::contains("3 dropped by frame_id"))
+        .stdout(predicate::str::contains("peltier_degraded"));
+}
+
+#[test]
+fn info_fails_clearly_on_a_file_that_is_not_a_recording() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let p = dir.path().join("x.h5");
+    std::fs::write(&p, b"not hdf5 at all").expect("write");
+    twin()
+        .arg("info")
+        .arg(&p)
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("x.h5"))
+        .stderr(predicate::str::contains("HDF5"));
+}
+
+#[test]
+fn a_bad_scenario_fails_before_anything_runs_naming_file_line_and_key() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let p = dir.path().join("bad.toml");
+    std::fs::write(&p, "[material]\nconductivity_w_per_m_k = -1.0\n").expect("write");
+    twin().arg("run").arg(&p).arg("-o").arg(dir.path().join("o.h5")).assert().failure().stderr(
+        predicate::str::contains(
+            "bad.toml:2: `material.conductivity_w_per_m_k` is -1; allowed: a finite number > 0",
+        ),
+    );
+    assert!(!dir.path().join("o.h5").exists(), "nothing is written for a bad scenario");
+    twin()
+        .args(["run", "scenarios/plate16.toml", "--grid", "80by80"])
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("--grid 80by80"));
+}
+
+#[test]
+fn sweep_runs_a_grid_in_parallel_and_shards_split_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sweep = dir.path().join("k.toml");
+    let base = root().join("scenarios/plate16.toml");
+    std::fs::write(
+        &sweep,
+        format!(
+            "name = \"k\"\nbase = {:?}\nseeds = [1, 2]\nset = [\"grid.nx=10\", \"grid.ny=10\", \"run.duration_s=20\", \"run.field_times_s=[]\"]\n[values]\n\"material.conductivity_w_per_m_k\" = [120.0, 200.0]\n",
+            base.display().to_string()
+        ),
+    )
+    .expect("write");
+    let out = dir.path().join("out");
+    twin().arg("sweep").arg(&sweep).arg("-o").arg(&out).args(["--jobs", "2"]).assert().success();
+    let csv = std::fs::read_to_string(out.join("summary.csv")).expect("summary");
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    assert!(
+        csv.lines()
+            .next()
+            .is_some_and(|h| h.starts_with("run,name,seed,material.conductivity_w_per_m_k,status"))
+    );
+    assert!(out.join("k-0003.h5").exists());
+    twin().arg("sweep").arg(&sweep).arg("-o").arg(&out).args(["--shard", "2/2"]).assert().success();
+    let shard = std::fs::read_to_string(out.join("summary-shard-2-of-2.csv")).expect("shard summary");
+    let runs: Vec<&str> = shard.lines().skip(1).map(|l| l.split(',').next().unwrap_or("")).collect();
+    assert_eq!(runs, vec!["1", "3"]);
+}
