@@ -132,11 +132,29 @@ impl Grid {
     /// the outermost centres the nearest centre value is held (the field is
     /// flat there to second order under insulated edges).
     pub fn interpolate(&self, field: &[f64], x_m: f64, y_m: f64) -> f64 {
+        self.interpolation_weights(x_m, y_m).iter().map(|&(i, w)| w * field[i]).sum()
+    }
+
+    /// The bilinear interpolation at (x, y) as (cell, weight) pairs, the
+    /// weights summing to 1 (a cell appears once even where the stencil
+    /// collapses at the edges).
+    pub fn interpolation_weights(&self, x_m: f64, y_m: f64) -> Vec<(usize, f64)> {
         let (i0, i1, tx) = axis_interp(x_m, self.dx_m, self.nx);
         let (j0, j1, ty) = axis_interp(y_m, self.dy_m, self.ny);
-        let f = |i, j| field[self.index(i, j)];
-        (1.0 - ty) * ((1.0 - tx) * f(i0, j0) + tx * f(i1, j0))
-            + ty * ((1.0 - tx) * f(i0, j1) + tx * f(i1, j1))
+        let mut out: Vec<(usize, f64)> = Vec::with_capacity(4);
+        for (i, j, w) in [
+            (i0, j0, (1.0 - tx) * (1.0 - ty)),
+            (i1, j0, tx * (1.0 - ty)),
+            (i0, j1, (1.0 - tx) * ty),
+            (i1, j1, tx * ty),
+        ] {
+            let idx = self.index(i, j);
+            match out.iter_mut().find(|e| e.0 == idx) {
+                Some(e) => e.1 += w,
+                None => out.push((idx, w)),
+            }
+        }
+        out
     }
 }
 
@@ -157,7 +175,7 @@ pub fn axis_overlaps(lo: f64, hi: f64, h: f64, n: usize) -> Vec<(usize, f64)> {
 
 fn axis_interp(x: f64, h: f64, n: usize) -> (usize, usize, f64) {
     let s = x / h - 0.5;
-    if n == 1 || s <= 0.0 {
+    if n == 1 || s.is_nan() || s <= 0.0 {
         return (0, 0, 0.0);
     }
     let i0 = s.floor() as usize;

@@ -14,15 +14,18 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 /// Time-stepping method of the plate solver.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
     /// Backward Euler (first order, L-stable).
     BackwardEuler,
-    /// Crank-Nicolson (second order).
+    /// Crank-Nicolson: second order, A-stable (not L-stable: the stiffest
+    /// modes decay slowly and change sign each step when dt is large).
     #[default]
     CrankNicolson,
-    /// Variable-step BDF2 (second order, L-stable).
+    /// Variable-step BDF2: second order, L-stable. Restarts with one
+    /// backward-Euler step whenever the source changes (a zero-order-hold
+    /// switch would otherwise cost it an order).
     Bdf2,
     /// Explicit Euler with an automatic stable sub-step.
     ExplicitEuler,

@@ -156,7 +156,7 @@ impl Simulation {
                 let px = scenario.camera.mapping().point_pixels(&rig.plate, &centres);
                 px.iter().map(|&(c, r)| cam.footprints().pixel_functional(&grid, c, r)).unzip()
             }
-            None => centres.iter().map(|c| (bilinear_functional(&grid, c[0], c[1]), 0.0)).unzip(),
+            None => centres.iter().map(|c| (grid.interpolation_weights(c[0], c[1]), 0.0)).unzip(),
         };
         let mut state = vec![scenario.initial_temperature_c(); op.n_states()];
         if let (Sink::Lumped { initial_c, .. }, Some(last)) = (rig.sink, state.last_mut()) {
@@ -180,7 +180,7 @@ impl Simulation {
                 Integrator::Reduced { model: Box::new(model), z }
             }
             m => Integrator::Full {
-                stepper: plate_solver::make_stepper(&op, solver_method(m))?,
+                stepper: plate_solver::make_stepper(&op, m)?,
                 source: vec![0.0; op.n_states()],
             },
         };
@@ -488,28 +488,6 @@ fn operator_rig(rig: &RigParams) -> RigParams {
     r
 }
 
-/// Bilinear interpolation at (x, y) as a linear functional of the cells.
-fn bilinear_functional(grid: &Grid, x_m: f64, y_m: f64) -> Vec<(usize, f64)> {
-    let mut out = Vec::with_capacity(4);
-    let mut probe = vec![0.0; grid.n_cells()];
-    // The interpolation weights are found by probing the (linear) interpolant
-    // with unit vectors on the 3 x 3 neighbourhood of the nearest cell.
-    let ic = ((x_m / grid.dx_m) as usize).min(grid.nx - 1);
-    let jc = ((y_m / grid.dy_m) as usize).min(grid.ny - 1);
-    for j in jc.saturating_sub(1)..=(jc + 1).min(grid.ny - 1) {
-        for i in ic.saturating_sub(1)..=(ic + 1).min(grid.nx - 1) {
-            let idx = grid.index(i, j);
-            probe[idx] = 1.0;
-            let w = grid.interpolate(&probe, x_m, y_m);
-            probe[idx] = 0.0;
-            if w != 0.0 {
-                out.push((idx, w));
-            }
-        }
-    }
-    out
-}
-
 /// The cells a disturbance acts on, with their areas: a square twice the
 /// patch size around the patch centre, or the whole plate for channel -1.
 fn disturbance_cells(rig: &RigParams, grid: &Grid, channel: i32) -> Vec<(usize, f64)> {
@@ -523,17 +501,6 @@ fn disturbance_cells(rig: &RigParams, grid: &Grid, channel: i32) -> Vec<(usize, 
         }
     };
     grid.overlap_cells(&rect)
-}
-
-/// The scenario's method as the solver names it.
-fn solver_method(m: Method) -> plate_solver::Method {
-    match m {
-        Method::BackwardEuler => plate_solver::Method::BackwardEuler,
-        Method::CrankNicolson => plate_solver::Method::CrankNicolson,
-        Method::Bdf2 => plate_solver::Method::Bdf2,
-        Method::ExplicitEuler => plate_solver::Method::ExplicitEuler,
-        Method::Reduced => plate_solver::Method::Reduced,
-    }
 }
 
 fn sort_dedup(v: &mut Vec<f64>, end: f64) {

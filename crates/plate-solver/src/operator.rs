@@ -583,23 +583,7 @@ impl Operator {
     /// Bilinear interpolation of the cell values at (x, y), m, as a
     /// functional: the same weights as [`Grid::interpolate`].
     pub fn point_functional(&self, x_m: f64, y_m: f64) -> Functional {
-        let g = &self.grid;
-        let (i0, i1, tx) = axis_interp(x_m, g.dx_m, g.nx);
-        let (j0, j1, ty) = axis_interp(y_m, g.dy_m, g.ny);
-        let mut f: Functional = Vec::with_capacity(4);
-        let mut add = |i, j, w: f64| {
-            let idx = g.index(i, j);
-            if let Some(e) = f.iter_mut().find(|e| e.0 == idx) {
-                e.1 += w;
-            } else {
-                f.push((idx, w));
-            }
-        };
-        add(i0, j0, (1.0 - tx) * (1.0 - ty));
-        add(i1, j0, tx * (1.0 - ty));
-        add(i0, j1, (1.0 - tx) * ty);
-        add(i1, j1, tx * ty);
-        f
+        self.grid.interpolation_weights(x_m, y_m)
     }
 
     /// The temperature of the sink, deg C: `w[17]` with a constant sink, the
@@ -677,19 +661,6 @@ impl Operator {
         }
         b
     }
-}
-
-/// Cell-centre interpolation along one axis, as in `Grid::interpolate`.
-fn axis_interp(x: f64, h: f64, n: usize) -> (usize, usize, f64) {
-    let s = x / h - 0.5;
-    if n == 1 || s.is_nan() || s <= 0.0 {
-        return (0, 0, 0.0);
-    }
-    let i0 = s.floor() as usize;
-    if i0 >= n - 1 {
-        return (n - 1, n - 1, 0.0);
-    }
-    (i0, i0 + 1, s - i0 as f64)
 }
 
 /// Evaluates a functional on a state.

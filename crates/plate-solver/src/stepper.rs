@@ -10,7 +10,6 @@
 use std::sync::Arc;
 
 use faer::Par;
-use serde::{Deserialize, Serialize};
 
 use crate::error::{SolverError, check_dt, check_len};
 use crate::factor::{DEFAULT_CACHE_ENTRIES, ShiftedCholesky};
@@ -33,22 +32,8 @@ pub trait Stepper {
     fn method(&self) -> Method;
 }
 
-/// The time-stepping methods.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Method {
-    /// Backward Euler: first order, L-stable.
-    BackwardEuler,
-    /// Crank-Nicolson: second order, A-stable (not L-stable: the stiffest
-    /// modes decay slowly and change sign each step when dt is large).
-    CrankNicolson,
-    /// Variable-step BDF2: second order, L-stable.
-    Bdf2,
-    /// Explicit (forward) Euler with automatic stable sub-steps.
-    ExplicitEuler,
-    /// The reduced exponential integrator of [`crate::ReducedModel`].
-    Reduced,
-}
+/// The time-stepping methods (the scenario's `solver.method`).
+pub use plate_model::Method;
 
 /// Options common to the steppers, with documented defaults.
 #[derive(Debug, Clone, PartialEq)]
