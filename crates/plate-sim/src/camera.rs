@@ -6,6 +6,7 @@ use plate_model::{CameraParams, Fault, FaultKind, Grid, KELVIN_OFFSET, PixelFoot
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// Flag bits of `/camera/flags` and of the wire protocol.
 pub mod flags {
@@ -62,7 +63,9 @@ pub struct CameraSim {
     frame_id: u32,
     ffc: Vec<FfcEvent>,
     faults: Vec<Fault>,
-    noise_rng: ChaCha8Rng,
+    /// Pixel noise: 4800 draws a frame, so a fast generator (xoshiro256++,
+    /// seeded from the run's ChaCha stream 2).
+    noise_rng: Xoshiro256PlusPlus,
     jitter_rng: ChaCha8Rng,
     clean: Vec<f64>,
     last_image: Vec<u16>,
@@ -86,8 +89,9 @@ impl CameraSim {
         let footprints = PixelFootprints::new(&mapping, plate, grid);
         let mut ffc_rng = ChaCha8Rng::seed_from_u64(seed);
         ffc_rng.set_stream(1);
-        let mut noise_rng = ChaCha8Rng::seed_from_u64(seed);
-        noise_rng.set_stream(2);
+        let mut noise_seed = ChaCha8Rng::seed_from_u64(seed);
+        noise_seed.set_stream(2);
+        let noise_rng = Xoshiro256PlusPlus::from_rng(&mut noise_seed);
         let mut jitter_rng = ChaCha8Rng::seed_from_u64(seed);
         jitter_rng.set_stream(3);
         let step = Normal::new(0.0, params.ffc_offset_step_std_k.max(0.0))

@@ -53,6 +53,9 @@ pub struct RunArgs {
     /// Also write the figures of each recording into this directory.
     #[arg(long, value_name = "DIR")]
     pub plot: Option<PathBuf>,
+    /// Deflate-compress the camera frames (level 1: about 2x smaller, about 2x slower).
+    #[arg(long)]
+    pub compress: bool,
 }
 
 /// `twin sweep`.

@@ -5,7 +5,9 @@
 
 use indicatif::ProgressBar;
 use plate_io::ParamsFile;
-use plate_io::recording::{CameraMeta, ParamValue, RecordingMeta, RecordingWriter, rfc3339_utc};
+use plate_io::recording::{
+    CameraMeta, ParamValue, RecordingMeta, RecordingWriter, WriterOptions, rfc3339_utc,
+};
 use plate_model::{N_PATCHES, Scenario};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
@@ -33,11 +35,12 @@ impl H5Recorder {
     pub fn create(
         path: &Path,
         sim: &Simulation,
+        options: &WriterOptions,
         bar: Option<ProgressBar>,
         stop: Arc<AtomicBool>,
     ) -> anyhow::Result<Self> {
         let scenario = sim.scenario();
-        let mut writer = RecordingWriter::create(path, &recording_meta(scenario))?;
+        let mut writer = RecordingWriter::create_with(path, &recording_meta(scenario), options)?;
         let grid = *sim.grid();
         writer.enable_field(grid.nx, grid.ny)?;
         writer.write_labels(&sim.labels())?;

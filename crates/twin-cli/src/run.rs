@@ -5,6 +5,7 @@ use crate::cli::RunArgs;
 use crate::progress;
 use crate::recorder::H5Recorder;
 use anyhow::{Context, bail};
+use plate_io::recording::WriterOptions;
 use plate_model::{N_PATCHES, Scenario};
 use plate_sim::{RunSummary, Simulation};
 use rayon::prelude::*;
@@ -49,6 +50,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         scenarios.push(s);
     }
     let outputs = output_paths(&scenarios, args.output.as_deref())?;
+    let writer_options = WriterOptions { frame_deflate_level: args.compress.then_some(1) };
     let stop = progress::install_ctrlc()?;
     let multi = progress::multi(args.quiet);
     let jobs =
@@ -60,7 +62,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             .zip(&outputs)
             .map(|(s, out)| {
                 let bar = progress::run_bar(&multi, &s.name, s.run.duration_s);
-                run_one(s, out, bar, stop.clone())
+                run_one(s, out, &writer_options, bar, stop.clone())
             })
             .collect()
     });
@@ -95,6 +97,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 pub fn run_one(
     s: &Scenario,
     out: &Path,
+    options: &WriterOptions,
     bar: Option<indicatif::ProgressBar>,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<RunReport> {
@@ -103,7 +106,7 @@ pub fn run_one(
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let mut sim = Simulation::new(s, None).with_context(|| format!("scenario `{}`", s.name))?;
-    let mut rec = H5Recorder::create(out, &sim, bar, stop)?;
+    let mut rec = H5Recorder::create(out, &sim, options, bar, stop)?;
     let result = sim.run(&mut rec);
     let closed = rec.finish();
     let summary = result.with_context(|| format!("scenario `{}` ({} kept)", s.name, out.display()))?;

@@ -150,7 +150,13 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         scenarios
             .par_iter()
             .map(|s| {
-                let r = run_one(s, &out_dir.join(format!("{}.h5", s.name)), None, stop.clone());
+                let r = run_one(
+                    s,
+                    &out_dir.join(format!("{}.h5", s.name)),
+                    &Default::default(),
+                    None,
+                    stop.clone(),
+                );
                 if let Some(b) = &bar {
                     b.inc(1);
                 }

@@ -38,7 +38,7 @@ pub use error::RecordingError;
 pub use meta::{CameraMeta, ParamValue, RecordingMeta};
 pub use reader::{ExtraArray, FieldSeries, RecordingReader};
 pub use schedule::{CommandSchedule, ScheduleError};
-pub use writer::RecordingWriter;
+pub use writer::{RecordingWriter, WriterOptions};
 
 use plate_model::KELVIN_OFFSET;
 

@@ -23,8 +23,6 @@ const MAX_BATCH_SPAN_S: f64 = 1.0;
 const CHUNK_ROWS_1D: usize = 1024;
 /// Chunk rows of `/actuators/command`.
 const CHUNK_ROWS_COMMAND: usize = 256;
-/// Deflate level of `/camera/frames` (1: fast, still about halves the size).
-const FRAME_DEFLATE_LEVEL: u8 = 1;
 
 /// Group names of the spec, reserved for this writer.
 const SPEC_GROUPS: [&str; 6] = ["camera", "actuators", "ambient", "labels", "field", "params"];
@@ -278,6 +276,15 @@ fn flat2<const N: usize>(v: &[[f64; 2]; N]) -> Vec<f64> {
     v.iter().flatten().copied().collect()
 }
 
+/// How a [`RecordingWriter`] stores its data.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct WriterOptions {
+    /// Deflate level of `/camera/frames` (None: uncompressed, the default).
+    /// Level 1 makes noisy 0.05 K frames about 2.2 times smaller and costs
+    /// about 140 us per 80 x 60 frame, more than the whole simulation step.
+    pub frame_deflate_level: Option<u8>,
+}
+
 impl RecordingWriter {
     /// Creates (or truncates) the file and writes the root and `/camera`
     /// attributes, `/params` and the empty, growable datasets of `/camera`
@@ -285,6 +292,15 @@ impl RecordingWriter {
     /// outside the image, non-finite sizes, a `created` that is not RFC 3339,
     /// ...).
     pub fn create(path: impl AsRef<Path>, meta: &RecordingMeta) -> Result<Self, RecordingError> {
+        Self::create_with(path, meta, &WriterOptions::default())
+    }
+
+    /// [`RecordingWriter::create`] with options (frame compression).
+    pub fn create_with(
+        path: impl AsRef<Path>,
+        meta: &RecordingMeta,
+        options: &WriterOptions,
+    ) -> Result<Self, RecordingError> {
         let path = path.as_ref().to_owned();
         check_meta(meta).map_err(|v| v.at(&path))?;
         if !is_rfc3339(&meta.created) {
@@ -306,7 +322,7 @@ impl RecordingWriter {
         if let Some(n) = names.iter().find(|n| n.is_empty()) {
             return Err(RecordingError::Usage { path, what: format!("parameter name {n:?} is empty") });
         }
-        let inner = Self::create_inner(&path, meta).map_err(|source| RecordingError::Hdf5 {
+        let inner = Self::create_inner(&path, meta, options).map_err(|source| RecordingError::Hdf5 {
             path: path.clone(),
             context: "creating the file".into(),
             source,
@@ -314,7 +330,7 @@ impl RecordingWriter {
         Ok(RecordingWriter { path, inner: Some(inner) })
     }
 
-    fn create_inner(path: &Path, meta: &RecordingMeta) -> hdf5::Result<Inner> {
+    fn create_inner(path: &Path, meta: &RecordingMeta, options: &WriterOptions) -> hdf5::Result<Inner> {
         let file = hdf5::File::create(path)?;
         str_attr(&file, "format", FORMAT_NAME)?;
         file.new_attr::<i64>().create("format_version")?.write_scalar(&FORMAT_VERSION)?;
@@ -335,7 +351,7 @@ impl RecordingWriter {
             camera.new_attr::<f64>().create("noise_std_k")?.write_scalar(&s)?;
         }
         let frames = FrameTable {
-            pixels: Column::create(&camera, "frames", &[h, w], 1, Some(FRAME_DEFLATE_LEVEL))?,
+            pixels: Column::create(&camera, "frames", &[h, w], 1, options.frame_deflate_level)?,
             time: Column::create(&camera, "time", &[], CHUNK_ROWS_1D, None)?,
             id: Column::create(&camera, "frame_id", &[], CHUNK_ROWS_1D, None)?,
             flags: Column::create(&camera, "flags", &[], CHUNK_ROWS_1D, None)?,
