@@ -176,5 +176,4 @@ fn command_tables_are_read_and_bad_rows_named() {
 fn missing_file_is_named() {
     let m = message(load_scenario(Path::new("/nonexistent/s.toml"), &[]));
     assert!(m.contains("/nonexistent/s.toml: cannot read"), "{m}");
-    let _ = Origin::Default;
 }

@@ -159,10 +159,12 @@ pub struct PeltierParams {
 }
 
 impl Default for PeltierParams {
-    /// A small module sized so that full duty pumps about 1 W at 25 deg C:
-    /// S I T = 0.0011 x 3 x 298 = 0.98 W.
+    /// A small module that pumps about 1.5 W at full current and 25 deg C
+    /// (S I T = 0.005 x 1 x 298 = 1.49 W) with 0.3 W of Joule heat per
+    /// side, so that it heats the plate with 1.79 W and cools it with 1.19 W;
+    /// K_m = 0.045 W/K is 200 W/(m^2 K) over a 15 x 15 mm patch.
     fn default() -> Self {
-        Self { seebeck_v_per_k: 0.0011, resistance_ohm: 0.25, conductance_w_per_k: 0.045, max_current_a: 3.0 }
+        Self { seebeck_v_per_k: 0.005, resistance_ohm: 0.6, conductance_w_per_k: 0.045, max_current_a: 1.0 }
     }
 }
 

@@ -177,13 +177,11 @@ impl CameraSim {
     /// None when a dropout fault hides it. Advances to the next frame time.
     pub fn capture(&mut self, grid: &Grid, field_c: &[f64]) -> Option<Frame> {
         let t = self.next_time_s;
-        let k = self.next_index;
         self.next_index += 1;
         self.next_time_s = self.frame_time(self.next_index);
         // The sensor counts every frame, sent or not.
         let frame_id = self.frame_id;
         self.frame_id = self.frame_id.wrapping_add(1);
-        let _ = k;
         if self.faults.iter().any(|f| f.kind == FaultKind::CameraDropout && f.active_at(t)) {
             return None;
         }

@@ -291,6 +291,15 @@ impl Simulation {
         })
     }
 
+    /// Heat-sink temperature now, deg C (the lumped node's, or the constant).
+    pub fn sink_temperature_c(&mut self) -> f64 {
+        self.refresh_state();
+        match self.rig.sink {
+            Sink::Constant { temperature_c } => temperature_c,
+            Sink::Lumped { .. } => self.state[self.state.len() - 1],
+        }
+    }
+
     fn refresh_state(&mut self) {
         if !self.state_fresh {
             if let Integrator::Reduced { model, z } = &self.integ {

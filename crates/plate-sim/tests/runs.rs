@@ -179,3 +179,57 @@ fn every_shipped_scenario_runs_shortened_on_a_coarse_grid() {
         assert!(sum.final_points_c.iter().all(|t| t.is_finite()), "{}", path.display());
     }
 }
+
+fn one_channel(counts: f64) -> InputSpec {
+    InputSpec::Constant { channels: Some(vec![5]), counts, t_start_s: 0.0 }
+}
+
+fn final_point5(mut s: Scenario) -> f64 {
+    s.grid.nx = 16;
+    s.grid.ny = 16;
+    s.camera.enabled = false;
+    s.run.duration_s = 200.0;
+    Simulation::new(&s, None).expect("valid").run(&mut plate_sim::NullRecorder).expect("runs").final_points_c
+        [5]
+}
+
+#[test]
+fn thermoelectric_modules_heat_better_than_they_cool() {
+    // Joule heat adds to the plate side either way: +4000 gives S I T + I^2 R/2,
+    // -4000 gives -(S I T - I^2 R/2).
+    let mut s = Scenario::default();
+    s.patches.actuator = plate_model::ActuatorModel::Peltier(plate_model::PeltierParams::default());
+    let mut heat = s.clone();
+    heat.inputs.push(one_channel(4000.0));
+    let mut cool = s.clone();
+    cool.inputs.push(one_channel(-4000.0));
+    let (rise, fall) = (final_point5(heat) - 25.0, 25.0 - final_point5(cool));
+    assert!(rise > 0.5 && fall > 0.3, "rise {rise} K, fall {fall} K");
+    // 1.79 W vs 1.19 W of pumped heat at 25 deg C: the ratio is about 1.5.
+    assert!((rise / fall - 1.79 / 1.19).abs() < 0.25, "rise/fall = {}", rise / fall);
+}
+
+#[test]
+fn a_lumped_sink_warms_with_joule_heat_whichever_way_the_modules_pump() {
+    let mut s = Scenario::default();
+    s.sink = plate_model::Sink::Lumped {
+        capacity_j_per_k: 200.0,
+        conductance_to_ambient_w_per_k: 0.5,
+        initial_c: None,
+    };
+    // A module's electrical power is several times what it pumps (COP ~ 0.3).
+    s.patches.joule_w_at_full_duty = plate_model::PerPatch::All(3.0);
+    s.grid.nx = 12;
+    s.grid.ny = 12;
+    s.camera.enabled = false;
+    s.run.duration_s = 300.0;
+    s.run.field_times_s = vec![300.0];
+    for counts in [4000.0, -4000.0] {
+        let mut s = s.clone();
+        s.inputs.push(InputSpec::Constant { channels: None, counts, t_start_s: 0.0 });
+        let mut sim = Simulation::new(&s, None).expect("valid");
+        sim.run(&mut plate_sim::NullRecorder).expect("runs");
+        let sink_c = sim.sink_temperature_c();
+        assert!(sink_c > 25.5, "pumping {counts}: sink at {sink_c}");
+    }
+}

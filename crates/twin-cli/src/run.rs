@@ -6,7 +6,7 @@ use crate::progress;
 use crate::recorder::H5Recorder;
 use anyhow::{Context, bail};
 use plate_io::recording::WriterOptions;
-use plate_model::{N_PATCHES, Scenario};
+use plate_model::Scenario;
 use plate_sim::{RunSummary, Simulation};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -160,5 +160,4 @@ pub fn print_report(rep: &RunReport) {
     if let Some(t) = s.tracking_rms_k {
         println!("  tracking error (RMS, setpoint - point): {t:.3} K");
     }
-    let _ = N_PATCHES;
 }
