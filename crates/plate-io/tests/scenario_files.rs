@@ -2,7 +2,7 @@
 //! kind of bad input ends in one message naming the file, line and key,
 //! what was found and what is allowed.
 
-use plate_io::{Origin, ParamsFile, ScenarioError, load_params, load_scenario, write_params};
+use plate_io::{ParamsFile, ScenarioError, load_params, load_scenario, write_params};
 use std::path::{Path, PathBuf};
 
 fn scenarios_dir() -> PathBuf {

@@ -2,6 +2,8 @@
 //! (energy in = energy stored + lost, the plate16 mean), the camera's
 //! determinism, faults acting on the plate, and every shipped scenario.
 
+#![allow(clippy::field_reassign_with_default)] // tests tweak defaults one field at a time
+
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
 use plate_sim::camera::{Frame, flags};
 use plate_sim::{Recorder, RecorderError, Simulation};
