@@ -24,6 +24,59 @@ pub enum Command {
     Info(InfoArgs),
     /// Write PNG figures of a recording.
     Plot(PlotArgs),
+    /// Identify the paper's fractional-order transfer functions from step data.
+    Identify(IdentifyArgs),
+    /// PI gains per channel from identified models, or the margins of given gains.
+    Tune(TuneArgs),
+}
+
+/// `twin identify`.
+#[derive(Debug, Args)]
+pub struct IdentifyArgs {
+    /// A recording with step data (one channel stepped at a time).
+    #[arg(required_unless_present = "from_twin")]
+    pub recording: Option<PathBuf>,
+    /// Instead: run the identification protocol on the twin with these
+    /// parameters (a parameter file) and identify from that.
+    #[arg(long, value_name = "PARAMS", conflicts_with = "recording")]
+    pub from_twin: Option<PathBuf>,
+    /// Model family: fo = K/(T s^a + 1), fopdt = K e^-Ls/(T s + 1), fo-delay = K e^-Ls/(T s^a + 1).
+    #[arg(long, default_value = "fo")]
+    pub model: String,
+    /// diag: the 16 diagonal channels; all: the 16 x 16 matrix.
+    #[arg(long, default_value = "diag")]
+    pub channels: String,
+    /// Unit of the input: percent (counts / 40), counts, or watts (needs --params for the gains).
+    #[arg(long, default_value = "percent")]
+    pub input_unit: String,
+    /// Parameter file giving the gains for --input-unit watts.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Grid of the twin for --from-twin.
+    #[arg(long, default_value = "24x24", value_name = "NXxNY")]
+    pub grid: String,
+    /// Output JSON.
+    #[arg(short, long, default_value = "models.json")]
+    pub output: PathBuf,
+}
+
+/// `twin tune`.
+#[derive(Debug, Args)]
+pub struct TuneArgs {
+    /// Identified models (the JSON of `twin identify`).
+    pub models: PathBuf,
+    /// Phase-margin band, degrees.
+    #[arg(long, default_value = "60..65")]
+    pub pm: String,
+    /// Gain-margin band, dB.
+    #[arg(long, default_value = "10..15")]
+    pub gm: String,
+    /// Report the margins and ITAE of the gains in this controller file instead of tuning.
+    #[arg(long, value_name = "PI.toml")]
+    pub check: Option<PathBuf>,
+    /// Output controller section (TOML), when tuning.
+    #[arg(short, long, default_value = "pi.toml")]
+    pub output: PathBuf,
 }
 
 /// `twin run`.

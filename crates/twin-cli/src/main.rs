@@ -2,12 +2,14 @@
 //! bars (indicatif) and error reporting (anyhow) live here and nowhere else.
 
 mod cli;
+mod identify;
 mod info;
 mod plot;
 mod progress;
 mod recorder;
 mod run;
 mod sweep;
+mod tune;
 
 use clap::Parser;
 use cli::{Cli, Command};
@@ -17,6 +19,8 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Run(a) => run::run(a),
         Command::Sweep(a) => sweep::sweep(a),
+        Command::Identify(a) => identify::identify(a),
+        Command::Tune(a) => tune::tune(a),
         Command::Info(a) => info::describe(&a.recording).map(|s| print!("{s}")),
         Command::Plot(a) => {
             let out = a.output.unwrap_or_else(|| {

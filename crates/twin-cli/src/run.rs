@@ -26,12 +26,16 @@ pub struct RunReport {
     pub wall_s: f64,
 }
 
+/// Parses `--grid 80x80`.
+pub fn parse_grid(grid: &str) -> anyhow::Result<(usize, usize)> {
+    grid.split_once(['x', 'X'])
+        .and_then(|(a, b)| Some((a.trim().parse::<usize>().ok()?, b.trim().parse::<usize>().ok()?)))
+        .with_context(|| format!("--grid {grid}: expected NXxNY with two whole numbers, e.g. 80x80"))
+}
+
 /// `--grid 80x80` as two `--set` overrides.
 pub fn grid_overrides(grid: &str) -> anyhow::Result<Vec<String>> {
-    let (nx, ny) = grid
-        .split_once(['x', 'X'])
-        .and_then(|(a, b)| Some((a.trim().parse::<usize>().ok()?, b.trim().parse::<usize>().ok()?)))
-        .with_context(|| format!("--grid {grid}: expected NXxNY with two whole numbers, e.g. 80x80"))?;
+    let (nx, ny) = parse_grid(grid)?;
     Ok(vec![format!("grid.nx={nx}"), format!("grid.ny={ny}")])
 }
 

@@ -112,3 +112,27 @@ fn sweep_runs_a_grid_in_parallel_and_shards_split_it() {
     let runs: Vec<&str> = shard.lines().skip(1).map(|l| l.split(',').next().unwrap_or("")).collect();
     assert_eq!(runs, vec!["1", "3"]);
 }
+
+#[test]
+fn tune_checks_the_papers_gains_and_writes_a_controller_a_scenario_accepts() {
+    twin()
+        .args(["tune", "validation/paper/table2.json", "--check", "validation/paper/paper-pi.toml"])
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("| 16 | 83.33 | 4.45 |"))
+        .stdout(predicate::str::contains(", inf] |"));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let pi = dir.path().join("pi.toml");
+    twin()
+        .args(["tune", "validation/paper/table2.json", "-o"])
+        .arg(&pi)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("| 1 |"));
+    // The written section is a scenario's [controller]: it loads and validates.
+    let scenario = dir.path().join("s.toml");
+    std::fs::write(&scenario, std::fs::read_to_string(&pi).expect("pi.toml")).expect("write");
+    let s = plate_io::load_scenario(&scenario, &[]).expect("a valid scenario");
+    let c = s.controller.expect("controller");
+    assert!(c.kp_percent_per_k.values().iter().all(|&k| k > 0.0));
+}
