@@ -1,1 +1,198 @@
-fn main() {}
+//! `plate-benches`: the plate twin against its peers, side by side in one
+//! run, written as a markdown table to benches/results.md (and printed).
+//!
+//! ```sh
+//! bash benches/peers/setup.sh && cargo run --release -p plate-benches [-- --quick]
+//! ```
+//!
+//! Cases (benches/README.md): 1 full FV Crank-Nicolson vs scipy; 2 the
+//! patch centres at camera rate vs the fastest peer; 3 the paper-step
+//! scenario through `twin run`; 4 point-only prediction, reduced vs full;
+//! 5 a 64-run sweep on one and two threads. Timings never gate CI.
+
+mod camera_rate;
+mod cli;
+mod cn80;
+mod peers;
+mod prbs;
+mod reference;
+mod report;
+mod stencil;
+mod timing;
+mod twin;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+/// Errors end the benchmark with their message.
+pub type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
+/// What every case needs.
+pub struct Ctx {
+    /// The workspace root.
+    pub root: PathBuf,
+    /// The peers' interpreter (.venv/bin/python).
+    pub python: PathBuf,
+    /// The `twin` binary (target/release/twin).
+    pub twin: PathBuf,
+    /// Repetitions of in-process timings.
+    pub reps: usize,
+    /// Repetitions of subprocess timings (peers, `twin`).
+    pub sub_reps: usize,
+}
+
+const USAGE: &str = "\
+usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
+
+  --quick      fewer repetitions (2 in process, 1 per subprocess instead of 5 and 3)
+  --cases      run only these cases (default all; the file then holds only them)
+  --out FILE   where to write the markdown (default benches/results.md)
+  --no-build   use target/release/twin as it is (default: cargo build --release -p twin-cli first)
+
+Needs the peers' venv: bash benches/peers/setup.sh";
+
+struct Args {
+    quick: bool,
+    cases: Vec<u32>,
+    out: Option<PathBuf>,
+    build: bool,
+}
+
+fn parse_args() -> Res<Args> {
+    let mut a = Args { quick: false, cases: vec![1, 2, 3, 4, 5], out: None, build: true };
+    let mut it = std::env::args().skip(1);
+    while let Some(arg) = it.next() {
+        match arg.as_str() {
+            "--quick" => a.quick = true,
+            "--no-build" => a.build = false,
+            "--cases" => {
+                let v = it.next().ok_or("--cases needs a list, e.g. 1,3")?;
+                a.cases = v
+                    .split(',')
+                    .map(|c| c.trim().parse().ok().filter(|n| (1..=5).contains(n)))
+                    .collect::<Option<_>>()
+                    .ok_or_else(|| format!("--cases {v}: expected case numbers 1..5, e.g. 1,3"))?;
+            }
+            "--out" => a.out = Some(it.next().ok_or("--out needs a file")?.into()),
+            "-h" | "--help" => {
+                println!("{USAGE}");
+                std::process::exit(0);
+            }
+            other => return Err(format!("unknown argument `{other}`\n{USAGE}").into()),
+        }
+    }
+    Ok(a)
+}
+
+/// A command's first line of output, or `fallback`.
+fn first_line(cmd: &mut Command, fallback: &str) -> String {
+    cmd.output()
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8_lossy(&o.stdout).lines().next().map(|l| l.trim().to_string()))
+        .unwrap_or_else(|| fallback.into())
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().into())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|t| t.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "?".into())
+}
+
+fn revision(root: &Path) -> String {
+    let rev =
+        first_line(Command::new("git").args(["rev-parse", "--short", "HEAD"]).current_dir(root), "unknown");
+    let dirty = first_line(Command::new("git").args(["status", "--porcelain"]).current_dir(root), "");
+    format!("git {rev}{}", if dirty.is_empty() { "" } else { " (with uncommitted changes)" })
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Res<()> {
+    let args = parse_args()?;
+    let t_start = Instant::now();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").canonicalize()?;
+    let python = root.join(".venv/bin/python");
+    if !python.exists() {
+        return Err(
+            format!("{} is missing: run `bash benches/peers/setup.sh` first", python.display()).into()
+        );
+    }
+    let twin = root.join("target/release/twin");
+    if args.build {
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        eprintln!("building the twin binary (cargo build --release -p twin-cli)...");
+        let status =
+            Command::new(cargo).args(["build", "--release", "-p", "twin-cli"]).current_dir(&root).status()?;
+        if !status.success() {
+            return Err("cargo build --release -p twin-cli failed".into());
+        }
+    }
+    if !twin.exists() {
+        return Err(format!("{} is missing: cargo build --release -p twin-cli", twin.display()).into());
+    }
+    let ctx = Ctx {
+        root: root.clone(),
+        python,
+        twin,
+        reps: if args.quick { 2 } else { 5 },
+        sub_reps: if args.quick { 1 } else { 3 },
+    };
+
+    let load_before = load_average();
+    let mut sections = Vec::new();
+    for case in &args.cases {
+        eprintln!("case {case}...");
+        let t0 = Instant::now();
+        let sec = match case {
+            1 => cn80::run(&ctx),
+            2 => camera_rate::run(&ctx),
+            3 => cli::paper_step(&ctx),
+            4 => prbs::run(&ctx),
+            _ => cli::sweep(&ctx),
+        }
+        .map_err(|e| format!("case {case}: {e}"))?;
+        eprintln!("case {case} done in {}", timing::fmt_s(timing::since(t0)));
+        sections.push(sec);
+    }
+
+    let header = report::Header {
+        nproc: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        cpu: cpu_model(),
+        date: first_line(Command::new("date").args(["-u", "+%Y-%m-%d %H:%M UTC"]), "unknown date"),
+        command: std::iter::once("cargo run --release -p plate-benches --".to_string())
+            .chain(std::env::args().skip(1))
+            .collect::<Vec<_>>()
+            .join(" ")
+            .trim_end_matches(" --")
+            .to_string(),
+        revision: revision(&root),
+        load: (load_before, load_average()),
+        reps: (ctx.reps, ctx.sub_reps),
+        total_s: timing::since(t_start),
+    };
+    let md = report::render(&header, &sections);
+    print!("{md}");
+    let out = args.out.unwrap_or_else(|| root.join("benches/results.md"));
+    std::fs::write(&out, &md).map_err(|e| format!("{}: {e}", out.display()))?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
