@@ -229,6 +229,19 @@ pub fn fit_segments(
     kind: ModelKind,
     settings: &FitSettings,
 ) -> Result<FitResult, CalibError> {
+    fit_segments_from(segments, kind, settings, None)
+}
+
+/// [`fit_segments`] started from `start` (clamped to the bounds; `K` is
+/// ignored, it is eliminated) instead of the best point of the coarse grid:
+/// for refits of a model on slightly changed data, as in the alternating
+/// fits of [`crate::identify`]. With `start` `None` it is [`fit_segments`].
+pub fn fit_segments_from(
+    segments: &[SegmentData],
+    kind: ModelKind,
+    settings: &FitSettings,
+    start: Option<&FoModel>,
+) -> Result<FitResult, CalibError> {
     check_settings(settings)?;
     let mut n_samples = 0;
     let mut t_max: f64 = 0.0;
@@ -275,7 +288,15 @@ pub fn fit_segments(
         free,
         n_samples,
     };
-    let mut start = initial_guess(&problem, t_max);
+    let mut start =
+        match start.filter(|m| m.t > 0.0 && m.t.is_finite() && m.alpha.is_finite() && m.l.is_finite()) {
+            Some(m) => {
+                let mut p = [m.t.ln(), if kind.has_alpha() { m.alpha } else { 1.0 }, m.l];
+                problem.clamp(&mut p);
+                p
+            }
+            None => initial_guess(&problem, t_max),
+        };
     let mut iterations = 0;
     // Coarse to fine: most iterations on a grid 4 times coarser (16 times
     // cheaper), the last ones on the fine grid.

@@ -10,7 +10,7 @@
 //! followed by a rest as long (9858 s in all); camera at 8.7 frames/s with
 //! Gaussian noise of 0.05 K, quantized to 0.01 K, an FFC (0.5 s of frozen,
 //! flagged frames) every 180 s. Claim: K and T within 3 %, alpha within
-//! 0.03 on every channel (measured: within 0.6 % and 0.002).
+//! 0.03 on every channel (measured: within 0.9 % and 0.005).
 
 #![allow(clippy::unwrap_used)]
 

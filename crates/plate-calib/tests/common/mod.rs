@@ -101,6 +101,20 @@ pub fn write_recording(
     end: f64,
     garbage_during_ffc: bool,
 ) {
+    write_recording_with(path, plant, rows, end, garbage_during_ffc, 0.0);
+}
+
+/// [`write_recording`] where every FFC also shifts every pixel by a
+/// Gaussian offset step of `ffc_offset_std_k` (as the twin's camera does:
+/// the offsets add up over the recording).
+pub fn write_recording_with(
+    path: &Path,
+    plant: &[Path_],
+    rows: &[(f64, usize, i16)],
+    end: f64,
+    garbage_during_ffc: bool,
+    ffc_offset_std_k: f64,
+) {
     let n = (end / FRAME_DT).ceil() as usize;
     let times: Vec<f64> = (0..n).map(|k| k as f64 * FRAME_DT).collect();
     let responses: Vec<Vec<f64>> = (0..16)
@@ -136,10 +150,16 @@ pub fn write_recording(
         w.push_command(t, &cmd).unwrap();
     }
     let mut rng = Rng(20_260_613);
+    let mut offset_rng = Rng(1_800_180);
+    let (mut offset, mut was_frozen) = (0.0, false);
     let mut frame = vec![celsius_to_counts(AMBIENT_C); W * H];
     for (k, &t) in times.iter().enumerate() {
         let phase = (t - 90.0).rem_euclid(180.0);
         let frozen = t > 90.0 && phase < 0.5;
+        if was_frozen && !frozen {
+            offset += ffc_offset_std_k * offset_rng.gauss();
+        }
+        was_frozen = frozen;
         let mut flags = 0;
         if frozen {
             flags |= FLAG_FFC_IN_PROGRESS;
@@ -158,7 +178,7 @@ pub fn write_recording(
         }
         if !frozen {
             for (ch, &(c, r)) in pixels.iter().enumerate() {
-                let v = AMBIENT_C + responses[ch][k] + NOISE_K * rng.gauss();
+                let v = AMBIENT_C + offset + responses[ch][k] + NOISE_K * rng.gauss();
                 frame[r * W + c] = celsius_to_counts(v);
             }
         }
