@@ -18,6 +18,7 @@
 //! Library code: typed errors ([`CalibError`]), no printing, parallelism on
 //! the caller's rayon pool.
 
+pub mod calibrate;
 pub mod error;
 pub mod fit;
 pub mod fractional;

@@ -1,0 +1,496 @@
+//! Calibration against synthetic recordings of `plate_sim`: a truth on a
+//! finer grid than the fit (80 x 80 against the default 40 x 40), camera
+//! noise, 0.01 K quantization, FFC every 180 s, jittered frame times, a
+//! dropout and the default camera (mirrored in y); bad input; the report's
+//! shape and the parameter file.
+//!
+//! The recordings are written without `/params` and `/labels`: calibration
+//! must not need them.
+
+#![allow(clippy::unwrap_used)]
+
+use std::ops::ControlFlow;
+use std::path::Path;
+
+use plate_calib::calibrate::{
+    CalibrateError, CalibrateOptions, CalibrationReport, Estimate, EstimateStatus, FitParam, calibrate,
+    evaluate,
+};
+use plate_io::recording::rfc3339_utc;
+use plate_io::{CameraMeta, RecordingMeta, RecordingWriter};
+use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, PerPatch, RigParams, Scenario};
+use plate_sim::camera::Frame;
+use plate_sim::{Recorder, RecorderError, Simulation};
+
+/// Streams a run into a recording, as `twin run` does.
+struct H5 {
+    w: RecordingWriter,
+    ambient_c: Option<f64>,
+}
+
+impl Recorder for H5 {
+    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
+        if let Some(a) = self.ambient_c
+            && f.frame_id.is_multiple_of(87)
+        {
+            self.w.push_ambient(f.time_s, a)?;
+        }
+        Ok(self.w.push_frame(f.time_s, f.frame_id, f.flags, &f.pixels)?)
+    }
+    fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
+        Ok(self.w.push_command(t_s, counts)?)
+    }
+    fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
+}
+
+fn meta(s: &Scenario) -> RecordingMeta {
+    let rig = s.rig();
+    let centres = rig.patches.centres(&rig.plate);
+    let mapping = s.camera.mapping();
+    RecordingMeta {
+        source: "plate-calib test".into(),
+        created: rfc3339_utc(std::time::SystemTime::now()),
+        plate_size_m: [rig.plate.length_x_m, rig.plate.length_y_m, rig.plate.thickness_m],
+        patch_centres_m: centres,
+        patch_size_m: rig.patches.size_m,
+        camera: CameraMeta {
+            width: mapping.width,
+            height: mapping.height,
+            plate_corners_px: mapping.plate_corners_px,
+            points_px: mapping.points(&rig.plate, &centres),
+            noise_std_k: Some(s.camera.noise_std_k),
+        },
+        params: Vec::new(),
+    }
+}
+
+/// Runs `s` into a recording at `path`; with `ambient_c`, also writes `/ambient`.
+fn record(s: &Scenario, path: &Path, ambient_c: Option<f64>) {
+    let mut sim = Simulation::new(s, None).unwrap();
+    let w = RecordingWriter::create(path, &meta(s)).unwrap();
+    let mut rec = H5 { w, ambient_c };
+    sim.run(&mut rec).unwrap();
+    rec.w.finish().unwrap();
+}
+
+/// True parameters away from the defaults: k 152, h 13.5, gains 0.5..1.5 W,
+/// g_p 100..400 W/(m^2 K), each patch its own.
+fn truth() -> RigParams {
+    let mut rig = RigParams::default();
+    rig.material.conductivity_w_per_m_k = 152.0;
+    rig.losses.loss_w_per_m2_k = 13.5;
+    rig.patches.gain_w = PerPatch::Each((0..N_PATCHES).map(|p| 0.5 + ((p * 7) % 16) as f64 / 15.0).collect());
+    rig.patches.sink_conductance_w_per_m2_k =
+        PerPatch::Each((0..N_PATCHES).map(|p| 100.0 + 300.0 * ((p * 5 + 3) % 16) as f64 / 15.0).collect());
+    rig
+}
+
+/// The truth on an `n` x `n` grid, integrated exactly in time (the
+/// simulator's reduced method), driven by an independent PRBS of 0..4000
+/// counts on every channel with 3 s bits (the mean heating makes the
+/// losses' spread visible), 0.05 K noise, FFC every 180 s, 4 ms frame
+/// jitter, and 5 s without frames at t = 400 s.
+fn scenario(rig: &RigParams, n: usize, duration_s: f64, seed: u64) -> Scenario {
+    let mut s = Scenario {
+        name: "calibration-test".into(),
+        plate: rig.plate,
+        material: rig.material.clone(),
+        losses: rig.losses,
+        sink: rig.sink,
+        patches: rig.patches.clone(),
+        ..Scenario::default()
+    };
+    s.grid.nx = n;
+    s.grid.ny = n;
+    s.solver.method = Method::Reduced;
+    s.camera.noise_std_k = 0.05;
+    s.camera.ffc_interval_s = 180.0;
+    s.camera.frame_jitter_s = 0.004;
+    s.run.duration_s = duration_s;
+    s.run.seed = seed;
+    s.inputs = vec![InputSpec::Prbs {
+        channels: None,
+        amplitude_counts: 2000.0,
+        offset_counts: 2000.0,
+        bit_period_s: 3.0,
+        t_start_s: 2.0,
+        t_end_s: f64::INFINITY,
+        seed: seed + 100,
+    }];
+    if duration_s > 405.0 {
+        s.faults.push(Fault {
+            kind: FaultKind::CameraDropout,
+            channel: -1,
+            t_start_s: 400.0,
+            t_end_s: 405.0,
+            magnitude: f64::NAN,
+        });
+    }
+    s
+}
+
+/// The truth's per-patch loss g_p A_p + h A / 16, W/K.
+fn patch_loss(t: &RigParams, p: usize) -> f64 {
+    let a_p = t.patches.size_m[0] * t.patches.size_m[1];
+    t.patches.sink_conductance_w_per_m2_k.get(p) * a_p + t.losses.loss_w_per_m2_k * t.plate.area_m2() / 16.0
+}
+
+/// Every fitted estimate against the truth: (name, estimate, truth).
+fn compare<'a>(r: &'a CalibrationReport, t: &RigParams) -> Vec<(String, &'a Estimate, f64)> {
+    let p = &r.parameters;
+    let mut out = vec![
+        ("k".to_string(), &p.conductivity_w_per_m_k, t.material.conductivity_w_per_m_k),
+        ("h".to_string(), &p.loss_w_per_m2_k, t.losses.loss_w_per_m2_k),
+    ];
+    for i in 0..N_PATCHES {
+        out.push((format!("G{i}"), &p.gain_w[i], t.patches.gain_w.get(i)));
+        out.push((
+            format!("g{i}"),
+            &p.sink_conductance_w_per_m2_k[i],
+            t.patches.sink_conductance_w_per_m2_k.get(i),
+        ));
+    }
+    out.retain(|e| e.1.status == EstimateStatus::Fitted);
+    out
+}
+
+fn err_pct(e: &Estimate, truth: f64) -> f64 {
+    100.0 * (e.value.unwrap() - truth) / truth
+}
+
+fn covers(e: &Estimate, truth: f64) -> bool {
+    let [lo, hi] = e.ci95.unwrap();
+    lo <= truth && truth <= hi
+}
+
+/// Prints the comparison and returns the number of intervals that cover the truth.
+fn print_comparison(r: &CalibrationReport, t: &RigParams) -> usize {
+    eprintln!(
+        "calibrated in {:.2} s: {} iterations, {} evaluations, stop {:?}, s = {:.4} K",
+        r.wall_s, r.iterations, r.evaluations, r.stop_reason, r.noise_std_k
+    );
+    let rows = compare(r, t);
+    let mut covered = 0;
+    for (name, e, tr) in &rows {
+        let ok = covers(e, *tr);
+        covered += usize::from(ok);
+        let [lo, hi] = e.ci95.unwrap();
+        eprintln!(
+            "{name:>4} {:10.4} truth {tr:10.4} err {:+7.2} % ci95 [{lo:.4}, {hi:.4}]{}",
+            e.value.unwrap(),
+            err_pct(e, *tr),
+            if ok { "" } else { " (misses)" }
+        );
+    }
+    eprintln!("95 % intervals cover the truth for {covered} of {}", rows.len());
+    covered
+}
+
+#[test]
+fn recovers_a_finer_grid_truth_from_a_20_minute_prbs_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("prbs.h5");
+    let t = truth();
+    let t0 = std::time::Instant::now();
+    record(&scenario(&t, 80, 1200.0, 11), &path, None);
+    eprintln!("80 x 80 truth simulated and written in {:.1} s", t0.elapsed().as_secs_f64());
+
+    let opts = CalibrateOptions {
+        window_s: Some([0.0, 900.0]),
+        validate_s: Some([900.0, 1200.0]),
+        ..CalibrateOptions::default()
+    };
+    let r = calibrate(&path, &opts).unwrap();
+    let covered = print_comparison(&r, &t);
+    // What the true parameters score on the same data with the same
+    // (40 x 40) predictor: the ceiling of FIT %.
+    let ceiling = evaluate(&path, &t, &opts).unwrap();
+    let val = r.validation.as_ref().unwrap();
+    let val_ceiling = ceiling.validation.as_ref().unwrap();
+    for i in 0..N_PATCHES {
+        eprintln!(
+            "point {i:2}: FIT {:.2} % (truth {:.2} %), validation {:.2} % (truth {:.2} %)",
+            r.fit.fit_percent[i], ceiling.fit.fit_percent[i], val.fit_percent[i], val_ceiling.fit_percent[i]
+        );
+    }
+    eprintln!(
+        "rmse {:.4} K (truth {:.4} K), validation {:.4} K (truth {:.4} K)",
+        r.fit.rmse_k, ceiling.fit.rmse_k, val.rmse_k, val_ceiling.rmse_k
+    );
+
+    assert!(r.converged, "stopped: {:?}", r.stop_reason);
+    assert_eq!(r.ffc_intervals, 5, "FFCs at 180, 360, 540, 720 s split [0, 900] s into 5 intervals");
+    let p = &r.parameters;
+    let k = &p.conductivity_w_per_m_k;
+    assert!(err_pct(k, 152.0).abs() < 2.0, "k = {:?}", k.value);
+    for i in 0..N_PATCHES {
+        let e = &p.gain_w[i];
+        assert!(err_pct(e, t.patches.gain_w.get(i)).abs() < 2.0, "gain_w[{i}] = {:?}", e.value);
+        // h and the g_p are strongly anti-correlated with 16 points (see
+        // `Derived`); what each patch loses in all is well determined.
+        let l = &r.derived.patch_loss_w_per_k[i];
+        assert!(err_pct(l, patch_loss(&t, i)).abs() < 10.0, "patch_loss[{i}] = {:?}", l.value);
+        let g = &p.sink_conductance_w_per_m2_k[i];
+        assert!(
+            err_pct(g, t.patches.sink_conductance_w_per_m2_k.get(i)).abs() < 30.0,
+            "g[{i}] = {:?}",
+            g.value
+        );
+    }
+    let total: f64 = (0..N_PATCHES).map(|i| patch_loss(&t, i)).sum();
+    assert!(err_pct(&r.derived.total_loss_w_per_k, total).abs() < 2.0);
+    for (a, b) in [(&r.fit, &ceiling.fit), (val, val_ceiling)] {
+        for i in 0..N_PATCHES {
+            assert!(
+                a.fit_percent[i] > b.fit_percent[i] - 1.0,
+                "point {i}: FIT {} vs {}",
+                a.fit_percent[i],
+                b.fit_percent[i]
+            );
+        }
+    }
+    let n = compare(&r, &t).len();
+    assert!(covered * 10 >= n * 7, "the 95 % intervals cover the truth for {covered} of {n}");
+}
+
+#[test]
+fn intervals_are_calibrated_when_the_model_is_exact() {
+    // Truth and fit on the same grid: no model error, so the 95 % intervals
+    // should cover the truth about 95 % of the time.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("matched.h5");
+    let t = truth();
+    record(&scenario(&t, 40, 1200.0, 5), &path, None);
+    let r = calibrate(&path, &CalibrateOptions::default()).unwrap();
+    let covered = print_comparison(&r, &t);
+    assert!(r.converged, "stopped: {:?}", r.stop_reason);
+    let rows = compare(&r, &t);
+    assert!(
+        covered * 10 >= rows.len() * 8,
+        "the 95 % intervals cover the truth for {covered} of {}",
+        rows.len()
+    );
+    for (name, e, tr) in &rows {
+        let z = (e.value.unwrap() - tr) / e.std.unwrap();
+        assert!(z.abs() < 4.0, "{name}: {} is {z:.1} standard errors from the truth {tr}", e.value.unwrap());
+        if name.starts_with('g') {
+            assert!(err_pct(e, *tr).abs() < 10.0, "{name}: {:?} vs {tr}", e.value);
+        }
+        if name.starts_with('G') || name == "k" {
+            assert!(err_pct(e, *tr).abs() < 1.0, "{name}: {:?} vs {tr}", e.value);
+        }
+    }
+}
+
+/// A short recording for the option and error tests: 20 x 20 truth, 150 s.
+fn short(dir: &Path, name: &str, edit: impl FnOnce(&mut Scenario)) -> std::path::PathBuf {
+    let mut s = scenario(&truth(), 20, 150.0, 3);
+    edit(&mut s);
+    let path = dir.join(name);
+    record(&s, &path, None);
+    path
+}
+
+fn quick() -> CalibrateOptions {
+    CalibrateOptions { grid: [20, 20], max_iterations: 3, ..CalibrateOptions::default() }
+}
+
+#[test]
+fn bad_input_gets_an_error_naming_the_file_or_the_option() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = short(dir.path(), "ok.h5", |_| {});
+
+    let e = FitParam::parse_list("conductivity,gian").unwrap_err();
+    assert!(matches!(e, CalibrateError::UnknownParameter { .. }), "{e}");
+    assert!(e.to_string().contains("`gian`") && e.to_string().contains("gain_cooling"), "{e}");
+
+    let o = CalibrateOptions { fit: vec![FitParam::SinkDynamics], ..quick() };
+    let e = calibrate(&path, &o).unwrap_err();
+    assert!(e.to_string().contains("sink_dynamics"), "{e}");
+
+    for (window, validate, option) in
+        [(Some([5000.0, 6000.0]), None, "window"), (None, Some([100.0, 50.0]), "validate")]
+    {
+        let o = CalibrateOptions { window_s: window, validate_s: validate, ..quick() };
+        let e = calibrate(&path, &o).unwrap_err();
+        assert!(matches!(e, CalibrateError::WindowOutsideData { .. }), "{e}");
+        let msg = e.to_string();
+        assert!(msg.contains(&format!("`{option}`")) && msg.contains("ok.h5"), "{msg}");
+    }
+
+    let o = CalibrateOptions { grid: [0, 20], ..quick() };
+    assert!(matches!(
+        calibrate(&path, &o).unwrap_err(),
+        CalibrateError::InvalidOption { option: "grid", .. }
+    ));
+
+    let quiet = short(dir.path(), "quiet.h5", |s| s.inputs.clear());
+    let e = calibrate(&quiet, &quick()).unwrap_err();
+    assert!(matches!(e, CalibrateError::NoCommands { .. }), "{e}");
+    assert!(e.to_string().contains("quiet.h5"), "{e}");
+
+    let text = dir.path().join("notes.h5");
+    std::fs::write(&text, "not a recording").unwrap();
+    let e = calibrate(&text, &quick()).unwrap_err();
+    assert!(matches!(e, CalibrateError::Recording(_)) && e.to_string().contains("notes.h5"), "{e}");
+}
+
+#[test]
+fn a_channel_never_driven_is_reported_unidentified() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = short(dir.path(), "no5.h5", |s| {
+        if let InputSpec::Prbs { channels, .. } = &mut s.inputs[0] {
+            *channels = Some((0..N_PATCHES).filter(|&c| c != 5).collect());
+        }
+    });
+    let r = calibrate(&path, &quick()).unwrap();
+    let g5 = &r.parameters.gain_w[5];
+    assert_eq!(g5.status, EstimateStatus::Unidentified);
+    assert!(g5.value.is_none() && g5.std.is_none());
+    assert!(
+        r.warnings.iter().any(|w| w.contains("gain_w[5]") && w.contains("unidentified")),
+        "{:?}",
+        r.warnings
+    );
+    assert!(r.parameters.gain_w[4].value.is_some());
+    // The parameter file keeps the base value (1 W) for it.
+    assert_eq!(r.params_file.rig.patches.gain_w.get(5), 1.0);
+    assert!(!r.correlation.names.iter().any(|n| n == "gain_w[5]"));
+}
+
+#[test]
+fn the_report_has_the_documented_json_shape_and_the_parameter_file_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = short(dir.path(), "shape.h5", |_| {});
+    let o = CalibrateOptions {
+        fit: FitParam::parse_list("conductivity,gain,gain_cooling,sink_conductance,loss,camera_bias")
+            .unwrap(),
+        validate_s: Some([100.0, 150.0]),
+        window_s: Some([0.0, 100.0]),
+        ..quick()
+    };
+    let r = calibrate(&path, &o).unwrap();
+    let j = serde_json::to_value(&r).unwrap();
+    let p = &j["parameters"];
+    for key in ["conductivity_w_per_m_k", "loss_w_per_m2_k"] {
+        assert!(p[key]["value"].is_number() && p[key]["std"].is_number(), "{key}: {}", p[key]);
+        assert_eq!(p[key]["ci95"].as_array().unwrap().len(), 2);
+    }
+    for key in ["gain_w", "sink_conductance_w_per_m2_k", "gain_cooling_w"] {
+        assert_eq!(p[key].as_array().unwrap().len(), 16, "{key}");
+    }
+    // The PRBS of 0..4000 counts never cools: the cooling gains are unidentified.
+    assert!(p["gain_cooling_w"][0]["value"].is_null());
+    assert!(r.warnings.iter().any(|w| w.contains("gain_cooling_w[0]")), "{:?}", r.warnings);
+    // Without /ambient the bias cannot be told from the ambient level.
+    assert_eq!(p["camera_bias_k"]["status"], "unidentified");
+    assert!(r.warnings.iter().any(|w| w.starts_with("camera_bias")), "{:?}", r.warnings);
+    for w in ["fit", "validation"] {
+        assert_eq!(j[w]["fit_percent"].as_array().unwrap().len(), 16, "{w}");
+        assert!(j[w]["rmse_k"].is_number(), "{w}");
+    }
+    assert!(j["converged"].is_boolean() && j["iterations"].is_number() && j["wall_s"].is_number());
+    assert!(j["stop_reason"].is_string());
+    let names = j["correlation"]["names"].as_array().unwrap().len();
+    assert_eq!(j["correlation"]["matrix"].as_array().unwrap().len(), names);
+
+    // The parameter file loads, carries the recording's camera mapping, and
+    // a scenario that uses it passes `twin run`'s loader.
+    let pf_path = dir.path().join("fitted.toml");
+    plate_io::write_params(&pf_path, &r.params_file).unwrap();
+    let back = plate_io::load_params(&pf_path).unwrap();
+    assert_eq!(back.rig, r.params_file.rig);
+    let cam = back.camera.unwrap();
+    let rec = plate_io::RecordingReader::open(&path).unwrap();
+    assert_eq!(cam.plate_corners_px, rec.meta().camera.plate_corners_px);
+    assert_eq!(
+        back.rig.material.conductivity_w_per_m_k,
+        p["conductivity_w_per_m_k"]["value"].as_f64().unwrap()
+    );
+    let sc = dir.path().join("run.toml");
+    std::fs::write(&sc, "params_file = \"fitted.toml\"\n[run]\nduration_s = 10.0\n").unwrap();
+    let s = plate_io::load_scenario(&sc, &[]).unwrap();
+    assert_eq!(s.patches.gain_w, r.params_file.rig.patches.gain_w);
+}
+
+#[test]
+fn a_camera_bias_is_fitted_when_the_recording_has_the_ambient() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = scenario(&truth(), 20, 300.0, 9);
+    s.camera.bias_k = 0.3;
+    // Mirrored in x this time (the default camera is mirrored in y).
+    s.camera.plate_corners_px = [[66.0, 6.0], [14.0, 58.0]];
+    let path = dir.path().join("bias.h5");
+    record(&s, &path, Some(25.0));
+    let mut fit = FitParam::defaults();
+    fit.push(FitParam::CameraBias);
+    let o = CalibrateOptions { fit, grid: [20, 20], ..CalibrateOptions::default() };
+    let r = calibrate(&path, &o).unwrap();
+    let b = r.parameters.camera_bias_k.as_ref().unwrap();
+    let v = b.value.unwrap();
+    eprintln!("bias {v:.4} +/- {:.4} K", b.std.unwrap());
+    assert!((v - 0.3).abs() < 0.03 && (v - 0.3).abs() < 4.0 * b.std.unwrap(), "bias {v}");
+    assert_eq!(r.parameters.ambient_c.value, Some(25.0));
+    let k = r.parameters.conductivity_w_per_m_k.value.unwrap();
+    assert!((k - 152.0).abs() < 0.01 * 152.0, "k = {k}");
+}
+
+#[test]
+fn pixels_all_fits_every_plate_pixel_in_blocks() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = short(dir.path(), "all.h5", |_| {});
+    let o = CalibrateOptions { pixels_all: true, pixel_bin: 4, frame_stride: 2, ..quick() };
+    let r = calibrate(&path, &o).unwrap();
+    // The 52 x 52 pixels of the plate in 13 x 13 blocks, after the 16 points.
+    assert_eq!(r.outputs, 16 + 169);
+    assert_eq!(r.fit.fit_percent.len(), 16);
+    let ceiling = evaluate(&path, &truth(), &o).unwrap();
+    assert!((r.fit.rmse_k - ceiling.fit.rmse_k).abs() < 0.002, "{} vs {}", r.fit.rmse_k, ceiling.fit.rmse_k);
+}
+
+/// The coverage study: 20 recordings of the 80 x 80 truth (different noise,
+/// FFC steps and PRBS), each calibrated on 40 x 40. Run with
+/// `cargo test --release -p plate-calib --test calibrate -- --ignored --nocapture`.
+#[test]
+#[ignore = "about 5 minutes: a study, not a check"]
+fn coverage_study_over_20_recordings() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = truth();
+    let mut stats: std::collections::BTreeMap<&str, (usize, usize, f64)> = Default::default();
+    let mut wall = Vec::new();
+    for seed in 0..20u64 {
+        let path = dir.path().join(format!("cov{seed}.h5"));
+        record(&scenario(&t, 80, 1200.0, 1000 + seed), &path, None);
+        let r = calibrate(&path, &CalibrateOptions::default()).unwrap();
+        wall.push(r.wall_s);
+        for (name, e, tr) in compare(&r, &t) {
+            let kind = match name.chars().next() {
+                Some('G') => "gain",
+                Some('g') => "sink_conductance",
+                _ if name == "k" => "conductivity",
+                _ => "loss",
+            };
+            let s = stats.entry(kind).or_default();
+            s.0 += usize::from(covers(e, tr));
+            s.1 += 1;
+            s.2 = s.2.max(err_pct(e, tr).abs());
+        }
+        for (i, l) in r.derived.patch_loss_w_per_k.iter().enumerate() {
+            let s = stats.entry("patch_loss").or_default();
+            s.0 += usize::from(covers(l, patch_loss(&t, i)));
+            s.1 += 1;
+            s.2 = s.2.max(err_pct(l, patch_loss(&t, i)).abs());
+        }
+        std::fs::remove_file(&path).unwrap();
+    }
+    for (kind, (c, n, e)) in &stats {
+        eprintln!(
+            "{kind:>16}: 95 % intervals cover {c}/{n} ({:.0} %), largest error {e:.2} %",
+            100.0 * *c as f64 / *n as f64
+        );
+    }
+    wall.sort_by(f64::total_cmp);
+    eprintln!("wall time per calibration: median {:.1} s, max {:.1} s", wall[10], wall[19]);
+}
