@@ -24,10 +24,44 @@ pub enum Command {
     Info(InfoArgs),
     /// Write PNG figures of a recording.
     Plot(PlotArgs),
+    /// Fit conductivity, Peltier gains, sink conductances and losses to a recording.
+    Calibrate(CalibrateArgs),
     /// Identify the paper's fractional-order transfer functions from step data.
     Identify(IdentifyArgs),
     /// PI gains per channel from identified models, or the margins of given gains.
     Tune(TuneArgs),
+}
+
+/// `twin calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// The recording (any writer's; /params and /labels are never read).
+    pub recording: PathBuf,
+    /// Starting and fixed values (a parameter file); default: nominal.
+    #[arg(long, value_name = "PARAMS")]
+    pub init: Option<PathBuf>,
+    /// Parameters to fit, comma separated: conductivity, gain, gain_cooling,
+    /// sink_conductance, loss, sink_dynamics, camera_bias.
+    #[arg(long, default_value = "conductivity,gain,sink_conductance,loss")]
+    pub fit: String,
+    /// Fit window, s: T0..T1 (default: all).
+    #[arg(long, value_name = "T0..T1")]
+    pub window: Option<String>,
+    /// Validation window, s: T0..T1.
+    #[arg(long, value_name = "T0..T1")]
+    pub validate: Option<String>,
+    /// Grid of the fitted model.
+    #[arg(long, value_name = "NXxNY")]
+    pub grid: Option<String>,
+    /// Fit every plate pixel (in blocks), not only the 16 points.
+    #[arg(long)]
+    pub pixels_all: bool,
+    /// The fitted parameter file.
+    #[arg(short, long, default_value = "fitted.toml")]
+    pub output: PathBuf,
+    /// The JSON report.
+    #[arg(long, default_value = "calibration.json")]
+    pub report: PathBuf,
 }
 
 /// `twin identify`.

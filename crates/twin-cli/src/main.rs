@@ -1,6 +1,7 @@
 //! `twin`: the plate twin's one binary. Argument parsing (clap), progress
 //! bars (indicatif) and error reporting (anyhow) live here and nowhere else.
 
+mod calibrate;
 mod cli;
 mod identify;
 mod info;
@@ -19,6 +20,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Run(a) => run::run(a),
         Command::Sweep(a) => sweep::sweep(a),
+        Command::Calibrate(a) => calibrate::calibrate(a),
         Command::Identify(a) => identify::identify(a),
         Command::Tune(a) => tune::tune(a),
         Command::Info(a) => info::describe(&a.recording).map(|s| print!("{s}")),

@@ -136,3 +136,41 @@ fn tune_checks_the_papers_gains_and_writes_a_controller_a_scenario_accepts() {
     let c = s.controller.expect("controller");
     assert!(c.kp_percent_per_k.values().iter().all(|&k| k > 0.0));
 }
+
+#[test]
+fn calibrate_recovers_conductivity_from_a_recording_and_run_accepts_the_fit() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rec = dir.path().join("cal.h5");
+    twin()
+        .args(["run", "benches/prbs30.toml", "-q", "--grid", "24x24", "--set", "run.duration_s=300"])
+        .args(["--set", "material.conductivity_w_per_m_k=150", "--set", "solver.dt_s=0.1", "-o"])
+        .arg(&rec)
+        .assert()
+        .success();
+    let fitted = dir.path().join("fitted.toml");
+    let report = dir.path().join("cal.json");
+    twin()
+        .arg("calibrate")
+        .arg(&rec)
+        .args(["--grid", "24x24", "--fit", "conductivity,gain", "-o"])
+        .arg(&fitted)
+        .arg("--report")
+        .arg(&report)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("converged"));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).expect("report")).expect("json");
+    let k = r["parameters"]["conductivity_w_per_m_k"]["value"].as_f64().expect("k");
+    assert!((k - 150.0).abs() < 3.0, "fitted k {k}, truth 150");
+    let scen = dir.path().join("s.toml");
+    std::fs::write(&scen, "params_file = \"fitted.toml\"\n[run]\nduration_s = 5.0\n").expect("write");
+    twin().arg("run").arg(&scen).arg("-q").arg("-o").arg(dir.path().join("o.h5")).assert().success();
+    twin()
+        .arg("calibrate")
+        .arg(&rec)
+        .args(["--fit", "conductivity,wobble"])
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("wobble"));
+}

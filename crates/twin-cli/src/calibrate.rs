@@ -1,0 +1,52 @@
+//! `twin calibrate`: fits the twin's parameters to a recording and writes a
+//! parameter file (`twin run`'s `params_file`) and a JSON report.
+
+use crate::cli::CalibrateArgs;
+use anyhow::Context;
+use plate_calib::calibrate::{CalibrateOptions, FitParam};
+
+fn window(s: &Option<String>, flag: &str) -> anyhow::Result<Option<[f64; 2]>> {
+    s.as_deref()
+        .map(|w| {
+            w.split_once("..")
+                .and_then(|(a, b)| Some([a.trim().parse().ok()?, b.trim().parse().ok()?]))
+                .filter(|[a, b]: &[f64; 2]| a < b)
+                .with_context(|| format!("{flag} {w}: expected T0..T1 in seconds with T0 < T1, e.g. 0..600"))
+        })
+        .transpose()
+}
+
+/// The `twin calibrate` command.
+pub fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
+    let mut opts = CalibrateOptions { fit: FitParam::parse_list(&a.fit)?, ..CalibrateOptions::default() };
+    opts.window_s = window(&a.window, "--window")?;
+    opts.validate_s = window(&a.validate, "--validate")?;
+    opts.pixels_all = a.pixels_all;
+    if let Some(g) = &a.grid {
+        let (nx, ny) = crate::run::parse_grid(g)?;
+        opts.grid = [nx, ny];
+    }
+    if let Some(p) = &a.init {
+        opts.base = Some(plate_io::load_params(p)?.rig);
+    }
+    let report = plate_calib::calibrate::calibrate(&a.recording, &opts)?;
+    plate_io::write_params(&a.output, &report.params_file)?;
+    std::fs::write(&a.report, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("writing {}", a.report.display()))?;
+    for w in &report.warnings {
+        eprintln!("warning: {w}");
+    }
+    println!(
+        "{}: {} after {} iterations ({:?}) in {:.2} s; fit RMSE {:.4} K, FIT % {:.1}..{:.1}",
+        a.recording.display(),
+        if report.converged { "converged" } else { "NOT converged" },
+        report.iterations,
+        report.stop_reason,
+        report.wall_s,
+        report.fit.rmse_k,
+        report.fit.fit_percent.iter().cloned().fold(f64::INFINITY, f64::min),
+        report.fit.fit_percent.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+    );
+    println!("-> {} (parameters), {} (report)", a.output.display(), a.report.display());
+    Ok(())
+}
