@@ -163,6 +163,47 @@ fn summary_results(dir: &Path) -> Res<Vec<String>> {
         .collect())
 }
 
+/// Both halves of the sweep as two single-threaded `twin sweep --shard`
+/// processes at once: wall time from spawning both to both exiting, s.
+fn two_shards(ctx: &Ctx) -> Res<f64> {
+    let t0 = Instant::now();
+    let children = (1..=2)
+        .map(|i| {
+            let dir = std::env::temp_dir().join("plate-benches-sweep64-shards");
+            Command::new(&ctx.twin)
+                .args([
+                    "sweep",
+                    "benches/sweep64.toml",
+                    "--jobs",
+                    "1",
+                    "--shard",
+                    &format!("{i}/2"),
+                    "-q",
+                    "-o",
+                ])
+                .arg(&dir)
+                .current_dir(&ctx.root)
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .map_err(|e| format!("{}: {e}", ctx.twin.display()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    for c in children {
+        let out = c.wait_with_output()?;
+        if !out.status.success() {
+            return Err(format!(
+                "twin sweep --shard failed: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            )
+            .into());
+        }
+    }
+    let wall = since(t0);
+    std::fs::remove_dir_all(std::env::temp_dir().join("plate-benches-sweep64-shards")).ok();
+    Ok(wall)
+}
+
 /// Case 5: `twin sweep benches/sweep64.toml --jobs 1` and `--jobs 2`.
 pub fn sweep(ctx: &Ctx) -> Res<Section> {
     let mut res = Vec::new();
@@ -184,22 +225,35 @@ pub fn sweep(ctx: &Ctx) -> Res<Section> {
     let (one, two) = (&res[0], &res[1]);
     let same = one.3 == two.3 && one.3.len() as f64 == one.2;
     let speedup = (two.2 / two.1) / (one.2 / one.1);
+    let (shards_s, _) = best_of(ctx.sub_reps, || Ok((two_shards(ctx)?, ())))?;
     Ok(Section {
         title: "5. 64-scenario sweep on 1 and 2 threads".into(),
-        rows: vec![Row {
-            case: "5 sweep64 (plate16 24x24, 120 s, camera on)".into(),
-            twin: format!("--jobs 2, {:.2} runs/s", two.2 / two.1),
-            twin_s: two.1,
-            peer: format!("--jobs 1, {:.2} runs/s", one.2 / one.1),
-            peer_s: one.1,
-            accuracy: if same {
-                "summary.csv identical on 1 and 2 threads".into()
-            } else {
-                "**summaries differ**".into()
+        rows: vec![
+            Row {
+                case: "5 sweep64 (plate16 24x24, 120 s, camera on)".into(),
+                twin: format!("--jobs 2, {:.2} runs/s", two.2 / two.1),
+                twin_s: two.1,
+                peer: format!("--jobs 1, {:.2} runs/s", one.2 / one.1),
+                peer_s: one.1,
+                accuracy: if same {
+                    "summary.csv identical on 1 and 2 threads".into()
+                } else {
+                    "**summaries differ**".into()
+                },
+                target: "throughput near 2x".into(),
+                met: Some(speedup >= 1.8),
             },
-            target: "throughput near 2x".into(),
-            met: Some(speedup >= 1.8),
-        }],
+            Row {
+                case: "5 sweep64, machine ceiling".into(),
+                twin: "2 processes --jobs 1 (shards 1/2 + 2/2) at once".into(),
+                twin_s: shards_s,
+                peer: "--jobs 1, one process".into(),
+                peer_s: one.1,
+                accuracy: "-".into(),
+                target: "(information)".into(),
+                met: None,
+            },
+        ],
         notes: vec![
             format!("`twin {}`: {:.0} runs in {}.", one.0, one.2, fmt_s(one.1)),
             format!(
@@ -212,6 +266,13 @@ pub fn sweep(ctx: &Ctx) -> Res<Section> {
              24x24 grid, 120 s, camera on, one HDF5 recording per run; wall times are \
              the sweep's own (loading to summary.csv). Met means >= 1.8x."
                 .into(),
+            format!(
+                "Ceiling of this machine for two independent jobs: the two halves of the sweep as two \
+                 single-threaded processes at the same time take {} (timed from spawning both to both \
+                 exiting), {:.2}x the throughput of one process.",
+                fmt_s(shards_s),
+                one.1 / shards_s
+            ),
         ],
     })
 }
