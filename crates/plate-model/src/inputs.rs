@@ -242,23 +242,12 @@ impl InputSpec {
                 v
             }
             InputSpec::Table { rows, .. } => rows.iter().map(|r| r.t_s).collect(),
-            InputSpec::Identification {
-                channels,
-                amplitudes_counts,
-                both_signs,
-                step_s,
-                rest_s,
-                t_start_s,
-            } => {
-                let n_ch = channels.as_ref().map_or(N_PATCHES, Vec::len);
-                let n = n_ch * amplitudes_counts.len() * if *both_signs { 2 } else { 1 };
-                (0..n)
-                    .flat_map(|k| {
-                        let t0 = t_start_s + k as f64 * (step_s + rest_s);
-                        [t0, t0 + step_s]
-                    })
-                    .collect()
-            }
+            InputSpec::Identification { step_s, rest_s, t_start_s, .. } => (0..self.identification_steps())
+                .flat_map(|k| {
+                    let t0 = t_start_s + k as f64 * (step_s + rest_s);
+                    [t0, t0 + step_s]
+                })
+                .collect(),
         };
         t.retain(|&x| x.is_finite() && (0.0..=t_end_s).contains(&x));
         t
@@ -267,20 +256,23 @@ impl InputSpec {
     /// The time by which this schedule has done everything it will do (None: never ends).
     pub fn natural_end_s(&self) -> Option<f64> {
         match self {
-            InputSpec::Identification {
-                channels,
-                amplitudes_counts,
-                both_signs,
-                step_s,
-                rest_s,
-                t_start_s,
-            } => {
-                let n_ch = channels.as_ref().map_or(N_PATCHES, Vec::len);
-                let n = n_ch * amplitudes_counts.len() * if *both_signs { 2 } else { 1 };
-                Some(t_start_s + n as f64 * (step_s + rest_s))
+            InputSpec::Identification { step_s, rest_s, t_start_s, .. } => {
+                Some(t_start_s + self.identification_steps() as f64 * (step_s + rest_s))
             }
             InputSpec::Table { rows, .. } => rows.last().map(|r| r.t_s),
             _ => None,
+        }
+    }
+
+    /// Number of steps of the identification protocol (0 for other kinds):
+    /// channels x amplitudes x signs.
+    fn identification_steps(&self) -> usize {
+        match self {
+            InputSpec::Identification { channels, amplitudes_counts, both_signs, .. } => {
+                let n_ch = channels.as_ref().map_or(N_PATCHES, Vec::len);
+                n_ch * amplitudes_counts.len() * if *both_signs { 2 } else { 1 }
+            }
+            _ => 0,
         }
     }
 
