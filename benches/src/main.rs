@@ -158,8 +158,14 @@ fn run() -> Res<()> {
     };
 
     let load_before = load_average();
+    // The sweep (case 5) needs both cores and is the most sensitive to
+    // other jobs on the machine: it runs first, while the load measured
+    // just before still holds. The report lists the cases in order.
+    let mut order = args.cases.clone();
+    order.sort_by_key(|&c| (c != 5, c));
+    order.dedup();
     let mut sections = Vec::new();
-    for case in &args.cases {
+    for case in &order {
         eprintln!("case {case}...");
         let t0 = Instant::now();
         let sec = match case {
@@ -171,8 +177,10 @@ fn run() -> Res<()> {
         }
         .map_err(|e| format!("case {case}: {e}"))?;
         eprintln!("case {case} done in {}", timing::fmt_s(timing::since(t0)));
-        sections.push(sec);
+        sections.push((*case, sec));
     }
+    sections.sort_by_key(|(c, _)| *c);
+    let sections: Vec<_> = sections.into_iter().map(|(_, s)| s).collect();
 
     let header = report::Header {
         nproc: std::thread::available_parallelism().map_or(1, |n| n.get()),
