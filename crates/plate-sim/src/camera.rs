@@ -62,6 +62,9 @@ pub struct CameraSim {
     next_time_s: f64,
     frame_id: u32,
     ffc: Vec<FfcEvent>,
+    /// Draws the offset steps of FFCs (stream 1), also those added at run time.
+    ffc_rng: ChaCha8Rng,
+    ffc_step: Normal<f64>,
     faults: Vec<Fault>,
     /// Pixel noise: 4800 draws a frame, so a fast generator (xoshiro256++,
     /// seeded from the run's ChaCha stream 2).
@@ -128,6 +131,8 @@ impl CameraSim {
             next_time_s: 0.0,
             frame_id: 0,
             ffc,
+            ffc_rng,
+            ffc_step: step,
             faults: faults
                 .iter()
                 .filter(|f| matches!(f.kind, FaultKind::CameraBias | FaultKind::CameraDropout))
@@ -150,6 +155,41 @@ impl CameraSim {
             nominal + (j * self.params.frame_jitter_s).clamp(-0.25 * self.period_s, 0.25 * self.period_s)
         } else {
             nominal
+        }
+    }
+
+    /// Adds a fault that arrives during the run (the camera's share of
+    /// `Simulation::inject_fault`): `camera_bias` and `camera_dropout` act
+    /// from their start; `camera_ffc` becomes one more FFC (its offset step
+    /// is `magnitude`, or drawn from the FFC stream when NaN; an infinite
+    /// end means the camera's usual shutter time). A runtime FFC gets no
+    /// "imminent" warning before it, as a commanded FFC on the rig. Other
+    /// kinds do not concern the camera; returns whether the fault was taken.
+    pub fn add_fault(&mut self, fault: &Fault) -> bool {
+        match fault.kind {
+            FaultKind::CameraBias | FaultKind::CameraDropout => {
+                self.faults.push(*fault);
+                true
+            }
+            FaultKind::CameraFfc => {
+                let dur = if fault.t_end_s.is_finite() {
+                    fault.t_end_s - fault.t_start_s
+                } else {
+                    self.params.ffc_duration_s
+                };
+                let offset_step_k = if fault.magnitude.is_finite() {
+                    fault.magnitude
+                } else {
+                    self.ffc_step.sample(&mut self.ffc_rng)
+                };
+                self.ffc.push(FfcEvent {
+                    t_start_s: fault.t_start_s,
+                    t_end_s: fault.t_start_s + dur,
+                    offset_step_k,
+                });
+                true
+            }
+            _ => false,
         }
     }
 

@@ -66,6 +66,16 @@ pub enum SimError {
     /// The reduced method cannot represent this scenario.
     #[error("solver.method = \"reduced\" needs a linear model: {0}; use crank_nicolson or bdf2")]
     NotLinear(&'static str),
+    /// A fault injected at run time would start before the present.
+    #[error("a `{kind}` fault cannot start at t = {t_start_s} s: the run is already at t = {now_s} s")]
+    FaultInPast {
+        /// The fault's kind.
+        kind: FaultKind,
+        /// Its requested start, s.
+        t_start_s: f64,
+        /// Simulated time now, s.
+        now_s: f64,
+    },
     /// The recorder failed; what it wrote so far is kept.
     #[error("recording failed at t = {t_s:.3} s: {source}")]
     Recorder {
@@ -123,6 +133,11 @@ pub struct Simulation {
     field_times: Vec<f64>,
     next_field: usize,
     commands: [i16; N_PATCHES],
+    /// Host commands from outside (a live link) that replace the
+    /// scenario's inputs and controller while Some.
+    external: Option<[i16; N_PATCHES]>,
+    /// Command changes made between events, not yet handed to a recorder.
+    pending_commands: Vec<(f64, [i16; N_PATCHES])>,
     measured: [Option<f64>; N_PATCHES],
     last_controller: [f64; N_PATCHES],
     summary: RunSummary,
@@ -219,6 +234,8 @@ impl Simulation {
             field_times,
             next_field: 0,
             commands: [0; N_PATCHES],
+            external: None,
+            pending_commands: Vec::new(),
             measured: [None; N_PATCHES],
             last_controller: [0.0; N_PATCHES],
             summary: RunSummary {
@@ -257,8 +274,115 @@ impl Simulation {
         self.t_s
     }
 
-    /// The labels a recording of this run carries: the fault schedule and
-    /// every flat-field correction (known before the run starts).
+    /// Time of the next camera frame, s (None without a camera).
+    pub fn next_frame_time_s(&self) -> Option<f64> {
+        self.camera.as_ref().map(CameraSim::next_frame_time_s)
+    }
+
+    /// The host commands in force now, PWM counts (before faults act on them).
+    pub fn commands(&self) -> [i16; N_PATCHES] {
+        self.commands
+    }
+
+    /// The external commands in force, if any (see [`Self::set_external_commands`]).
+    pub fn external_commands(&self) -> Option<[i16; N_PATCHES]> {
+        self.external
+    }
+
+    /// Hands the host commands to an outside source (a live link, an
+    /// emulated rig) from the current time on, or back to the scenario.
+    ///
+    /// `Some(counts)`: these commands replace the scenario's inputs and
+    /// controller from now on (zero-order hold until the next call); they
+    /// are the recording's `/actuators` rows like any command, and the
+    /// faults still act downstream of them. Values outside -4000..=4000 are
+    /// clamped, as [`plate_model::inputs::to_pwm_counts`] does.
+    ///
+    /// `None`: the scenario's inputs and controller take over again from
+    /// now; the controller restarts from rest (its integrators were not
+    /// running meanwhile, and one update over the whole gap would jump).
+    ///
+    /// A change made between events reaches the recorder, stamped with the
+    /// current time, at the start of the next [`Self::advance_to`] (call
+    /// `advance_to(self.time_s(), ..)` to hand it over at once).
+    pub fn set_external_commands(&mut self, counts: Option<[i16; N_PATCHES]>) {
+        let limit = plate_model::PWM_FULL_COUNTS as i16;
+        let was_external = self.external.is_some();
+        self.external = counts.map(|c| c.map(|v| v.clamp(-limit, limit)));
+        let cmd = match self.external {
+            Some(c) => c,
+            None if was_external => {
+                self.controller = self.scenario.controller.clone().map(PiController::new);
+                self.last_controller = [0.0; N_PATCHES];
+                self.scenario_commands(self.t_s)
+            }
+            None => return,
+        };
+        // Before the first event, the t = 0 event records whatever is set.
+        if self.started && cmd != self.commands {
+            self.commands = cmd;
+            match self.pending_commands.last_mut() {
+                Some(last) if last.0 == self.t_s => last.1 = cmd,
+                _ => self.pending_commands.push((self.t_s, cmd)),
+            }
+        }
+    }
+
+    /// Adds a fault during the run: it acts like one of the scenario's
+    /// (its boundaries become events, the camera sees `camera_*` kinds)
+    /// and appears in [`Self::labels`].
+    ///
+    /// A fault cannot start in the past: a start before the current time
+    /// (beyond 1 ns of rounding, which is clamped to now) is refused with
+    /// [`SimError::FaultInPast`] rather than moved, so that a label never
+    /// claims a time the plate did not see it. Invalid values (channel,
+    /// magnitude, an end before the start) are refused as in a scenario,
+    /// and a `disturbance` needs the full integrator: it is refused under
+    /// `solver.method = "reduced"`.
+    pub fn inject_fault(&mut self, fault: Fault) -> Result<(), SimError> {
+        let mut fault = fault;
+        if fault.t_start_s < self.t_s - EVENT_EPS_S {
+            return Err(SimError::FaultInPast {
+                kind: fault.kind,
+                t_start_s: fault.t_start_s,
+                now_s: self.t_s,
+            });
+        }
+        fault.t_start_s = fault.t_start_s.max(self.t_s);
+        // One fault checked with the scenario's own rules.
+        let mut probe = self.scenario.clone();
+        probe.faults = vec![fault];
+        let errors: Vec<_> = probe
+            .validate()
+            .into_iter()
+            .filter_map(|mut e| {
+                e.key = e.key.strip_prefix("faults[0]").map(|k| format!("fault{k}"))?;
+                Some(e)
+            })
+            .collect();
+        if !errors.is_empty() {
+            return Err(SimError::Invalid(errors));
+        }
+        if fault.kind == FaultKind::Disturbance {
+            if matches!(self.integ, Integrator::Reduced { .. }) {
+                return Err(SimError::NotLinear("a disturbance fault changes the operator"));
+            }
+            self.disturbances.push((fault, disturbance_cells(&self.rig, &self.grid, fault.channel)));
+        }
+        if let Some(cam) = &mut self.camera {
+            cam.add_fault(&fault);
+        }
+        self.faults.push(fault);
+        let now = self.t_s;
+        let mut ahead = self.breakpoints.split_off(self.next_bp);
+        ahead.extend([fault.t_start_s, fault.t_end_s].into_iter().filter(|&t| t > now + EVENT_EPS_S));
+        sort_dedup(&mut ahead, self.scenario.run.duration_s);
+        self.breakpoints.extend(ahead);
+        Ok(())
+    }
+
+    /// The labels a recording of this run carries: the fault schedule
+    /// (with the faults injected so far) and every flat-field correction.
     pub fn labels(&self) -> Vec<Fault> {
         let mut labels: Vec<Fault> =
             self.faults.iter().filter(|f| f.kind != FaultKind::CameraFfc).copied().collect();
@@ -329,6 +453,9 @@ impl Simulation {
     /// Handles every event up to and including `t_end_s`, stepping between them.
     pub fn advance_to(&mut self, t_end_s: f64, rec: &mut dyn Recorder) -> Result<(), SimError> {
         let t_end_s = t_end_s.min(self.scenario.run.duration_s);
+        for (t, cmd) in std::mem::take(&mut self.pending_commands) {
+            rec.command(t, &cmd).map_err(|source| SimError::Recorder { t_s: t, source })?;
+        }
         if !self.started {
             self.started = true;
             self.handle_events(rec)?;
@@ -392,25 +519,25 @@ impl Simulation {
         if self.camera.is_none() {
             self.measured = points.map(Some);
         }
-        let mut counts = [0.0; N_PATCHES];
-        for inp in &self.scenario.inputs {
-            inp.add_counts(t, &mut counts);
-        }
-        let ambient = self.rig.losses.ambient_c;
-        if let Some(ctl) = &mut self.controller {
-            if frame_due || self.camera.is_none() {
-                let u = ctl.update(t, &self.measured, ambient);
-                self.last_controller = u;
-            }
-            for (c, sp) in ctl.setpoints_c(t, ambient).iter().enumerate() {
-                if let Some(sp) = sp {
-                    self.tracking_sum += (sp - points[c]).powi(2);
-                    self.tracking_n += 1;
+        let cmd = match self.external {
+            Some(c) => c,
+            None => {
+                let ambient = self.rig.losses.ambient_c;
+                if let Some(ctl) = &mut self.controller {
+                    if frame_due || self.camera.is_none() {
+                        let u = ctl.update(t, &self.measured, ambient);
+                        self.last_controller = u;
+                    }
+                    for (c, sp) in ctl.setpoints_c(t, ambient).iter().enumerate() {
+                        if let Some(sp) = sp {
+                            self.tracking_sum += (sp - points[c]).powi(2);
+                            self.tracking_n += 1;
+                        }
+                    }
                 }
+                self.scenario_commands(t)
             }
-            counts.iter_mut().zip(self.last_controller).for_each(|(c, u)| *c += u);
-        }
-        let cmd = to_pwm_counts(&counts);
+        };
         if cmd != self.commands || t == 0.0 {
             self.commands = cmd;
             rec.command(t, &cmd).map_err(rec_err)?;
@@ -419,6 +546,19 @@ impl Simulation {
             self.summary.stopped_early = true;
         }
         Ok(())
+    }
+
+    /// The scenario's commands at `t_s`: its inputs plus the controller's
+    /// latest output.
+    fn scenario_commands(&self, t_s: f64) -> [i16; N_PATCHES] {
+        let mut counts = [0.0; N_PATCHES];
+        for inp in &self.scenario.inputs {
+            inp.add_counts(t_s, &mut counts);
+        }
+        if self.controller.is_some() {
+            counts.iter_mut().zip(self.last_controller).for_each(|(c, u)| *c += u);
+        }
+        to_pwm_counts(&counts)
     }
 
     /// Steps the plate from the current time to `t_next` with the commands

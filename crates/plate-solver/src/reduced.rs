@@ -447,6 +447,28 @@ impl ReducedModel {
         &self.outputs
     }
 
+    /// Column `k` of the modal input matrix (`(VQ)^T B e_k`, one entry per
+    /// mode): how input `k` drives each mode, per unit of input.
+    pub fn modal_input(&self, k: usize) -> &[f64] {
+        &self.b_modal[k * self.r..(k + 1) * self.r]
+    }
+
+    /// The modal input of a heat source given per state, W: its Galerkin
+    /// projection `(VQ)^T s`. Exact for the 18 inputs' own columns; for
+    /// other sources as good as the basis represents their response.
+    pub fn project_source(&self, source_w: &[f64]) -> Result<Vec<f64>, SolverError> {
+        check_len("project_source source", self.n, source_w.len())?;
+        Ok((0..self.r)
+            .map(|i| self.basis[i * self.n..(i + 1) * self.n].iter().zip(source_w).map(|(v, s)| v * s).sum())
+            .collect())
+    }
+
+    /// The outputs of mode `i` per unit modal coordinate (column `i` of the
+    /// modal output matrix, one entry per output).
+    pub fn mode_outputs(&self, i: usize) -> &[f64] {
+        &self.l_modal[i * self.m..(i + 1) * self.m]
+    }
+
     /// Projects a full state onto the reduced basis: q = (VQ)^T C T, exact
     /// for states in the basis' span (the uniform field always is).
     pub fn init(&self, state_full: &[f64]) -> Result<ReducedState, SolverError> {

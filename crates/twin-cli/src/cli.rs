@@ -30,6 +30,10 @@ pub enum Command {
     Identify(IdentifyArgs),
     /// PI gains per channel from identified models, or the margins of given gains.
     Tune(TuneArgs),
+    /// Serve a scenario as a rig: camera stream, actuator link and tap over TCP.
+    Emulate(EmulateArgs),
+    /// Score fault alarms (JSON lines) against a recording's /labels.
+    Score(ScoreArgs),
 }
 
 /// `twin calibrate`.
@@ -182,4 +186,50 @@ pub struct PlotArgs {
     /// Times of the heat maps, s, comma separated (default: a few spread over the run).
     #[arg(long, value_delimiter = ',')]
     pub times: Vec<f64>,
+}
+
+/// `twin score`.
+#[derive(Debug, Args)]
+pub struct ScoreArgs {
+    /// Alarms, one JSON object per line (`-`: stdin).
+    pub alarms: PathBuf,
+    /// The recording whose /labels are the truth.
+    pub recording: PathBuf,
+    /// Also write the report (every fault and the summary) as JSON here.
+    #[arg(long, value_name = "PATH")]
+    pub json: Option<PathBuf>,
+    /// Seconds after a fault's end in which a raise still counts for it.
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
+    pub grace_s: f64,
+}
+
+/// `twin emulate`.
+#[derive(Debug, Args)]
+pub struct EmulateArgs {
+    /// The scenario (TOML): truth parameters and fault schedule of the emulated rig.
+    pub scenario: PathBuf,
+    /// Camera stream address.
+    #[arg(long, default_value = "127.0.0.1:5995", value_name = "ADDR")]
+    pub camera_listen: String,
+    /// Actuator link address.
+    #[arg(long, default_value = "127.0.0.1:5996", value_name = "ADDR")]
+    pub actuator_listen: String,
+    /// Tap address (passive shadow mode).
+    #[arg(long, default_value = "127.0.0.1:5997", value_name = "ADDR")]
+    pub tap_listen: String,
+    /// Simulated seconds per wall second.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Write the truth (field snapshots, frames, applied commands, labels) to this recording.
+    #[arg(long, value_name = "PATH")]
+    pub record: Option<PathBuf>,
+    /// The scenario's own inputs and controller drive the rig; host PWM is refused.
+    #[arg(long)]
+    pub internal_control: bool,
+    /// Seed of every random draw (overrides run.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Override a scenario value: key.path=value (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }

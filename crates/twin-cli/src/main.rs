@@ -3,12 +3,14 @@
 
 mod calibrate;
 mod cli;
+mod emulate;
 mod identify;
 mod info;
 mod plot;
 mod progress;
 mod recorder;
 mod run;
+mod score;
 mod sweep;
 mod tune;
 
@@ -23,6 +25,8 @@ fn main() -> std::process::ExitCode {
         Command::Calibrate(a) => calibrate::calibrate(a),
         Command::Identify(a) => identify::identify(a),
         Command::Tune(a) => tune::tune(a),
+        Command::Emulate(a) => emulate::emulate(a),
+        Command::Score(a) => score::run(a),
         Command::Info(a) => info::describe(&a.recording).map(|s| print!("{s}")),
         Command::Plot(a) => {
             let out = a.output.unwrap_or_else(|| {

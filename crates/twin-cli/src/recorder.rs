@@ -39,11 +39,36 @@ impl H5Recorder {
         bar: Option<ProgressBar>,
         stop: Arc<AtomicBool>,
     ) -> anyhow::Result<Self> {
+        Self::create_inner(path, sim, options, bar, stop, true)
+    }
+
+    /// As [`Self::create`], but leaves `/labels` to [`Self::finish_with_labels`]:
+    /// for runs whose faults are not all known at the start (the emulator's,
+    /// injected at run time).
+    pub fn create_labels_last(
+        path: &Path,
+        sim: &Simulation,
+        options: &WriterOptions,
+        stop: Arc<AtomicBool>,
+    ) -> anyhow::Result<Self> {
+        Self::create_inner(path, sim, options, None, stop, false)
+    }
+
+    fn create_inner(
+        path: &Path,
+        sim: &Simulation,
+        options: &WriterOptions,
+        bar: Option<ProgressBar>,
+        stop: Arc<AtomicBool>,
+        labels_now: bool,
+    ) -> anyhow::Result<Self> {
         let scenario = sim.scenario();
         let mut writer = RecordingWriter::create_with(path, &recording_meta(scenario), options)?;
         let grid = *sim.grid();
         writer.enable_field(grid.nx, grid.ny)?;
-        writer.write_labels(&sim.labels())?;
+        if labels_now {
+            writer.write_labels(&sim.labels())?;
+        }
         if let Some(pi) = &scenario.controller {
             let ctl = plate_model::PiController::new(pi.clone());
             let mut times: Vec<f64> = pi.setpoints.iter().map(|s| s.t_s).collect();
@@ -70,6 +95,16 @@ impl H5Recorder {
             w.finish()?;
         }
         Ok(())
+    }
+
+    /// Writes `/labels` (for a recorder made by [`Self::create_labels_last`]),
+    /// then flushes and closes the recording.
+    pub fn finish_with_labels(mut self, labels: &[plate_model::Fault]) -> anyhow::Result<()> {
+        // Close the file even if the labels fail, so that the rest is kept.
+        let written = self.writer().write_labels(labels);
+        let closed = self.finish();
+        written?;
+        closed
     }
 
     fn writer(&mut self) -> &mut RecordingWriter {

@@ -1,0 +1,182 @@
+//! `twin score` through the binary: a tiny faulty run scored against a
+//! hand-written alarm file, and the errors a user meets.
+
+use assert_cmd::Command;
+use plate_io::{RecordingReader, RecordingWriter};
+use predicates::prelude::*;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn twin() -> Command {
+    let mut c = Command::cargo_bin("twin").expect("binary");
+    c.current_dir(root());
+    c
+}
+
+/// 100 s on an 8 x 8 grid: Peltier 3 open over 20..40 s, the camera biased
+/// from 70 s on (never ending), one FFC at 50 s.
+const SCENARIO: &str = r#"
+name = "score-test"
+[grid]
+nx = 8
+ny = 8
+[camera]
+ffc_interval_s = 0.0
+ffc_times_s = [50.0]
+[run]
+duration_s = 100.0
+[[faults]]
+kind = "peltier_open"
+channel = 3
+t_start_s = 20.0
+t_end_s = 40.0
+[[faults]]
+kind = "camera_bias"
+channel = -1
+t_start_s = 70.0
+magnitude = 1.0
+"#;
+
+fn line(t: f64, event: &str, kind: &str, channel: i32) -> String {
+    format!(
+        r#"{{"t": {t}, "event": "{event}", "kind": "{kind}", "channel": {channel}, "score": 9.0, "message": "test"}}"#
+    )
+}
+
+/// Runs the scenario into `dir/rec.h5`.
+fn recording(dir: &Path) -> PathBuf {
+    let scenario = dir.join("score-test.toml");
+    std::fs::write(&scenario, SCENARIO).expect("write scenario");
+    let out = dir.join("rec.h5");
+    twin().arg("run").arg(&scenario).arg("-q").arg("-o").arg(&out).assert().success();
+    out
+}
+
+#[test]
+fn score_prints_the_table_and_writes_the_json_numbers() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rec = recording(dir.path());
+    let times = RecordingReader::open(&rec).expect("recording").frame_times().to_vec();
+    let duration_s = times[times.len() - 1] - times[0];
+
+    let alarms = [
+        line(10.0, "raise", "peltier_degraded", 7), // before any fault: false
+        line(22.5, "raise", "peltier_open", 3),     // detects and isolates, 2.5 s
+        line(41.0, "clear", "peltier_open", 3),     // cleared after the end
+        line(45.0, "raise", "peltier_stuck", 3),    // exactly at t_end + grace: still the fault's
+        line(50.2, "raise", "camera_dropout", -1),  // during the FFC: false
+        line(71.5, "raise", "disturbance", 4),      // detects the bias, wrong kind
+    ];
+    let alarms_path = dir.path().join("alarms.jsonl");
+    std::fs::write(&alarms_path, alarms.join("\n") + "\n").expect("write alarms");
+    let json_path = dir.path().join("score.json");
+
+    twin()
+        .arg("score")
+        .arg(&alarms_path)
+        .arg(&rec)
+        .args(["--grace-s", "5"])
+        .arg("--json")
+        .arg(&json_path)
+        .assert()
+        .success()
+        .stdout(
+            predicate::str::is_match(r"peltier_open +3 +20\.0 +yes +2\.5  peltier_open ch 3").expect("re"),
+        )
+        .stdout(
+            predicate::str::is_match(
+                r"camera_bias +-1 +70\.0 +yes +1\.5  only detected \(raised disturbance ch 4\)",
+            )
+            .expect("re"),
+        )
+        .stdout(predicate::str::contains("faults: 2, detected 2 (100 %), isolated 1 (50 %), grace 5 s"))
+        .stdout(predicate::str::contains("delay: median 2.0 s, max 2.5 s"))
+        .stdout(predicate::str::contains("at 10.0, 50.2 s, 1 during an FFC"))
+        .stdout(predicate::str::contains("from the first to the last frame"));
+
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json_path).expect("json written")).expect("json");
+    let s = &j["summary"];
+    assert_eq!(s["faults"], 2);
+    assert_eq!(s["detected"], 2);
+    assert_eq!(s["isolated"], 1);
+    assert_eq!(s["isolated_fraction"], 0.5);
+    assert_eq!(s["median_delay_s"], 2.0);
+    assert_eq!(s["max_delay_s"], 2.5);
+    assert_eq!(s["false_alarms"], 2);
+    assert_eq!(s["false_alarm_times"], serde_json::json!([10.0, 50.2]));
+    assert_eq!(s["false_alarms_during_ffc"], 1);
+    let rate = s["false_alarms_per_hour"].as_f64().expect("rate");
+    assert!((rate - 2.0 * 3600.0 / duration_s).abs() < 1e-9, "{rate} for {duration_s} s");
+    let f = &j["faults"];
+    assert_eq!(f.as_array().map(Vec::len), Some(2), "the FFC label is no fault: {f}");
+    assert_eq!(f[0]["kind"], "peltier_open");
+    assert_eq!(f[0]["cleared_at"], 41.0);
+    assert_eq!(f[1]["kind"], "camera_bias");
+    assert!(f[1]["t_end"].is_null(), "+inf end: {}", f[1]);
+    assert_eq!(f[1]["matched_kind"], "disturbance");
+    assert_eq!(f[1]["matched_channel"], 4);
+    assert!(f[1]["cleared_at"].is_null());
+
+    // The same alarms from stdin, with the default grace of 30 s: the FFC
+    // raise now falls in the open fault's window (40 + 30 s).
+    twin()
+        .arg("score")
+        .arg("-")
+        .arg(&rec)
+        .write_stdin(alarms.join("\n"))
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("false alarms: 1 in"))
+        .stdout(predicate::str::contains("at 10.0 s\n"));
+}
+
+#[test]
+fn score_names_the_bad_line_and_refuses_a_recording_without_labels() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rec = recording(dir.path());
+    let alarms_path = dir.path().join("bad.jsonl");
+    std::fs::write(&alarms_path, format!("{}\n\n{{\"t\": 3}}\n", line(1.0, "raise", "peltier_open", 1)))
+        .expect("write");
+    twin()
+        .arg("score")
+        .arg(&alarms_path)
+        .arg(&rec)
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("bad.jsonl"))
+        .stderr(predicate::str::contains("line 3: missing field"));
+    twin()
+        .arg("score")
+        .arg(dir.path().join("absent.jsonl"))
+        .arg(&rec)
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("cannot read the alarms file"))
+        .stderr(predicate::str::contains("absent.jsonl"));
+
+    // The same rig, frames only: no /labels group at all.
+    let unlabelled = dir.path().join("nolabels.h5");
+    {
+        let src = RecordingReader::open(&rec).expect("recording");
+        let mut w = RecordingWriter::create(&unlabelled, src.meta()).expect("create");
+        let frames = src.read_frames(0..2).expect("frames");
+        for k in 0..2 {
+            let px: Vec<u16> = frames.slice(ndarray::s![k, .., ..]).iter().copied().collect();
+            w.push_frame(src.frame_times()[k], k as u32, 0, &px).expect("frame");
+        }
+        w.finish().expect("finish");
+    }
+    let good = dir.path().join("good.jsonl");
+    std::fs::write(&good, line(1.0, "raise", "peltier_open", 1)).expect("write");
+    twin()
+        .arg("score")
+        .arg(&good)
+        .arg(&unlabelled)
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("nolabels.h5 has no /labels: nothing to score against"));
+}
