@@ -19,9 +19,12 @@
 //!   being confirmed or an alarm is raised (and rolled back to its value at
 //!   the estimated onset), so a fault is never learnt as offset.
 //! - **Whitening.** Residual `r_i = y_i - yhat_i - b_i - c` over its
-//!   predicted standard deviation `s_i = sqrt(sigma_i^2 + m^2)`: `sigma_i`
-//!   the camera noise estimated online from frame-to-frame differences
-//!   (floored at `min_noise_k`), `m` the stated model-error allowance.
+//!   predicted standard deviation `s_i = sqrt(sigma_i^2 + m^2 + (e d_i)^2)`:
+//!   `sigma_i` the camera noise estimated online from frame-to-frame
+//!   differences (floored at `min_noise_k`), `m` the stated static
+//!   model-error allowance, and `e d_i` the dynamic one: a fraction `e` of
+//!   how far the prediction has moved from its 60-s running mean (a
+//!   calibrated model errs in proportion to the transient it predicts).
 //! - **Detection.** Two one-sided CUSUMs per point on the whitened residual
 //!   (reference `cusum_drift`, threshold `cusum_threshold`). For white unit
 //!   residuals Siegmund's approximation gives the mean run length between
@@ -51,7 +54,7 @@ use plate_model::{FaultKind, N_PATCHES};
 use plate_solver::{N_INPUTS, ReducedState};
 
 use crate::alarm::{Alarm, AlarmEvent};
-use crate::isolate::{ActiveFault, Family, Sample, diagnose};
+use crate::isolate::{ActiveFault, Family, Sample, describe, diagnose};
 use crate::shadow::ShadowModel;
 
 /// Frame flag bits (spec/recording.md, rig-protocol.md).
@@ -70,12 +73,22 @@ pub struct DetectorConfig {
     pub bias_time_constant_s: f64,
     /// Model-error allowance added in quadrature to the camera noise, K.
     pub model_error_k: f64,
+    /// Dynamic model-error allowance: this fraction of how far the twin's
+    /// prediction has moved from its own 60-s running mean (a calibrated
+    /// model is least accurate in transients), added in quadrature.
+    pub dynamic_error_fraction: f64,
     /// Floor of the estimated camera noise, K.
     pub min_noise_k: f64,
     /// CUSUM reference k, in standard deviations.
     pub cusum_drift: f64,
     /// CUSUM threshold h, in standard deviations.
     pub cusum_threshold: f64,
+    /// Smallest common image offset reported as `camera_bias`, K; smaller
+    /// ones are absorbed as drift.
+    pub min_bias_k: f64,
+    /// How long the data must prefer another kind for an adopted module
+    /// fault before it is reported as reclassified, s.
+    pub reclassify_after_s: f64,
     /// Time from the test firing to the (isolated) raise, s.
     pub isolation_wait_s: f64,
     /// Time after an FFC used only to re-estimate the camera offset, s.
@@ -91,11 +104,14 @@ impl Default for DetectorConfig {
         Self {
             warmup_s: 60.0,
             warmup_time_constant_s: 5.0,
-            bias_time_constant_s: 120.0,
+            bias_time_constant_s: 60.0,
             model_error_k: 0.03,
+            dynamic_error_fraction: 0.1,
             min_noise_k: 0.01,
             cusum_drift: 0.5,
             cusum_threshold: Self::threshold_for(1.0 / 100.0, 8.7, 0.5),
+            min_bias_k: 0.3,
+            reclassify_after_s: 10.0,
             isolation_wait_s: 6.0,
             ffc_settle_s: 1.5,
             dropout_after_s: 2.0,
@@ -189,6 +205,7 @@ pub struct Detector {
     cusum_start_pos: [f64; N_PATCHES],
     cusum_start_neg: [f64; N_PATCHES],
     running_mean: [f64; N_PATCHES],
+    slow_prediction_c: Option<[f64; N_PATCHES]>,
     phase: Phase,
     active: Vec<ActiveFault>,
     /// Modal state of what ended faults left in the plate (decaying freely),
@@ -235,6 +252,7 @@ impl Detector {
             cusum_start_pos: [0.0; N_PATCHES],
             cusum_start_neg: [0.0; N_PATCHES],
             running_mean: [0.0; N_PATCHES],
+            slow_prediction_c: None,
             phase: Phase::Warmup,
             active: Vec::new(),
             q_remnant: Vec::new(),
@@ -306,6 +324,15 @@ impl Detector {
         let (_, d, ph) = &self.fault_decay;
         let (mut fu, mut ff) = (vec![0.0; r], vec![0.0; r]);
         for a in &mut self.active {
+            if let Some(m) = &mut a.module {
+                let b = self.shadow.patch_modal(m.patch);
+                let heat = self.powers_w[m.patch];
+                for i in 0..r {
+                    m.q_g[i] = d[i] * m.q_g[i] + ph[i] * b[i] * heat;
+                    m.q_s[i] = d[i] * m.q_s[i] + ph[i] * b[i];
+                }
+                continue;
+            }
             fu.fill(0.0);
             ff.fill(0.0);
             a.add_forcing(&self.shadow, &self.powers_w, &excess, &mut fu, &mut ff);
@@ -342,13 +369,9 @@ impl Detector {
         let Some(z) = &self.z else { return [f64::NAN; N_PATCHES] };
         let y = self.shadow.outputs_c(z);
         let mut q = self.q_remnant.clone();
+        q.resize(self.shadow.dim(), 0.0);
         for a in &self.active {
-            if q.len() != a.q_unit.len() {
-                q = vec![0.0; a.q_unit.len()];
-            }
-            for i in 0..q.len() {
-                q[i] += a.q_fixed[i] + a.param * a.q_unit[i];
-            }
+            a.add_modal_effect(&mut q);
         }
         let dy = self.modal_outputs(&q);
         let off: f64 = self.active.iter().map(ActiveFault::output_offset_k).sum();
@@ -479,9 +502,16 @@ impl Detector {
         self.prev_resid = Some(resid);
         let a_fast = 1.0 - (-dt_frame / 1.0_f64).exp();
         let a_mean = 1.0 - (-dt_frame / 3.0_f64).exp();
+        let a_slow = 1.0 - (-dt_frame / 60.0_f64).exp();
+        let slow = self.slow_prediction_c.get_or_insert(yhat);
+        for i in 0..N_PATCHES {
+            slow[i] += a_slow * (yhat[i] - slow[i]);
+        }
+        let slow = *slow;
         let sd: [f64; N_PATCHES] = std::array::from_fn(|i| {
             let noise = self.noise_var[i].sqrt().max(self.cfg.min_noise_k);
-            (noise * noise + self.cfg.model_error_k * self.cfg.model_error_k).sqrt()
+            let dynamic = self.cfg.dynamic_error_fraction * (yhat[i] - slow[i]);
+            (noise * noise + self.cfg.model_error_k * self.cfg.model_error_k + dynamic * dynamic).sqrt()
         });
         for i in 0..N_PATCHES {
             self.fast_resid[i] += a_fast * (resid[i] - self.fast_resid[i]);
@@ -504,8 +534,12 @@ impl Detector {
                 // Refine the adopted faults' parameters: least squares over
                 // every usable frame since each onset.
                 let inv_var: [f64; N_PATCHES] = std::array::from_fn(|i| 1.0 / (sd[i] * sd[i]));
+                out.extend(self.refine_module_faults(t_s, &resid, &inv_var));
                 let units: Vec<[f64; N_PATCHES]> = self.active.iter().map(|a| self.unit_outputs(a)).collect();
                 for (a, u) in self.active.iter_mut().zip(&units) {
+                    if a.module.is_some() {
+                        continue;
+                    }
                     for i in 0..N_PATCHES {
                         a.ls_num += (resid[i] + a.param * u[i]) * u[i] * inv_var[i];
                         a.ls_den += u[i] * u[i] * inv_var[i];
@@ -564,6 +598,9 @@ impl Detector {
         self.phase = Phase::Monitor;
         self.reset_cusums();
         let d = diagnose(&self.shadow, &history, onset_s, &self.active, &inv_var)?;
+        // A common offset too small to be a camera fault (the spec's biases
+        // are a kelvin or more) is drift: the offsets take it, no alarm.
+        let minor_bias = d.family == Family::Bias && d.param.abs() < self.cfg.min_bias_k;
         // The twin takes the change in: state, offsets, and the residuals
         // since the onset (so the next diagnosis starts from a clean slate).
         if self.q_remnant.is_empty() {
@@ -579,13 +616,18 @@ impl Detector {
         }
         self.running_mean = [0.0; N_PATCHES];
         let message = format!("{} (onset about t = {:.1} s)", d.message, d.onset_s);
+        if minor_bias {
+            self.camera_offset_k += d.param;
+            return None;
+        }
         match d.family {
             Family::End(j) => {
                 // What the fault did until it ended stays in the plate and
                 // decays; its offset (a bias) leaves the prediction with it.
                 let ended = self.active.remove(j);
-                for i in 0..self.q_remnant.len() {
-                    self.q_remnant[i] += ended.q_fixed[i] + ended.param * ended.q_unit[i] + d.modal_state[i];
+                ended.add_modal_effect(&mut self.q_remnant);
+                for (q, s) in self.q_remnant.iter_mut().zip(&d.modal_state) {
+                    *q += s;
                 }
                 Some(Alarm {
                     t: t_s,
@@ -609,6 +651,90 @@ impl Detector {
                 })
             }
         }
+    }
+
+    /// Refines each adopted module fault with the new frame and, when the
+    /// data have come to prefer another explanation of the same module
+    /// (stuck rather than degraded, open rather than degraded...) for
+    /// `reclassify_after_s`, reports it: a clear of the old kind and a
+    /// raise of the new one.
+    fn refine_module_faults(
+        &mut self,
+        t_s: f64,
+        resid: &[f64; N_PATCHES],
+        inv_var: &[f64; N_PATCHES],
+    ) -> Vec<Alarm> {
+        let mut out = Vec::new();
+        let wait = self.cfg.reclassify_after_s;
+        for idx in 0..self.active.len() {
+            let Some(m) = &self.active[idx].module else { continue };
+            let g = self.modal_outputs(&m.q_g);
+            let s_out = self.modal_outputs(&m.q_s);
+            let a = &mut self.active[idx];
+            let contribution: [f64; N_PATCHES] = match a.family {
+                Family::Stuck(_) => std::array::from_fn(|i| a.param * s_out[i] - g[i]),
+                _ => std::array::from_fn(|i| a.param * g[i]),
+            };
+            let r0: [f64; N_PATCHES] = std::array::from_fn(|i| resid[i] + contribution[i]);
+            let Some(m) = a.module.as_mut() else { continue };
+            m.add(&r0, &g, &s_out, inv_var);
+            let rr = m.sums[0].max(f64::MIN_POSITIVE);
+            let gain = m.gain();
+            let stuck = m.stuck();
+            let p = m.patch;
+            // Keep the current family unless the other is clearly better.
+            let (family, param) = match (a.family, gain, stuck) {
+                (Family::Gain(_), Some((_, rg)), Some((sa, rs))) if rs < rg - 0.02 * rr => {
+                    (Family::Stuck(p), sa)
+                }
+                (Family::Gain(_), None, Some((sa, _))) => (Family::Stuck(p), sa),
+                (Family::Gain(_), Some((th, _)), _) => (Family::Gain(p), th),
+                (Family::Stuck(_), Some((th, rg)), Some((_, rs))) if rg < rs - 0.02 * rr => {
+                    (Family::Gain(p), th)
+                }
+                (Family::Stuck(_), _, Some((sa, _))) => (Family::Stuck(p), sa),
+                (f, _, _) => (f, a.param),
+            };
+            a.family = family;
+            a.param = param;
+            let (kind, channel, _, message) = describe(&self.shadow, family, param, &[]);
+            let m = a.module.as_mut().expect("module fault");
+            if kind == a.kind {
+                m.pending = None;
+                continue;
+            }
+            let since = match m.pending {
+                Some((k, since)) if k == kind => since,
+                _ => {
+                    m.pending = Some((kind, t_s));
+                    t_s
+                }
+            };
+            if t_s - since >= wait {
+                let old = a.kind;
+                out.push(Alarm {
+                    t: t_s,
+                    event: AlarmEvent::Clear,
+                    kind: old,
+                    channel: a.channel,
+                    score: 0.0,
+                    message: format!("reclassified as {}", kind.as_str()),
+                });
+                out.push(Alarm {
+                    t: t_s,
+                    event: AlarmEvent::Raise,
+                    kind,
+                    channel,
+                    score: 0.0,
+                    message: format!("{message} (reclassified from {} with more data)", old.as_str()),
+                });
+                a.kind = kind;
+                a.channel = channel;
+                m.pending = None;
+                m.settled_since_s = t_s;
+            }
+        }
+        out
     }
 
     fn adapt_bias(&mut self, resid: &[f64; N_PATCHES], tau_s: f64, dt_s: f64) {

@@ -80,7 +80,72 @@ pub struct ActiveFault {
     pub ls_num: f64,
     /// See `ls_num`.
     pub ls_den: f64,
+    /// For a module fault (gain or stuck), the modal states of the
+    /// module's commanded heat and of 1 W since the onset, and the running
+    /// sums that compare the two explanations as data comes in.
+    pub module: Option<ModuleFit>,
 }
+
+/// Running comparison of "gain changed" and "stuck" for one module since a
+/// fault's onset (weighted least squares, updated every frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModuleFit {
+    /// The module.
+    pub patch: usize,
+    /// Modal state of the response to the module's commanded heat.
+    pub q_g: Vec<f64>,
+    /// Modal state of the response to 1 W on the module.
+    pub q_s: Vec<f64>,
+    /// Weighted sums of r0.r0, r0.g, r0.s, g.g, s.s, g.s over the usable
+    /// frames (r0: the residual without this fault).
+    pub sums: [f64; 6],
+    /// Time of the last change of family or kind, s.
+    pub settled_since_s: f64,
+    /// A kind the data has preferred since the given time, not yet reported.
+    pub pending: Option<(FaultKind, f64)>,
+}
+
+impl ModuleFit {
+    /// Adds one frame: `r0` the residual without this fault, `g`, `s` the
+    /// two responses, K.
+    pub fn add(
+        &mut self,
+        r0: &[f64; N_PATCHES],
+        g: &[f64; N_PATCHES],
+        s: &[f64; N_PATCHES],
+        w: &[f64; N_PATCHES],
+    ) {
+        for i in 0..N_PATCHES {
+            let (r, g, s, w) = (r0[i], g[i], s[i], w[i]);
+            self.sums[0] += r * r * w;
+            self.sums[1] += r * g * w;
+            self.sums[2] += r * s * w;
+            self.sums[3] += g * g * w;
+            self.sums[4] += s * s * w;
+            self.sums[5] += g * s * w;
+        }
+    }
+
+    /// Gain explanation: (theta, rss), theta limited to what a module can do.
+    pub fn gain(&self) -> Option<(f64, f64)> {
+        let [rr, rg, _, gg, _, _] = self.sums;
+        (gg > 0.0).then(|| (rg / gg, rr - rg * rg / gg)).filter(|(t, _)| GAIN_RANGE.contains(t))
+    }
+
+    /// Stuck explanation: (a W, rss) of r0 = a s - g.
+    pub fn stuck(&self) -> Option<(f64, f64)> {
+        let [rr, rg, rs, gg, ss, gs] = self.sums;
+        (ss > 0.0).then(|| {
+            let a = (rs + gs) / ss;
+            (a, rr + 2.0 * rg + gg - a * a * ss)
+        })
+    }
+}
+
+/// What a module's gain factor 1 + theta can be: fatigue or an open
+/// circuit lowers it, a polarity swap flips it; more heat than commanded is
+/// a stuck module or an external load.
+const GAIN_RANGE: std::ops::RangeInclusive<f64> = -2.5..=0.25;
 
 impl ActiveFault {
     /// Adds this fault's modal forcing over a segment, per unit parameter
@@ -109,6 +174,23 @@ impl ActiveFault {
                 }
             }
             Family::Bias | Family::End(_) => {}
+        }
+    }
+
+    /// Adds this fault's modal state (its effect on the plate now) into `out`.
+    pub fn add_modal_effect(&self, out: &mut [f64]) {
+        match (&self.module, self.family) {
+            (Some(m), Family::Gain(_)) => {
+                out.iter_mut().zip(&m.q_g).for_each(|(o, g)| *o += self.param * g);
+            }
+            (Some(m), Family::Stuck(_)) => {
+                out.iter_mut().zip(m.q_s.iter().zip(&m.q_g)).for_each(|(o, (s, g))| *o += self.param * s - g);
+            }
+            _ => {
+                out.iter_mut()
+                    .zip(self.q_fixed.iter().zip(&self.q_unit))
+                    .for_each(|(o, (f, u))| *o += f + self.param * u);
+            }
         }
     }
 
@@ -150,6 +232,7 @@ pub struct Diagnosis {
     /// Least-squares sums of the fit (see [`ActiveFault::ls_num`]).
     ls_num: f64,
     ls_den: f64,
+    module: Option<ModuleFit>,
     /// A sentence for the alarm message.
     pub message: String,
 }
@@ -168,6 +251,7 @@ impl Diagnosis {
             q_unit: self.unit.q.clone(),
             ls_num: self.ls_num,
             ls_den: self.ls_den,
+            module: self.module.clone(),
         }
     }
 }
@@ -279,6 +363,7 @@ struct Fit {
     unit: Sig,
     fixed: Option<Sig>,
     ls: (f64, f64),
+    module: Option<ModuleFit>,
 }
 
 /// Fits every hypothesis to `window` (its first sample is the onset),
@@ -353,12 +438,12 @@ fn fit_window(
         let Some((param, rss, ls)) = fit1(&unit, fixed.as_ref()) else { return };
         // A module's gain only falls (fatigue, open) or flips (reversed):
         // more heat than commanded is a stuck module or an external load.
-        if matches!(family, Family::Gain(_)) && !(-2.5..=0.25).contains(&param) {
+        if matches!(family, Family::Gain(_)) && !GAIN_RANGE.contains(&param) {
             return;
         }
         let slot = if matches!(family, Family::End(_)) { &mut best_end } else { &mut best };
         if slot.as_ref().is_none_or(|b| rss < b.rss) {
-            *slot = Some(Fit { family, param, rss, rr, unit, fixed, ls });
+            *slot = Some(Fit { family, param, rss, rr, unit, fixed, ls, module: None });
         }
     };
     for (j, a) in active.iter().enumerate() {
@@ -370,10 +455,26 @@ fn fit_window(
         }
         consider(Family::End(j), end, None);
     }
+    let mut gain_rss = [f64::INFINITY; N_PATCHES];
     for p in 0..N_PATCHES {
-        for fam in [Family::Gain(p), Family::Stuck(p), Family::Disturbance(p)] {
+        let (u, f) = parts(Family::Gain(p));
+        if let Some((theta, rss, _)) = fit1(&u, f.as_ref())
+            && GAIN_RANGE.contains(&theta)
+        {
+            gain_rss[p] = rss;
+        }
+        for fam in [Family::Gain(p), Family::Disturbance(p)] {
             let (u, f) = parts(fam);
             consider(fam, u, f);
+        }
+        // A stuck module must explain clearly more than a gain change of the
+        // same module: under a PI loop that saturates, a reversed module and
+        // one stuck at the opposite limit differ only in the first seconds.
+        let (u, f) = parts(Family::Stuck(p));
+        if let Some((_, rss, _)) = fit1(&u, f.as_ref())
+            && rss < gain_rss[p] - STUCK_PREFERENCE * rr
+        {
+            consider(Family::Stuck(p), u, f);
         }
     }
     for fam in [Family::Supply, Family::Bias] {
@@ -382,11 +483,30 @@ fn fit_window(
     }
     // An adopted fault's end is the simpler story (nothing new happened):
     // it wins unless a new fault explains clearly more.
-    match (best_end, best) {
+    let mut chosen = match (best_end, best) {
         (Some(e), Some(b)) if e.rss <= b.rss + END_PREFERENCE * rr => Some(e),
         (e, b) => b.or(e),
+    }?;
+    if let Family::Gain(p) | Family::Stuck(p) = chosen.family {
+        let mut m = ModuleFit {
+            patch: p,
+            q_g: gains[p].q.clone(),
+            q_s: steps[p].q.clone(),
+            sums: [0.0; 6],
+            settled_since_s: window[window.len() - 1].t_s,
+            pending: None,
+        };
+        for k in (0..n).filter(|&k| valid[k]) {
+            m.add(&resid[k], &gains[p].y[k], &steps[p].y[k], inv_var);
+        }
+        chosen.module = Some(m);
     }
+    Some(chosen)
 }
+
+/// How much more of the residual's weighted sum of squares a stuck module
+/// must explain than a gain change of the same module.
+const STUCK_PREFERENCE: f64 = 0.02;
 
 /// How much more of the residual's weighted sum of squares a new fault
 /// must explain than an adopted fault's end to be preferred.
@@ -436,12 +556,13 @@ pub fn diagnose(
         fixed: fit.fixed,
         ls_num: fit.ls.0,
         ls_den: fit.ls.1,
+        module: fit.module,
         message: format!("{message}; fit explains {:.0}%", 100.0 * explained),
     })
 }
 
 /// Label kind, channel, magnitude and a sentence for a fitted family.
-fn describe(
+pub fn describe(
     shadow: &ShadowModel,
     fam: Family,
     param: f64,
@@ -452,13 +573,13 @@ fn describe(
             let a = &active[j];
             (a.kind, a.channel, f64::NAN, format!("{} on channel {} ended", a.kind.as_str(), a.channel))
         }
-        Family::Gain(p) if param < -1.5 => (
+        Family::Gain(p) if param < -1.6 => (
             FaultKind::PeltierReversed,
             p as i32,
             f64::NAN,
             format!("module {p} pumps the wrong way (heat {:.2} of what it is told)", 1.0 + param),
         ),
-        Family::Gain(p) if param < -0.8 => (
+        Family::Gain(p) if param < -0.9 => (
             FaultKind::PeltierOpen,
             p as i32,
             f64::NAN,

@@ -34,6 +34,8 @@ pub enum Command {
     Emulate(EmulateArgs),
     /// Score fault alarms (JSON lines) against a recording's /labels.
     Score(ScoreArgs),
+    /// Shadow a rig (passive or active) or replay a recording through the fault detector.
+    Live(LiveArgs),
 }
 
 /// `twin calibrate`.
@@ -232,4 +234,54 @@ pub struct EmulateArgs {
     /// Override a scenario value: key.path=value (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+}
+
+/// `twin live`: one source of the three (replay, passive, active).
+#[derive(Debug, Args)]
+pub struct LiveArgs {
+    /// Replay this recording through the pipeline.
+    #[arg(long, value_name = "RECORDING", conflicts_with_all = ["camera", "tap", "actuators", "scenario"])]
+    pub replay: Option<PathBuf>,
+    /// Replay speed: camera seconds per wall second, or `max`.
+    #[arg(long, default_value = "max", value_name = "X|max", requires = "replay")]
+    pub speed: String,
+    /// Camera stream address (passive and active modes).
+    #[arg(long, value_name = "ADDR", required_unless_present = "replay")]
+    pub camera: Option<String>,
+    /// The rig's tap (passive mode: the runner never sends a command).
+    #[arg(long, value_name = "ADDR", conflicts_with_all = ["actuators", "scenario"])]
+    pub tap: Option<String>,
+    /// The actuator link (active mode): host:port, or a serial device (/dev/ttyACM0, serial:PATH).
+    #[arg(long, value_name = "ADDR|SERIAL", requires = "scenario")]
+    pub actuators: Option<String>,
+    /// Scenario whose inputs or PI controller drive the rig (active mode).
+    #[arg(long, value_name = "SCENARIO", requires = "actuators")]
+    pub scenario: Option<PathBuf>,
+    /// Parameter file of the rig (fitted); default nominal. Its camera mapping, if any, is used.
+    #[arg(long, value_name = "FITTED")]
+    pub params: Option<PathBuf>,
+    /// Camera mapping (TOML with width, height, plate_corners_px, points_px); overrides the others.
+    #[arg(long, value_name = "FILE")]
+    pub camera_mapping: Option<PathBuf>,
+    /// Shadow model grid.
+    #[arg(long, default_value = "24x24", value_name = "NXxNY")]
+    pub grid: String,
+    /// Alarm lines (JSON), `-` for stdout.
+    #[arg(long, default_value = "-", value_name = "PATH")]
+    pub alarms: String,
+    /// Record the session (frames, commands, the twin's prediction and residuals under /twin).
+    #[arg(long, value_name = "PATH")]
+    pub record: Option<PathBuf>,
+    /// A status line on stderr every this many wall seconds.
+    #[arg(long, value_name = "SECONDS")]
+    pub status_every: Option<f64>,
+    /// Stop after this much camera time, s.
+    #[arg(long, value_name = "SECONDS")]
+    pub duration_s: Option<f64>,
+    /// Active mode: no frame for this long (wall) stops the rig.
+    #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
+    pub camera_timeout_s: f64,
+    /// Active mode: any point above this stops the rig and ends the session, deg C.
+    #[arg(long, default_value_t = 60.0, value_name = "DEG_C")]
+    pub max_temp_c: f64,
 }

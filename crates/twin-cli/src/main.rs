@@ -6,6 +6,7 @@ mod cli;
 mod emulate;
 mod identify;
 mod info;
+mod live;
 mod plot;
 mod progress;
 mod recorder;
@@ -27,6 +28,7 @@ fn main() -> std::process::ExitCode {
         Command::Tune(a) => tune::tune(a),
         Command::Emulate(a) => emulate::emulate(a),
         Command::Score(a) => score::run(a),
+        Command::Live(a) => live::live(a),
         Command::Info(a) => info::describe(&a.recording).map(|s| print!("{s}")),
         Command::Plot(a) => {
             let out = a.output.unwrap_or_else(|| {

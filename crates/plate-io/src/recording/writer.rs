@@ -86,6 +86,7 @@ struct Inner {
     commands: CommandTable,
     ambient: Option<AmbientTable>,
     field: Option<FieldTable>,
+    extras: Vec<ExtraTable>,
     labels_written: bool,
 }
 
@@ -108,6 +109,34 @@ struct AmbientTable {
     time: Column<f64>,
     temp: Column<f64>,
     rows: Rows,
+}
+
+/// A producer's own time series (e.g. `/twin`): a `time` column and
+/// fixed-width f64 columns, streamed like the spec's tables.
+struct ExtraTable {
+    time: Column<f64>,
+    columns: Vec<Column<f64>>,
+    rows: Rows,
+}
+
+impl ExtraTable {
+    fn write_pending(&mut self) -> hdf5::Result<()> {
+        if self.rows.pending == 0 {
+            return Ok(());
+        }
+        let at = self.rows.written;
+        // Values first, times last, as for the frames.
+        for c in &self.columns {
+            c.write_pending(at)?;
+        }
+        self.time.write_pending(at)?;
+        for c in &mut self.columns {
+            c.buf.clear();
+        }
+        self.time.buf.clear();
+        self.rows.done();
+        Ok(())
+    }
 }
 
 struct FieldTable {
@@ -221,6 +250,9 @@ impl Inner {
         }
         if let Some(f) = &mut self.field {
             f.write_pending()?;
+        }
+        for e in &mut self.extras {
+            e.write_pending()?;
         }
         Ok(())
     }
@@ -386,6 +418,7 @@ impl RecordingWriter {
             commands,
             ambient: None,
             field: None,
+            extras: Vec::new(),
             labels_written: false,
         })
     }
@@ -603,6 +636,93 @@ impl RecordingWriter {
         write().map_err(|source| RecordingError::Hdf5 { path, context: "writing /labels".into(), source })?;
         inner.labels_written = true;
         Ok(())
+    }
+
+    /// Creates a streamed table of a producer's own in `group_path` (not a
+    /// group of the spec): a `time` dataset and one `[N, width]` f64
+    /// dataset per `(name, width)` column, grown by
+    /// [`RecordingWriter::push_extra_row`] and flushed with the rest, so a
+    /// crash keeps it up to the last flush. Returns the table's handle.
+    pub fn create_extra_table(
+        &mut self,
+        group_path: &str,
+        columns: &[(&str, usize)],
+    ) -> Result<usize, RecordingError> {
+        let parts = self.extra_group_parts(group_path)?;
+        for (name, width) in columns {
+            if name.is_empty() || name.contains('/') || *name == "time" || *width == 0 {
+                return Err(self.usage(format!(
+                    "column {name:?} of width {width}; allowed: a non-empty name without '/', not `time`, width >= 1"
+                )));
+            }
+        }
+        let path = self.path.clone();
+        let inner = self.inner()?;
+        let make = || -> hdf5::Result<ExtraTable> {
+            let mut g: Group = inner.file.group("/")?;
+            for p in &parts {
+                g = if g.link_exists(p) { g.group(p)? } else { g.create_group(p)? };
+            }
+            let mut cols = Vec::with_capacity(columns.len());
+            for (name, width) in columns {
+                cols.push(Column::create(&g, name, &[*width], CHUNK_ROWS_COMMAND, None)?);
+            }
+            Ok(ExtraTable {
+                time: Column::create(&g, "time", &[], CHUNK_ROWS_1D, None)?,
+                columns: cols,
+                rows: Rows::new(CHUNK_ROWS_COMMAND),
+            })
+        };
+        let table = make().map_err(|source| RecordingError::Hdf5 {
+            path,
+            context: format!("creating {group_path}"),
+            source,
+        })?;
+        inner.extras.push(table);
+        Ok(inner.extras.len() - 1)
+    }
+
+    /// Appends one row at `time_s` to the table `handle` of
+    /// [`RecordingWriter::create_extra_table`]: one slice per column, of
+    /// the column's width.
+    pub fn push_extra_row(
+        &mut self,
+        handle: usize,
+        time_s: f64,
+        values: &[&[f64]],
+    ) -> Result<(), RecordingError> {
+        let Some(t) = self.inner()?.extras.get(handle) else {
+            return Err(self.usage(format!("extra table {handle} does not exist")));
+        };
+        let widths: Vec<usize> = t.columns.iter().map(|c| c.row_len).collect();
+        if values.len() != widths.len() || values.iter().zip(&widths).any(|(v, w)| v.len() != *w) {
+            let found: Vec<usize> = values.iter().map(|v| v.len()).collect();
+            return Err(
+                self.usage(format!("extra row of widths {found:?}; the table's columns are {widths:?}"))
+            );
+        }
+        let t = &mut self.inner()?.extras[handle];
+        for (c, v) in t.columns.iter_mut().zip(values) {
+            c.push(v);
+        }
+        t.time.push(&[time_s]);
+        if t.rows.pushed(time_s) {
+            let res = t.write_pending();
+            res.map_err(self.h5("writing an extra table"))?;
+        }
+        Ok(())
+    }
+
+    fn extra_group_parts(&self, group_path: &str) -> Result<Vec<String>, RecordingError> {
+        let parts: Vec<String> =
+            group_path.split('/').filter(|p| !p.is_empty()).map(str::to_string).collect();
+        match parts.first() {
+            None => Err(self.usage("extra data needs a group, not the root")),
+            Some(first) if SPEC_GROUPS.contains(&first.as_str()) => Err(self.usage(format!(
+                "group {group_path} belongs to the recording format; extra data goes into a group of its own"
+            ))),
+            _ => Ok(parts),
+        }
     }
 
     /// Writes an f64 dataset `name` of the given shape (C order) into

@@ -221,3 +221,34 @@ fn roundtrip_empty_recording_and_empty_labels() {
     let e = rec.read_frames(0..1).unwrap_err().to_string();
     assert!(e.contains("frame range 0..1 is outside 0..0"), "{e}");
 }
+
+/// A streamed extra table (the live runner's `/twin`) grows with every row,
+/// survives flushes, comes back through `read_extra_f64` with its shape,
+/// and refuses rows of the wrong widths and the spec's groups.
+#[test]
+fn extra_tables_stream_and_read_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("twin.h5");
+    let mut w = RecordingWriter::create(&path, &sample_meta()).unwrap();
+    let h = w.create_extra_table("/twin", &[("predicted_c", 16), ("residual_k", 2)]).unwrap();
+    for k in 0..700 {
+        let pred = [k as f64; 16];
+        let res = [k as f64 * 0.5, -1.0];
+        w.push_extra_row(h, k as f64 * 0.1, &[&pred, &res]).unwrap();
+        if k % 100 == 0 {
+            w.flush().unwrap();
+        }
+    }
+    let e = w.push_extra_row(h, 70.0, &[&[0.0; 16]]).unwrap_err().to_string();
+    assert!(e.contains("widths [16]") && e.contains("[16, 2]"), "{e}");
+    let e = w.create_extra_table("/labels", &[("x", 1)]).unwrap_err().to_string();
+    assert!(e.contains("belongs to the recording format"), "{e}");
+    w.finish().unwrap();
+    let r = RecordingReader::open(&path).unwrap();
+    let (t, shape) = r.read_extra_f64("/twin", "time").unwrap().unwrap();
+    assert_eq!(shape, vec![700]);
+    assert!((t[699] - 69.9).abs() < 1e-12);
+    let (res, shape) = r.read_extra_f64("/twin", "residual_k").unwrap().unwrap();
+    assert_eq!(shape, vec![700, 2]);
+    assert_eq!((res[2 * 699], res[2 * 699 + 1]), (349.5, -1.0));
+}

@@ -1,0 +1,680 @@
+//! The live sources: the camera stream with the tap (passive) or with the
+//! actuator link (active), on one loop.
+//!
+//! # The loop
+//!
+//! One thread polls the clients: the command link's events are drained
+//! first, then the camera is waited on for up to [`POLL`]. Both clients stamp
+//! what they receive with the runner's monotonic clock, so the order in
+//! which they are polled does not matter: frames are placed on the camera
+//! clock by their own `t_capture_us` ([`CameraSide`]), commands by the
+//! [`ClockSync`] map of their receive time, and a command waits in a queue
+//! until the first frame that is not before it. After [`TICK_AFTER`] of wall
+//! time without a frame, the detector gets a tick at the camera time of
+//! [`TICK_AFTER`] ago (so that no frame still in transit can be older), which
+//! raises `camera_dropout` when it is due.
+//!
+//! In passive mode, frames are not used until the first `APPLIED` line:
+//! the tap reports changes only, so before one the applied commands are
+//! unknown (a twin fed zeros under a rig at full power would see faults).
+//! The session, and its clock, start with the first frame after it. A rig
+//! whose commands never change therefore never starts a passive session;
+//! restart its controller with the runner already listening.
+//!
+//! # Active mode: what is sent, and when
+//!
+//! - **Commands** come from the scenario exactly as the simulator computes
+//!   them ([`ScenarioDriver`]: its inputs at the frame's session time plus the
+//!   PI controller's update on the frame's 16 points, rounded and clamped
+//!   by [`to_pwm_counts`]), once per frame; a schedule breakpoint between two
+//!   frames therefore takes effect at the next frame.
+//! - **One PWM in flight.** A `PWM` is sent only when the last one was
+//!   answered (`OK`, or `ERR` for it), because the Arduino reads lines into a
+//!   64-byte buffer. Only the newest wanted commands are sent: values that
+//!   changed twice while a PWM was in flight are sent once.
+//! - **Resend.** A `PWM` not answered within [`resend_after`] (0.5 s of
+//!   camera time, i.e. 25 ms of wall time at 20x, at least 20 ms and at most
+//!   0.5 s of wall time) is taken as lost and the newest commands are sent
+//!   again with a new seq. After an `ERR <seq>` (for instance
+//!   `another_controller`) the runner waits 1 s of wall time before trying
+//!   again. A reopened link resends at once.
+//! - **Liveness.** A `PING` whenever nothing was sent for a quarter of the
+//!   watchdog period (0.5 s of camera time, at most 0.5 s of wall time) and
+//!   no PWM is in flight (its reply feeds the watchdog already).
+//! - **What the rig holds** is the last `OK`ed PWM or `APPLIED` line,
+//!   whichever came last; when it differs from the wanted commands (after
+//!   a watchdog, another client's PWM, a rig reboot) they are sent again.
+//! - **STOP** on exit (end of the scenario or `duration_s`, Ctrl-C, an error
+//!   of the pipeline), when no frame came for `camera_timeout_s` of wall time
+//!   (the runner then holds the rig at 0 and resumes when frames come back,
+//!   the controller restarting from rest, as the simulator does when it
+//!   takes control back), and when a point reads above `max_temp_c` (the
+//!   session then ends with [`Outcome::OverTemperature`]). A `STOP` on exit
+//!   waits up to 1 s for its `OK`; if the link is down it is lost, and the
+//!   rig's own watchdog zeroes the outputs 2 s later.
+//! - The commands the detector and the recording get are the rig's
+//!   `APPLIED` lines, not what was sent.
+
+use crate::pipeline::{Event, FrameInput};
+use crate::{ClockSync, Control, LiveError, Outcome, Pipeline};
+use plate_io::recording::counts_to_celsius;
+use plate_model::inputs::to_pwm_counts;
+use plate_model::{InputSpec, N_PATCHES, PiController, PiParams, Scenario};
+use rig_link::actuator_client::{ActuatorClient, RigEvent, TapClient, Transport};
+use rig_link::actuator_wire::RigLine;
+use rig_link::camera_client::{CameraClient, CameraClientOptions, CameraEvent, ReceivedFrame};
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Longest wait on the camera per loop turn.
+pub const POLL: Duration = Duration::from_millis(10);
+/// Wall time without a frame after which the detector gets ticks.
+pub const TICK_AFTER: Duration = Duration::from_millis(100);
+/// A reconnected camera whose clock is ahead of the session by more than
+/// the outage (at the estimated rate) plus this much is re-based, camera s.
+pub const CLOCK_JUMP_S: f64 = 10.0;
+/// Wall time to wait for the `OK` of the `STOP` sent on exit.
+pub const STOP_WAIT: Duration = Duration::from_secs(1);
+
+/// Options of the live modes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveOptions {
+    /// Camera stream address, `host:port`.
+    pub camera_addr: String,
+    /// Image size the camera mapping expects; other frames are refused.
+    pub image_size: (u32, u32),
+    /// The 16 measurement pixels (col, row).
+    pub point_pixels: [(usize, usize); N_PATCHES],
+    /// Active mode: no frame for this long (wall) stops the rig.
+    pub camera_timeout: Duration,
+    /// Active mode: a point above this stops the rig and ends the session, deg C.
+    pub max_temp_c: f64,
+}
+
+/// Frames kept between the camera client and the pipeline.
+pub const FRAME_BACKLOG: usize = 256;
+
+/// The camera client on a thread of its own, feeding a bounded queue: the
+/// client keeps only the newest frame, so without the queue a pipeline
+/// busy for a moment (an isolation takes up to tens of milliseconds, two
+/// seconds of camera time at 20x) would lose the frames meanwhile and see
+/// a camera gap. When the queue is full the forwarder waits and the client
+/// drops the oldest frames again.
+struct CameraFeed {
+    rx: Receiver<CameraEvent>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl CameraFeed {
+    fn spawn(addr: &str) -> Self {
+        let client = CameraClient::spawn(addr.to_string(), CameraClientOptions::default());
+        let (tx, rx) = mpsc::sync_channel(FRAME_BACKLOG);
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name("plate-live-camera".into())
+            .spawn(move || {
+                while !s.load(Ordering::Relaxed) {
+                    if let Some(ev) = client.recv_timeout(Duration::from_millis(50))
+                        && tx.send(ev).is_err()
+                    {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| log::error!("camera: cannot start the feed thread: {e}"))
+            .ok();
+        Self { rx, stop, thread }
+    }
+
+    fn recv_timeout(&self, timeout: Duration) -> Option<CameraEvent> {
+        self.rx.recv_timeout(timeout).ok()
+    }
+}
+
+impl Drop for CameraFeed {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        // Unblock a forwarder waiting on a full queue.
+        while self.rx.try_recv().is_ok() {}
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The camera stream on the session clock.
+pub struct CameraSide {
+    client: CameraFeed,
+    epoch: Instant,
+    clock: ClockSync,
+    image_size: (u32, u32),
+    pixels: [(usize, usize); N_PATCHES],
+    /// Session time = capture time + `base_s` on the current connection.
+    base_s: Option<f64>,
+    connection: u64,
+    last: Option<(f64, f64)>,
+    last_frame_at: Option<Instant>,
+    refused_size_on: u64,
+}
+
+impl CameraSide {
+    /// Starts the camera client; `epoch` is the runner's receive-time origin.
+    pub fn spawn(
+        addr: &str,
+        image_size: (u32, u32),
+        pixels: [(usize, usize); N_PATCHES],
+        epoch: Instant,
+    ) -> Self {
+        Self {
+            client: CameraFeed::spawn(addr),
+            epoch,
+            clock: ClockSync::default(),
+            image_size,
+            pixels,
+            base_s: None,
+            connection: 0,
+            last: None,
+            last_frame_at: None,
+            refused_size_on: 0,
+        }
+    }
+
+    /// The receive-to-camera clock map (session time).
+    pub fn clock(&self) -> &ClockSync {
+        &self.clock
+    }
+
+    /// Runner receive time of an instant, s.
+    pub fn receive_s(&self, at: Instant) -> f64 {
+        at.saturating_duration_since(self.epoch).as_secs_f64()
+    }
+
+    /// Session camera time of an instant (None before the first frame).
+    pub fn camera_s(&self, at: Instant) -> Option<f64> {
+        self.clock.to_camera(self.receive_s(at))
+    }
+
+    /// When the last accepted frame arrived.
+    pub fn last_frame_at(&self) -> Option<Instant> {
+        self.last_frame_at
+    }
+
+    /// Places a received frame on the session clock (see the crate docs:
+    /// a reconnected camera whose clock does not continue the session's is
+    /// re-based). `floor_s` is the pipeline's last time: a re-based frame
+    /// lands after it. Returns None for a frame of the wrong size; the
+    /// second value is the number of frames it counts as dropped.
+    pub fn place(&mut self, rf: ReceivedFrame, with_pixels: bool, floor_s: f64) -> (Option<FrameInput>, u64) {
+        let f = &rf.frame;
+        if (u32::from(f.width), u32::from(f.height)) != self.image_size {
+            if self.refused_size_on != rf.connection {
+                self.refused_size_on = rf.connection;
+                log::warn!(
+                    "camera frames are {} x {}, the camera mapping expects {} x {}: refused",
+                    f.width,
+                    f.height,
+                    self.image_size.0,
+                    self.image_size.1
+                );
+            }
+            return (None, 1);
+        }
+        let r = self.receive_s(rf.received);
+        let c = f.t_capture_us as f64 * 1e-6;
+        if rf.connection != self.connection {
+            self.connection = rf.connection;
+            if let (Some(base), Some((last_r, last_t))) = (self.base_s, self.last) {
+                let expected = last_t + (r - last_r).max(0.0) * self.clock.rate();
+                let t = c + base;
+                if t < last_t || t > expected + CLOCK_JUMP_S {
+                    let t_new = expected.max(floor_s + 1e-3).max(last_t + 1e-3);
+                    log::warn!(
+                        "camera clock does not continue the session's after reconnecting \
+                         (t_capture {c:.3} s would be t = {t:.3} s, last frame t = {last_t:.3} s): \
+                         re-based so that this frame is at t = {t_new:.3} s"
+                    );
+                    self.base_s = Some(t_new - c);
+                    self.clock.reset();
+                }
+            }
+        }
+        let base = *self.base_s.get_or_insert(-c);
+        let t = c + base;
+        self.clock.add(r, t);
+        self.last = Some((r, t));
+        self.last_frame_at = Some(rf.received);
+        let w = usize::from(f.width);
+        let points_c = self.pixels.map(|(col, row)| counts_to_celsius(f64::from(f.pixels[row * w + col])));
+        let dropped = u64::from(rf.ids_skipped);
+        let ReceivedFrame { frame, .. } = rf;
+        let input = FrameInput {
+            t_s: t,
+            frame_id: frame.frame_id,
+            flags: frame.flags,
+            points_c,
+            pixels: with_pixels.then_some(frame.pixels),
+            receive_s: Some(r),
+        };
+        (Some(input), dropped)
+    }
+}
+
+/// Commands waiting for the frame they precede.
+#[derive(Debug, Default)]
+struct PendingCommands {
+    /// (camera time, or None when no frame had come yet; counts).
+    queue: VecDeque<(Option<f64>, [i16; N_PATCHES])>,
+}
+
+impl PendingCommands {
+    fn push(&mut self, t_s: Option<f64>, counts: [i16; N_PATCHES]) {
+        if t_s.is_none() {
+            // Before the first frame only the last one matters.
+            self.queue.retain(|(t, _)| t.is_some());
+        }
+        self.queue.push_back((t_s, counts));
+    }
+
+    /// Hands every command due by `t_s` to the pipeline (an undated one at `t_s`).
+    fn release(&mut self, t_s: f64, pipe: &mut Pipeline) -> Result<(), LiveError> {
+        while let Some(&(t, counts)) = self.queue.front() {
+            match t {
+                Some(t) if t > t_s => break,
+                _ => {
+                    self.queue.pop_front();
+                    pipe.handle(Event::Command { t_s: t.unwrap_or(t_s).min(t_s), counts })?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The scenario's commands as the simulator computes them: its inputs at
+/// time `t_s` plus the PI controller's output on the measured points
+/// (`plate_model`'s [`InputSpec::add_counts`], [`PiController::update`],
+/// [`to_pwm_counts`]).
+#[derive(Debug, Clone)]
+pub struct ScenarioDriver {
+    inputs: Vec<InputSpec>,
+    pi: Option<PiParams>,
+    controller: Option<PiController>,
+    ambient_c: f64,
+    duration_s: f64,
+}
+
+impl ScenarioDriver {
+    /// The driver of `scenario`'s inputs and controller.
+    pub fn new(scenario: &Scenario) -> Self {
+        Self {
+            inputs: scenario.inputs.clone(),
+            pi: scenario.controller.clone(),
+            controller: scenario.controller.clone().map(PiController::new),
+            ambient_c: scenario.losses.ambient_c,
+            duration_s: scenario.run.duration_s,
+        }
+    }
+
+    /// The scenario's duration, s.
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Restarts the controller from rest (after the runner held the rig at 0).
+    pub fn restart(&mut self) {
+        self.controller = self.pi.clone().map(PiController::new);
+    }
+
+    /// The commands at session time `t_s` given the frame's points.
+    pub fn commands(&mut self, t_s: f64, points_c: &[f64; N_PATCHES]) -> [i16; N_PATCHES] {
+        let mut counts = [0.0; N_PATCHES];
+        for inp in &self.inputs {
+            inp.add_counts(t_s, &mut counts);
+        }
+        if let Some(ctl) = &mut self.controller {
+            let u = ctl.update(t_s, &points_c.map(Some), self.ambient_c);
+            counts.iter_mut().zip(u).for_each(|(c, u)| *c += u);
+        }
+        to_pwm_counts(&counts)
+    }
+}
+
+/// Wall time after which an unanswered PWM is sent again, given the clock rate.
+pub fn resend_after(rate: f64) -> Duration {
+    Duration::from_secs_f64((0.5 / rate.max(1e-3)).clamp(0.02, 0.5))
+}
+
+/// Wall time of silence after which a PING is sent, given the clock rate:
+/// a quarter of the 2 s watchdog in camera time, at most 0.5 s of wall time.
+fn ping_after(rate: f64) -> Duration {
+    Duration::from_secs_f64((0.5 / rate.max(1e-3)).clamp(0.01, 0.5))
+}
+
+/// Active mode's side of the actuator link.
+struct Driver {
+    client: ActuatorClient,
+    scenario: ScenarioDriver,
+    wanted: [i16; N_PATCHES],
+    acked: Option<[i16; N_PATCHES]>,
+    in_flight: Option<(u32, [i16; N_PATCHES], Instant)>,
+    retry_at: Option<Instant>,
+    last_sent: Option<Instant>,
+    /// Held at 0 because the camera was lost.
+    held: bool,
+}
+
+impl Driver {
+    fn new(transport: Transport, scenario: ScenarioDriver) -> Self {
+        Self {
+            client: ActuatorClient::spawn(transport),
+            scenario,
+            wanted: [0; N_PATCHES],
+            acked: None,
+            in_flight: None,
+            retry_at: None,
+            last_sent: None,
+            held: false,
+        }
+    }
+
+    /// Handles a rig line addressed to the host (replies).
+    fn reply(&mut self, line: &RigLine) {
+        match line {
+            RigLine::Ok { seq } => {
+                if let Some((s, counts, _)) = self.in_flight
+                    && s == *seq
+                {
+                    self.acked = Some(counts);
+                    self.in_flight = None;
+                }
+            }
+            RigLine::Err { seq, reason } => {
+                if let Some((s, _, _)) = self.in_flight
+                    && (s == *seq || *seq == 0)
+                {
+                    log::warn!("actuator link: PWM {s} refused: {reason}; retrying in 1 s");
+                    self.in_flight = None;
+                    self.retry_at = Some(Instant::now() + Duration::from_secs(1));
+                } else {
+                    log::warn!("actuator link: ERR {seq} {reason}");
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn link_reopened(&mut self) {
+        self.acked = None;
+        self.in_flight = None;
+        self.retry_at = None;
+    }
+
+    /// Sends what is due: the newest PWM, a resend, or a PING.
+    fn pump(&mut self, rate: f64) {
+        if !self.client.is_connected() {
+            return;
+        }
+        let now = Instant::now();
+        if let Some((seq, _, at)) = self.in_flight
+            && now.duration_since(at) >= resend_after(rate)
+        {
+            log::warn!("actuator link: no reply to PWM {seq}; sending again");
+            self.in_flight = None;
+        }
+        let retry_ok = self.retry_at.is_none_or(|t| now >= t);
+        if self.in_flight.is_none() && retry_ok && self.acked != Some(self.wanted) {
+            self.retry_at = None;
+            match self.client.send_pwm(&self.wanted) {
+                Ok(seq) => self.in_flight = Some((seq, self.wanted, now)),
+                Err(e) => log::warn!("actuator link: PWM not sent: {e}"),
+            }
+            self.last_sent = Some(now);
+            return;
+        }
+        let quiet = self.last_sent.is_none_or(|t| now.duration_since(t) >= ping_after(rate));
+        if self.in_flight.is_none() && quiet {
+            if let Err(e) = self.client.send_ping() {
+                log::debug!("actuator link: PING not sent: {e}");
+            }
+            self.last_sent = Some(now);
+        }
+    }
+
+    /// Sends STOP now (wanted commands become 0), even with a PWM in flight:
+    /// stopping the rig comes before the board's buffer.
+    fn stop_now(&mut self, why: &str) {
+        self.wanted = [0; N_PATCHES];
+        match self.client.send_stop() {
+            Ok(seq) => {
+                log::warn!("actuator link: STOP {seq} sent ({why})");
+                self.in_flight = Some((seq, [0; N_PATCHES], Instant::now()));
+                self.last_sent = Some(Instant::now());
+            }
+            Err(e) => log::error!("actuator link: STOP not sent ({why}): {e}"),
+        }
+    }
+}
+
+/// The command side of a live session.
+enum Commands {
+    Tap(TapClient),
+    Active(Box<Driver>),
+}
+
+impl Commands {
+    fn next_event(&mut self) -> Option<RigEvent> {
+        match self {
+            Commands::Tap(t) => t.recv_timeout(Duration::ZERO),
+            Commands::Active(d) => d.client.recv_timeout(Duration::ZERO),
+        }
+    }
+}
+
+/// Passive shadow mode: the camera stream and the tap at `tap_addr`. Never
+/// sends a byte to the rig. Runs until `ctl` stops it or `duration_s` of
+/// camera time has passed.
+pub fn run_passive(
+    opts: &LiveOptions,
+    tap_addr: &str,
+    pipe: &mut Pipeline,
+    ctl: &mut Control<'_>,
+) -> Result<Outcome, LiveError> {
+    let tap = TapClient::spawn(tap_addr.to_string());
+    run_loop(opts, Commands::Tap(tap), pipe, ctl)
+}
+
+/// Active mode: the camera stream and the actuator link `transport`; the
+/// runner drives the rig with `scenario`'s inputs and controller (see the
+/// module docs for what is sent and when). Ends at the scenario's duration,
+/// `duration_s`, a stop, or an over-temperature; sends STOP in every case.
+pub fn run_active(
+    opts: &LiveOptions,
+    transport: Transport,
+    scenario: &Scenario,
+    pipe: &mut Pipeline,
+    ctl: &mut Control<'_>,
+) -> Result<Outcome, LiveError> {
+    let driver = Driver::new(transport, ScenarioDriver::new(scenario));
+    run_loop(opts, Commands::Active(Box::new(driver)), pipe, ctl)
+}
+
+fn run_loop(
+    opts: &LiveOptions,
+    mut commands: Commands,
+    pipe: &mut Pipeline,
+    ctl: &mut Control<'_>,
+) -> Result<Outcome, LiveError> {
+    let epoch = Instant::now();
+    let mut cam = CameraSide::spawn(&opts.camera_addr, opts.image_size, opts.point_pixels, epoch);
+    let mut pending = PendingCommands::default();
+    let mut last_status = Instant::now();
+    let mut link_opened = 0u64;
+    // Active mode knows the commands from the start (the rig reports each
+    // change it makes on the runner's PWM); passive mode must hear one first.
+    let mut applied_seen = matches!(commands, Commands::Active(_));
+    let mut told_waiting = false;
+    let result = (|| -> Result<Outcome, LiveError> {
+        loop {
+            if ctl.stopped() {
+                return Ok(Outcome::Stopped);
+            }
+            // The command link first: its lines carry their own receive times.
+            while let Some(ev) = commands.next_event() {
+                match ev {
+                    RigEvent::Connected => {
+                        link_opened += 1;
+                        if link_opened > 1 {
+                            pipe.counters_mut().reconnects += 1;
+                        }
+                        if let Commands::Active(d) = &mut commands {
+                            d.link_reopened();
+                        }
+                    }
+                    RigEvent::Line { line: RigLine::Applied { counts, .. }, received } => {
+                        applied_seen = true;
+                        if let Commands::Active(d) = &mut commands {
+                            // What the rig holds now (a watchdog's zeros included):
+                            // the next pump resends if it is not what is wanted.
+                            d.acked = Some(counts);
+                        }
+                        pending.push(cam.camera_s(received), counts);
+                    }
+                    RigEvent::Line { line: RigLine::Watchdog { rig_ms }, .. } => {
+                        log::warn!("rig watchdog fired (rig_ms {rig_ms}): every command set to 0");
+                    }
+                    RigEvent::Line { line, .. } => {
+                        if let Commands::Active(d) = &mut commands {
+                            d.reply(&line);
+                        }
+                    }
+                    RigEvent::Malformed { text, reason } => {
+                        log::warn!("rig line refused ({reason}): {text:?}");
+                    }
+                    RigEvent::Lost { reason } => log::warn!("command link lost: {reason}"),
+                }
+            }
+            match cam.client.recv_timeout(POLL) {
+                Some(CameraEvent::Frame(_)) if !applied_seen => {
+                    // The tap only reports changes: until one comes, what the
+                    // plate is given is unknown, and a twin fed zeros would
+                    // see faults. The session starts with the first frame after it.
+                    if !told_waiting {
+                        told_waiting = true;
+                        log::warn!(
+                            "waiting for the first APPLIED line before using frames (the tap only reports changes)"
+                        );
+                    }
+                    pipe.counters_mut().frames_unused += 1;
+                }
+                Some(CameraEvent::Frame(rf)) => {
+                    let (input, dropped) = cam.place(rf, pipe.records(), pipe.last_t_s());
+                    pipe.counters_mut().frames_dropped += dropped;
+                    if let Some(f) = input
+                        && let Some(o) = on_frame(f, &mut commands, &mut pending, pipe, opts, ctl)?
+                    {
+                        return Ok(o);
+                    }
+                }
+                Some(CameraEvent::Connected { connection }) if connection > 1 => {
+                    pipe.counters_mut().reconnects += 1;
+                }
+                Some(CameraEvent::Lost { reason }) => log::warn!("camera lost: {reason}"),
+                Some(CameraEvent::Connected { .. }) | None => {}
+            }
+            let silent = cam.last_frame_at().map(|t| t.elapsed());
+            if let Some(s) = silent
+                && s >= TICK_AFTER
+                && let Some(t) = cam.camera_s(Instant::now() - TICK_AFTER)
+            {
+                pending.release(t, pipe)?;
+                pipe.handle(Event::Tick { t_s: t })?;
+            }
+            if let Commands::Active(d) = &mut commands {
+                if silent.is_some_and(|s| s >= opts.camera_timeout) && !d.held {
+                    d.held = true;
+                    d.stop_now("no camera frame");
+                }
+                d.pump(cam.clock().rate());
+            }
+            pipe.idle()?;
+            ctl.status_due(pipe, &mut last_status);
+        }
+    })();
+    if let Commands::Active(d) = &mut commands {
+        let why = match &result {
+            Ok(Outcome::OverTemperature { .. }) => "over-temperature",
+            Ok(Outcome::Stopped) => "stopped",
+            Ok(_) => "end of the session",
+            Err(_) => "error",
+        };
+        final_stop(d, why);
+    }
+    result
+}
+
+/// Everything one frame causes: commands due before it, the frame itself,
+/// and in active mode the over-temperature check and the next commands.
+fn on_frame(
+    f: FrameInput,
+    commands: &mut Commands,
+    pending: &mut PendingCommands,
+    pipe: &mut Pipeline,
+    opts: &LiveOptions,
+    ctl: &Control<'_>,
+) -> Result<Option<Outcome>, LiveError> {
+    let (t, points) = (f.t_s, f.points_c);
+    pending.release(t, pipe)?;
+    pipe.handle(Event::Frame(f))?;
+    // The session's first frame is at 0: `t` is the time since it.
+    let elapsed = t;
+    if let Commands::Active(d) = commands {
+        if let Some((channel, &temp_c)) = points.iter().enumerate().find(|(_, v)| **v > opts.max_temp_c) {
+            d.stop_now("over-temperature");
+            return Ok(Some(Outcome::OverTemperature { t_s: t, channel, temp_c }));
+        }
+        if elapsed >= d.scenario.duration_s() {
+            return Ok(Some(Outcome::Finished));
+        }
+        if d.held {
+            d.held = false;
+            d.scenario.restart();
+            log::warn!("camera frames again at t = {t:.2} s: resuming control");
+        }
+        d.wanted = d.scenario.commands(elapsed, &points);
+    }
+    if ctl.duration_s.is_some_and(|dur| elapsed >= dur) {
+        return Ok(Some(Outcome::DurationReached));
+    }
+    Ok(None)
+}
+
+/// STOP on the way out, waiting up to [`STOP_WAIT`] for its OK.
+fn final_stop(d: &mut Driver, why: &str) {
+    let deadline = Instant::now() + STOP_WAIT;
+    // The link may be reconnecting: give it the same second to come back.
+    while !d.client.is_connected() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let Ok(seq) = d.client.send_stop() else {
+        log::error!(
+            "actuator link: STOP on exit ({why}) not sent: link down; the rig's watchdog will zero it"
+        );
+        return;
+    };
+    while Instant::now() < deadline {
+        match d.client.recv_timeout(Duration::from_millis(20)) {
+            Some(RigEvent::Line { line: RigLine::Ok { seq: s }, .. }) if s == seq => {
+                log::info!("actuator link: STOP {seq} acknowledged ({why})");
+                return;
+            }
+            _ => {}
+        }
+    }
+    log::error!("actuator link: STOP {seq} on exit ({why}) not acknowledged within 1 s");
+}

@@ -1,0 +1,321 @@
+//! The pipeline every source feeds: commands, frames and clock ticks in
+//! time order into the [`Detector`], alarms out as JSON lines, and the
+//! session into an optional [`SessionRecorder`].
+
+use crate::LiveError;
+use crate::session::SessionRecorder;
+use plate_fdi::{Alarm, AlarmEvent, Detector};
+use plate_model::N_PATCHES;
+use std::collections::BTreeSet;
+use std::fmt;
+use std::io::Write;
+
+/// One camera frame, on the session's camera clock.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameInput {
+    /// Camera time, s (the session clock: the recording's, first frame at 0 live).
+    pub t_s: f64,
+    /// The camera's frame counter.
+    pub frame_id: u32,
+    /// Frame flags (FFC bits, telemetry).
+    pub flags: u16,
+    /// Temperatures at the 16 measurement pixels, deg C.
+    pub points_c: [f64; N_PATCHES],
+    /// The whole image (row-major counts) when the session is recorded.
+    pub pixels: Option<Vec<u16>>,
+    /// The runner's receive time, s since the runner started (live modes).
+    pub receive_s: Option<f64>,
+}
+
+/// What a source hands the pipeline.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// The applied commands changed at `t_s` (zero-order hold until the next).
+    Command {
+        /// Camera time, s.
+        t_s: f64,
+        /// PWM counts per Peltier.
+        counts: [i16; N_PATCHES],
+    },
+    /// A camera frame.
+    Frame(FrameInput),
+    /// Camera time `t_s` has passed without a frame (raises `camera_dropout` when due).
+    Tick {
+        /// Camera time, s.
+        t_s: f64,
+    },
+}
+
+impl Event {
+    /// The event's camera time, s.
+    pub fn t_s(&self) -> f64 {
+        match self {
+            Event::Command { t_s, .. } | Event::Tick { t_s } => *t_s,
+            Event::Frame(f) => f.t_s,
+        }
+    }
+}
+
+/// Counters the sources report and the status line shows.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Frames handed to the detector.
+    pub frames: u64,
+    /// Frames the camera host dropped (frame-id gaps) or the runner refused.
+    pub frames_dropped: u64,
+    /// Frames received before the applied commands were known (passive mode), not used.
+    pub frames_unused: u64,
+    /// Reconnections of the camera or the command link after the first connection.
+    pub reconnects: u64,
+    /// Commands handed to the detector.
+    pub commands: u64,
+    /// Alarm lines written.
+    pub alarms: u64,
+}
+
+/// One status line: camera clock time, phase, frames, max CUSUM, noise,
+/// active alarms, frames dropped, reconnects.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatusLine {
+    /// Camera clock time of the last event, s.
+    pub t_s: f64,
+    /// The detector's phase (`warmup`, `monitor`, `confirm`, `alarm`).
+    pub phase: &'static str,
+    /// The counters.
+    pub counters: Counters,
+    /// Largest CUSUM statistic, standard deviations.
+    pub max_cusum: f64,
+    /// Camera noise estimate, K.
+    pub noise_k: f64,
+    /// Raised and not cleared, as `kind/channel`.
+    pub active: Vec<String>,
+}
+
+impl fmt::Display for StatusLine {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let c = &self.counters;
+        write!(
+            f,
+            "t {:.1} s  {}  frames {}  max cusum {:.2}  noise {:.3} K  alarms [{}]  dropped {}  reconnects {}",
+            self.t_s,
+            self.phase,
+            c.frames,
+            self.max_cusum,
+            self.noise_k,
+            self.active.join(", "),
+            c.frames_dropped,
+            c.reconnects
+        )
+    }
+}
+
+/// Distribution of the per-frame processing time (detector and recording,
+/// from the pipeline receiving the frame to its alarm decision): 10 us
+/// buckets up to 20 ms, and the largest.
+#[derive(Debug, Clone)]
+pub struct FrameTimes {
+    buckets: Vec<u64>,
+    n: u64,
+    max_s: f64,
+}
+
+/// Width of a [`FrameTimes`] bucket, s.
+const BUCKET_S: f64 = 10e-6;
+
+impl Default for FrameTimes {
+    fn default() -> Self {
+        Self { buckets: vec![0; 2001], n: 0, max_s: 0.0 }
+    }
+}
+
+impl FrameTimes {
+    fn add(&mut self, dt_s: f64) {
+        let i = ((dt_s / BUCKET_S) as usize).min(self.buckets.len() - 1);
+        self.buckets[i] += 1;
+        self.n += 1;
+        self.max_s = self.max_s.max(dt_s);
+    }
+
+    /// Frames timed.
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+
+    /// The `q` quantile (0..=1), s, to the bucket's upper edge (the largest
+    /// time when it falls past 20 ms); 0 before any frame.
+    pub fn quantile_s(&self, q: f64) -> f64 {
+        if self.n == 0 {
+            return 0.0;
+        }
+        let target = (q.clamp(0.0, 1.0) * self.n as f64).ceil().max(1.0) as u64;
+        let mut seen = 0;
+        for (i, &c) in self.buckets.iter().enumerate() {
+            seen += c;
+            if seen >= target {
+                return if i + 1 == self.buckets.len() { self.max_s } else { (i + 1) as f64 * BUCKET_S };
+            }
+        }
+        self.max_s
+    }
+
+    /// The longest, s.
+    pub fn max_s(&self) -> f64 {
+        self.max_s
+    }
+}
+
+/// The detector, the alarm output and the session recorder.
+pub struct Pipeline {
+    det: Detector,
+    alarms_out: Box<dyn Write + Send>,
+    recorder: Option<SessionRecorder>,
+    last_t_s: f64,
+    active: BTreeSet<(&'static str, i32)>,
+    counters: Counters,
+    frame_times: FrameTimes,
+}
+
+impl Pipeline {
+    /// A pipeline writing alarm lines to `alarms_out` and, if given, the
+    /// session to `recorder`.
+    pub fn new(det: Detector, alarms_out: Box<dyn Write + Send>, recorder: Option<SessionRecorder>) -> Self {
+        Self {
+            det,
+            alarms_out,
+            recorder,
+            last_t_s: f64::NEG_INFINITY,
+            active: BTreeSet::new(),
+            counters: Counters::default(),
+            frame_times: FrameTimes::default(),
+        }
+    }
+
+    /// The detector.
+    pub fn detector(&self) -> &Detector {
+        &self.det
+    }
+
+    /// Whether the session is recorded (the sources then pass whole frames).
+    pub fn records(&self) -> bool {
+        self.recorder.is_some()
+    }
+
+    /// Camera time of the last event handled, s (-inf before the first).
+    pub fn last_t_s(&self) -> f64 {
+        self.last_t_s
+    }
+
+    /// Counters, for the caller to add to (dropped frames, reconnects).
+    pub fn counters_mut(&mut self) -> &mut Counters {
+        &mut self.counters
+    }
+
+    /// Per-frame processing times so far.
+    pub fn frame_times(&self) -> &FrameTimes {
+        &self.frame_times
+    }
+
+    /// The counters.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Handles one event and returns the alarms it decided (already written).
+    ///
+    /// Times must not go backwards; a command or tick older than the last
+    /// event takes effect at that event's time. A frame older than the last
+    /// event (only possible when a source placed a command ahead of it) is
+    /// refused and counted as dropped: its time is the camera's and cannot
+    /// be moved.
+    pub fn handle(&mut self, ev: Event) -> Result<Vec<Alarm>, LiveError> {
+        let alarms = match ev {
+            Event::Command { t_s, counts } => {
+                let t = t_s.max(self.last_t_s);
+                self.last_t_s = t;
+                self.det.command(t, &counts);
+                self.counters.commands += 1;
+                if let Some(r) = &mut self.recorder {
+                    r.push_command(t, &counts)?;
+                }
+                Vec::new()
+            }
+            Event::Tick { t_s } => {
+                let t = t_s.max(self.last_t_s);
+                self.last_t_s = t;
+                let a = self.det.tick(t);
+                if let Some(r) = &mut self.recorder {
+                    r.maybe_flush()?;
+                }
+                a
+            }
+            Event::Frame(f) => {
+                if f.t_s < self.last_t_s || !f.t_s.is_finite() {
+                    log::warn!(
+                        "frame {} at t = {} s is behind the session clock ({} s); dropped",
+                        f.frame_id,
+                        f.t_s,
+                        self.last_t_s
+                    );
+                    self.counters.frames_dropped += 1;
+                    return Ok(Vec::new());
+                }
+                self.last_t_s = f.t_s;
+                let started = std::time::Instant::now();
+                let a = self.det.frame(f.t_s, &f.points_c, f.flags);
+                self.counters.frames += 1;
+                if let (Some(r), Some(px)) = (&mut self.recorder, &f.pixels) {
+                    let (pred, resid) = (self.det.predicted_c(), self.det.residual_k());
+                    r.push_frame(f.t_s, f.frame_id, f.flags, px, &pred, &resid, f.receive_s)?;
+                }
+                self.frame_times.add(started.elapsed().as_secs_f64());
+                a
+            }
+        };
+        for a in &alarms {
+            self.emit(a)?;
+        }
+        Ok(alarms)
+    }
+
+    fn emit(&mut self, a: &Alarm) -> Result<(), LiveError> {
+        let key = (a.kind.as_str(), a.channel);
+        match a.event {
+            AlarmEvent::Raise => self.active.insert(key),
+            AlarmEvent::Clear => self.active.remove(&key),
+        };
+        self.counters.alarms += 1;
+        writeln!(self.alarms_out, "{}", a.to_json_line())
+            .and_then(|()| self.alarms_out.flush())
+            .map_err(LiveError::Alarms)
+    }
+
+    /// Flushes the recording if a second has passed (for idle loops).
+    pub fn idle(&mut self) -> Result<(), LiveError> {
+        if let Some(r) = &mut self.recorder {
+            r.maybe_flush()?;
+        }
+        Ok(())
+    }
+
+    /// The status now.
+    pub fn status(&self) -> StatusLine {
+        let s = self.det.status();
+        StatusLine {
+            t_s: if self.last_t_s.is_finite() { self.last_t_s } else { 0.0 },
+            phase: s.phase,
+            counters: self.counters.clone(),
+            max_cusum: s.max_cusum,
+            noise_k: s.noise_k,
+            active: self.active.iter().map(|(k, c)| format!("{k}/{c}")).collect(),
+        }
+    }
+
+    /// Closes the recording (writing `/twin`) and returns the counters.
+    pub fn finish(mut self) -> Result<Counters, LiveError> {
+        let _ = self.alarms_out.flush();
+        if let Some(r) = self.recorder.take() {
+            r.finish()?;
+        }
+        Ok(self.counters)
+    }
+}

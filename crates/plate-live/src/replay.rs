@@ -1,0 +1,208 @@
+//! Replay: a recording fed through the pipeline as if it were live.
+//!
+//! Frames and command rows are merged in time order (a command at the same
+//! time as a frame goes first: it took effect at that instant). Only the 16
+//! measurement pixels are read, in blocks of [`POINT_BLOCK_FRAMES`] frames,
+//! unless the session is recorded, which needs whole frames (read in blocks
+//! of [`FRAME_BLOCK_FRAMES`]). Where consecutive frames are further apart
+//! than the detector's dropout time, a tick at the earlier frame's time plus
+//! that time is inserted, so `camera_dropout` is raised when it became due.
+//! Times are the recording's own (not shifted), so alarms line up with its
+//! `/labels`.
+
+use crate::pipeline::{Event, FrameInput};
+use crate::{Control, LiveError, Outcome, Pipeline};
+use plate_io::recording::{RecordingReader, counts_to_celsius};
+use plate_model::N_PATCHES;
+use std::time::{Duration, Instant};
+
+/// Frames per block when only the points are read.
+pub const POINT_BLOCK_FRAMES: usize = 4096;
+/// Frames per block when whole frames are read (80 x 60: 2.5 MB).
+pub const FRAME_BLOCK_FRAMES: usize = 256;
+
+/// How fast a replay runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Speed {
+    /// As fast as possible.
+    Max,
+    /// Camera seconds per wall second (1 = as recorded).
+    Factor(f64),
+}
+
+impl std::str::FromStr for Speed {
+    type Err = String;
+    /// `max`, or a positive finite number.
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.trim().eq_ignore_ascii_case("max") {
+            return Ok(Speed::Max);
+        }
+        match s.trim().parse::<f64>() {
+            Ok(x) if x.is_finite() && x > 0.0 => Ok(Speed::Factor(x)),
+            _ => Err(format!("speed `{s}`; allowed: `max` or a positive number (1 = as recorded)")),
+        }
+    }
+}
+
+/// A recording as a stream of [`Event`]s.
+pub struct ReplaySource {
+    rec: RecordingReader,
+    pixels: [(usize, usize); N_PATCHES],
+    whole_frames: bool,
+    dropout_after_s: f64,
+    next_frame: usize,
+    next_command: usize,
+    pending_tick: Option<f64>,
+    block_start: usize,
+    block_points: Vec<[f64; N_PATCHES]>,
+    block_pixels: Vec<u16>,
+    frame_len: usize,
+}
+
+impl ReplaySource {
+    /// A replay of `rec` reading the measurement pixels `pixels` (col, row),
+    /// with whole frames if `whole_frames` (to record the session), and
+    /// dropout ticks for gaps over `dropout_after_s`.
+    pub fn new(
+        rec: RecordingReader,
+        pixels: [(usize, usize); N_PATCHES],
+        whole_frames: bool,
+        dropout_after_s: f64,
+    ) -> Result<Self, LiveError> {
+        let (w, h) = (rec.meta().camera.width as usize, rec.meta().camera.height as usize);
+        if let Some(&(c, r)) = pixels.iter().find(|&&(c, r)| c >= w || r >= h) {
+            return Err(LiveError::Usage(format!(
+                "measurement pixel (col {c}, row {r}) is outside the recording's {w} x {h} image: check the camera mapping"
+            )));
+        }
+        Ok(Self {
+            rec,
+            pixels,
+            whole_frames,
+            dropout_after_s,
+            next_frame: 0,
+            next_command: 0,
+            pending_tick: None,
+            block_start: 0,
+            block_points: Vec::new(),
+            block_pixels: Vec::new(),
+            frame_len: w * h,
+        })
+    }
+
+    /// The recording.
+    pub fn reader(&self) -> &RecordingReader {
+        &self.rec
+    }
+
+    /// The next event in time order; None at the end.
+    pub fn next_event(&mut self) -> Result<Option<Event>, LiveError> {
+        let (ctimes, crows) = self.rec.commands();
+        let t_cmd = ctimes.get(self.next_command).copied().unwrap_or(f64::INFINITY);
+        let t_frame = self.rec.frame_times().get(self.next_frame).copied().unwrap_or(f64::INFINITY);
+        let t_tick = self.pending_tick.unwrap_or(f64::INFINITY);
+        if t_cmd.is_infinite() && t_frame.is_infinite() && t_tick.is_infinite() {
+            return Ok(None);
+        }
+        if t_cmd <= t_tick && t_cmd <= t_frame {
+            let ev = Event::Command { t_s: t_cmd, counts: crows[self.next_command] };
+            self.next_command += 1;
+            return Ok(Some(ev));
+        }
+        if t_tick <= t_frame {
+            self.pending_tick = None;
+            return Ok(Some(Event::Tick { t_s: t_tick }));
+        }
+        let k = self.next_frame;
+        let frame = self.frame(k)?;
+        self.next_frame += 1;
+        if let Some(&t_next) = self.rec.frame_times().get(k + 1)
+            && t_next - t_frame > self.dropout_after_s
+        {
+            self.pending_tick = Some(t_frame + self.dropout_after_s);
+        }
+        Ok(Some(Event::Frame(frame)))
+    }
+
+    fn frame(&mut self, k: usize) -> Result<FrameInput, LiveError> {
+        let n_block = if self.whole_frames {
+            self.block_pixels.len() / self.frame_len.max(1)
+        } else {
+            self.block_points.len()
+        };
+        if k < self.block_start || k >= self.block_start + n_block {
+            self.load_block(k)?;
+        }
+        let i = k - self.block_start;
+        let (points_c, pixels) = if self.whole_frames {
+            let px = &self.block_pixels[i * self.frame_len..(i + 1) * self.frame_len];
+            let w = self.rec.meta().camera.width as usize;
+            let pts = self.pixels.map(|(c, r)| counts_to_celsius(f64::from(px[r * w + c])));
+            (pts, Some(px.to_vec()))
+        } else {
+            (self.block_points[i], None)
+        };
+        Ok(FrameInput {
+            t_s: self.rec.frame_times()[k],
+            frame_id: self.rec.frame_ids()[k],
+            flags: self.rec.frame_flags()[k],
+            points_c,
+            pixels,
+            receive_s: None,
+        })
+    }
+
+    fn load_block(&mut self, k: usize) -> Result<(), LiveError> {
+        let n = self.rec.n_frames();
+        self.block_start = k;
+        if self.whole_frames {
+            let end = (k + FRAME_BLOCK_FRAMES).min(n);
+            let frames = self.rec.read_frames(k..end)?;
+            self.block_pixels.clear();
+            self.block_pixels.extend(frames.iter().copied());
+        } else {
+            let end = (k + POINT_BLOCK_FRAMES).min(n);
+            let series = self.rec.read_pixel_series_range(&self.pixels, k..end)?;
+            self.block_points.clear();
+            self.block_points.extend(series.rows().into_iter().map(|row| std::array::from_fn(|j| row[j])));
+        }
+        Ok(())
+    }
+}
+
+/// Runs a replay to its end (or `duration_s` of camera time after its first
+/// event, or a stop), paced at `speed`.
+pub fn run_replay(
+    src: &mut ReplaySource,
+    pipe: &mut Pipeline,
+    speed: Speed,
+    ctl: &mut Control<'_>,
+) -> Result<Outcome, LiveError> {
+    let wall0 = Instant::now();
+    let mut t0: Option<f64> = None;
+    let mut last_status = Instant::now();
+    loop {
+        if ctl.stopped() {
+            return Ok(Outcome::Stopped);
+        }
+        let Some(ev) = src.next_event()? else { return Ok(Outcome::Finished) };
+        let t = ev.t_s();
+        let t_start = *t0.get_or_insert(t);
+        if ctl.duration_s.is_some_and(|d| t - t_start > d) {
+            return Ok(Outcome::DurationReached);
+        }
+        if let Speed::Factor(x) = speed {
+            let due = wall0 + Duration::from_secs_f64(((t - t_start) / x).max(0.0));
+            // Sleep in short slices so that a stop is seen promptly.
+            while Instant::now() < due {
+                if ctl.stopped() {
+                    return Ok(Outcome::Stopped);
+                }
+                std::thread::sleep((due - Instant::now()).min(Duration::from_millis(50)));
+                ctl.status_due(pipe, &mut last_status);
+            }
+        }
+        pipe.handle(ev)?;
+        ctl.status_due(pipe, &mut last_status);
+    }
+}

@@ -1,0 +1,341 @@
+//! The live runner against the rig emulator over loopback at 20x real time
+//! (16 x 16 plate, ephemeral ports): passive shadow mode with a fault
+//! injected through a `FAULT` line, active mode across an emulator killed
+//! and restarted, and the over-temperature stop. Every wait has a deadline
+//! and bounds are loose, so that a loaded machine slows the tests without
+//! failing them.
+
+#![allow(clippy::unwrap_used)]
+
+use plate_fdi::{Alarm, AlarmEvent, parse_alarm_lines};
+use plate_io::recording::RecordingReader;
+use plate_live::{Control, Counters, LiveOptions, Outcome, Pipeline, SessionRecorder, StatusLine};
+use plate_model::{N_PATCHES, Scenario};
+use plate_sim::{NullRecorder, Simulation};
+use rig_emulator::{Emulator, EmulatorOptions};
+use rig_link::actuator_client::{ActuatorClient, RigEvent, Transport};
+use rig_link::actuator_wire::{HostLine, RigLine};
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+const SPEED: f64 = 20.0;
+
+/// A small plate under the paper's PI controller at ambient + 8 K (or with
+/// `extra` TOML appended), no FFC, 0.05 K noise.
+fn scenario(dir: &Path, duration_s: f64, extra: &str) -> (Scenario, PathBuf) {
+    let text = format!(
+        r#"
+name = "loopback"
+[grid]
+nx = 16
+ny = 16
+[solver]
+method = "crank_nicolson"
+dt_s = 0.25
+[camera]
+noise_std_k = 0.05
+ffc_interval_s = 0.0
+[run]
+duration_s = {duration_s}
+{extra}
+"#
+    );
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    (plate_io::load_scenario(&path, &[]).unwrap(), path)
+}
+
+const PI: &str = "[controller]\nsetpoints = [{ t_s = 0.0, offset_k = 8.0 }]\n";
+
+/// An emulator serving `s` on a thread until stopped.
+struct Emu {
+    camera: SocketAddr,
+    actuator: SocketAddr,
+    tap: SocketAddr,
+    stop: Arc<AtomicBool>,
+    thread: JoinHandle<Emulator>,
+}
+
+impl Emu {
+    /// Binds (ports 0: ephemeral) and runs. `watchdog_ms = 0` disables the
+    /// watchdog, so that commands going to 0 prove a STOP.
+    fn start(s: &Scenario, internal_control: bool, watchdog_ms: u32, addrs: Option<[SocketAddr; 3]>) -> Emu {
+        let a = |i: usize| addrs.map_or("127.0.0.1:0".to_string(), |a| a[i].to_string());
+        let opts = EmulatorOptions {
+            camera_listen: a(0),
+            actuator_listen: a(1),
+            tap_listen: a(2),
+            speed: SPEED,
+            internal_control,
+            watchdog_ms,
+            ..EmulatorOptions::default()
+        };
+        let sim = Simulation::new(s, None).unwrap();
+        // A restarted emulator rebinds the ports the old one just closed.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut emu = loop {
+            match Emulator::new(sim.clone_for_test(), opts.clone()) {
+                Ok(e) => break e,
+                Err(e) if Instant::now() < deadline => {
+                    let _ = e;
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                Err(e) => panic!("emulator cannot start: {e}"),
+            }
+        };
+        let (camera, actuator, tap) = (emu.camera_addr(), emu.actuator_addr(), emu.tap_addr());
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::spawn(move || {
+            emu.run(&mut NullRecorder, &flag, &mut |_| {}).unwrap();
+            emu
+        });
+        Emu { camera, actuator, tap, stop, thread }
+    }
+
+    fn addrs(&self) -> [SocketAddr; 3] {
+        [self.camera, self.actuator, self.tap]
+    }
+
+    /// Stops the emulation and closes its sockets (as a killed process would).
+    fn kill(self) -> Emulator {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread.join().unwrap()
+    }
+}
+
+/// Building a simulation twice from one scenario.
+trait CloneForTest {
+    fn clone_for_test(&self) -> Simulation;
+}
+impl CloneForTest for Simulation {
+    fn clone_for_test(&self) -> Simulation {
+        Simulation::new(self.scenario(), None).unwrap()
+    }
+}
+
+/// Alarm lines collected in memory.
+#[derive(Clone, Default)]
+struct Shared(Arc<Mutex<Vec<u8>>>);
+impl Write for Shared {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(b);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+impl Shared {
+    fn alarms(&self) -> Vec<Alarm> {
+        parse_alarm_lines(&String::from_utf8_lossy(&self.0.lock().unwrap())).unwrap()
+    }
+}
+
+struct Runner {
+    alarms: Shared,
+    stop: Arc<AtomicBool>,
+    thread: JoinHandle<(Outcome, Counters)>,
+}
+
+enum Mode {
+    Passive(SocketAddr),
+    Active(Box<Scenario>, SocketAddr),
+}
+
+/// Starts a session against `camera` with the scenario's rig and mapping,
+/// recording to `record` if given, for `duration_s` of camera time.
+fn run(
+    s: &Scenario,
+    camera: SocketAddr,
+    mode: Mode,
+    record: Option<PathBuf>,
+    duration_s: f64,
+    opts_edit: impl FnOnce(&mut LiveOptions),
+) -> Runner {
+    let rig = s.rig();
+    let mapping = s.camera.mapping();
+    let det = plate_live::build_detector(&rig, &mapping, 16, 16).unwrap();
+    let mut opts = LiveOptions {
+        camera_addr: camera.to_string(),
+        image_size: (mapping.width, mapping.height),
+        point_pixels: det.shadow().point_pixels(),
+        camera_timeout: Duration::from_secs(3),
+        max_temp_c: 60.0,
+    };
+    opts_edit(&mut opts);
+    let recorder = record.map(|p| {
+        let meta = plate_live::session_meta(&rig, &mapping, "rig", "2026-12-13T00:00:00Z", "test", (16, 16));
+        SessionRecorder::create(&p, &meta, true).unwrap()
+    });
+    let alarms = Shared::default();
+    let mut pipe = Pipeline::new(det, Box::new(alarms.clone()), recorder);
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let thread = std::thread::spawn(move || {
+        let mut on_status = |_: &StatusLine| {};
+        let mut ctl = Control {
+            stop: &flag,
+            duration_s: Some(duration_s),
+            status_every: None,
+            on_status: &mut on_status,
+        };
+        let outcome = match mode {
+            Mode::Passive(tap) => plate_live::run_passive(&opts, &tap.to_string(), &mut pipe, &mut ctl),
+            Mode::Active(sc, act) => {
+                plate_live::run_active(&opts, Transport::Tcp(act.to_string()), &sc, &mut pipe, &mut ctl)
+            }
+        };
+        (outcome.unwrap(), pipe.finish().unwrap())
+    });
+    Runner { alarms, stop, thread }
+}
+
+/// Waits for the runner to end by itself (its duration), within `limit`.
+fn join(r: Runner, limit: Duration) -> (Outcome, Counters, Vec<Alarm>) {
+    let deadline = Instant::now() + limit;
+    while !r.thread.is_finished() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    r.stop.store(true, Ordering::Relaxed);
+    let (o, c) = r.thread.join().unwrap();
+    (o, c, r.alarms.alarms())
+}
+
+fn raised(alarms: &[Alarm], kind: &str) -> Vec<Alarm> {
+    alarms.iter().filter(|a| a.event == AlarmEvent::Raise && a.kind.as_str() == kind).cloned().collect()
+}
+
+#[test]
+fn passive_mode_follows_an_internally_controlled_rig_and_isolates_an_injected_fault() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, _) = scenario(dir.path(), 2000.0, PI);
+    let emu = Emu::start(&s, true, 2000, None);
+    let session = dir.path().join("passive.h5");
+    let runner = run(&s, emu.camera, Mode::Passive(emu.tap), Some(session.clone()), 240.0, |_| {});
+    // After the detector's 60 s warm-up (about 5 s of wall time at 20x),
+    // module 10 goes open for good, through the emulator's FAULT line.
+    std::thread::sleep(Duration::from_secs(6));
+    let host = ActuatorClient::spawn(Transport::Tcp(emu.actuator.to_string()));
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !host.is_connected() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let fault = HostLine::Fault {
+        seq: 77,
+        kind: "peltier_open".into(),
+        channel: 10,
+        magnitude: f64::NAN,
+        duration_s: f64::INFINITY,
+    };
+    host.send_line(&fault).unwrap();
+    let mut acked = false;
+    while !acked && Instant::now() < deadline {
+        acked = matches!(
+            host.recv_timeout(Duration::from_millis(50)),
+            Some(RigEvent::Line { line: RigLine::Ok { seq: 77 }, .. })
+        );
+    }
+    assert!(acked, "the emulator did not acknowledge the FAULT line");
+    let (outcome, counters, alarms) = join(runner, Duration::from_secs(60));
+    drop(host);
+    emu.kill();
+    assert_eq!(outcome, Outcome::DurationReached);
+    // 240 s at 8.7 Hz is about 2090 frames; commands change at every frame.
+    assert!(counters.frames > 1200, "{counters:?}");
+    assert!(counters.commands > 500, "APPLIED lines do not flow: {counters:?}");
+    let open = raised(&alarms, "peltier_open");
+    assert!(open.iter().any(|a| a.channel == 10 && a.t > 60.0), "no peltier_open on 10: {alarms:?}");
+
+    let r = RecordingReader::open(&session).unwrap();
+    assert_eq!(r.frame_times()[0], 0.0);
+    assert!(r.frame_times().windows(2).all(|w| w[1] > w[0]));
+    assert!(*r.frame_times().last().unwrap() >= 239.0);
+    assert!(r.commands().0.len() > 500);
+    let (recv, shape) = r.read_extra_f64("/twin", "receive_time_s").unwrap().expect("/twin/receive_time_s");
+    assert_eq!(shape, vec![r.n_frames(), 1]);
+    // Camera time over receive time is the emulator's speed-up.
+    let n = recv.len();
+    let rate = (r.frame_times()[n - 1] - r.frame_times()[0]) / (recv[n - 1] - recv[0]);
+    assert!((rate - SPEED).abs() < 0.2 * SPEED, "camera s per wall s: {rate}");
+}
+
+#[test]
+fn active_mode_drives_the_rig_survives_an_emulator_restart_and_stops_it_on_exit() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, _) = scenario(dir.path(), 2000.0, PI);
+    let emu = Emu::start(&s, false, 2000, None);
+    let addrs = emu.addrs();
+    let session = dir.path().join("active.h5");
+    let runner = run(
+        &s,
+        emu.camera,
+        Mode::Active(Box::new(s.clone()), emu.actuator),
+        Some(session.clone()),
+        300.0,
+        |o| {
+            o.camera_timeout = Duration::from_secs(1);
+        },
+    );
+    std::thread::sleep(Duration::from_secs(4));
+    // Dropping the emulator closes its sockets, as a killed process would.
+    let driven = emu.kill().simulation().commands();
+    assert!(driven.iter().any(|&c| c != 0), "the runner never drove the rig: {driven:?}");
+    std::thread::sleep(Duration::from_millis(1500));
+    // The new rig has no watchdog: commands at 0 at the end prove the STOP.
+    let emu = Emu::start(&s, false, 0, Some(addrs));
+    let (outcome, counters, alarms) = join(runner, Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(300));
+    let second = emu.kill();
+    assert_eq!(outcome, Outcome::DurationReached);
+    assert!(counters.reconnects >= 1, "{counters:?}");
+    let drop_raise = raised(&alarms, "camera_dropout");
+    assert!(!drop_raise.is_empty(), "no camera_dropout: {alarms:?}");
+    let t_drop = drop_raise[0].t;
+    assert!(
+        alarms
+            .iter()
+            .any(|a| a.event == AlarmEvent::Clear && a.kind.as_str() == "camera_dropout" && a.t > t_drop),
+        "the dropout was never cleared: {alarms:?}"
+    );
+    assert_eq!(second.simulation().commands(), [0; N_PATCHES], "no STOP on exit");
+
+    let r = RecordingReader::open(&session).unwrap();
+    let t = r.frame_times();
+    assert_eq!(t[0], 0.0);
+    assert!(t.windows(2).all(|w| w[1] > w[0]), "session times not monotonic");
+    assert!(*t.last().unwrap() >= 299.0);
+    // Frames and applied commands after the restart.
+    assert!(t.iter().filter(|&&x| x > t_drop + 30.0).count() > 100);
+    let (ct, rows) = r.commands();
+    assert!(
+        ct.iter().zip(rows).any(|(&tc, row)| tc > t_drop + 10.0 && row.iter().any(|&c| c != 0)),
+        "no command applied after the restart"
+    );
+    assert!(r.read_extra_f64("/twin", "predicted_c").unwrap().is_some());
+}
+
+#[test]
+fn active_mode_stops_the_rig_above_the_temperature_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, _) = scenario(dir.path(), 2000.0, "[[inputs]]\nkind = \"constant\"\ncounts = 4000.0\n");
+    let emu = Emu::start(&s, false, 0, None);
+    let runner = run(&s, emu.camera, Mode::Active(Box::new(s.clone()), emu.actuator), None, 1000.0, |o| {
+        o.max_temp_c = 27.0
+    });
+    let (outcome, _, _) = join(runner, Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(300));
+    let emu = emu.kill();
+    match outcome {
+        Outcome::OverTemperature { temp_c, t_s, .. } => {
+            assert!(temp_c > 27.0 && t_s < 1000.0, "{temp_c} at {t_s}");
+        }
+        o => panic!("expected an over-temperature stop, got {o:?}"),
+    }
+    assert_eq!(emu.simulation().commands(), [0; N_PATCHES], "the rig was not stopped");
+}
