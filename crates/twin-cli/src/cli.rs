@@ -203,6 +203,12 @@ pub struct ScoreArgs {
     /// Seconds after a fault's end in which a raise still counts for it.
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub grace_s: f64,
+    /// The live session's own recording (`twin live --record`) when the
+    /// alarms come from a live session: its clock starts at its first
+    /// frame, so the alarms are moved onto RECORDING's clock by matching
+    /// that frame's `frame_id` in RECORDING (e.g. an emulator's `--record`).
+    #[arg(long, value_name = "SESSION")]
+    pub session: Option<PathBuf>,
 }
 
 /// `twin emulate`.

@@ -24,9 +24,15 @@ pub fn run(a: ScoreArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot read the alarms file `{}`", a.alarms.display()))?;
         (format!("`{}`", a.alarms.display()), s)
     };
-    let alarms = parse_alarm_lines(&text).with_context(|| format!("alarms from {name}"))?;
+    let mut alarms = parse_alarm_lines(&text).with_context(|| format!("alarms from {name}"))?;
 
     let rec = RecordingReader::open(&a.recording)?;
+    if let Some(session) = &a.session {
+        let shift_s = session_shift_s(&RecordingReader::open(session)?, &rec)
+            .with_context(|| format!("aligning {} with {}", session.display(), a.recording.display()))?;
+        println!("alarms moved by {shift_s:+.3} s onto the clock of {}", a.recording.display());
+        alarms.iter_mut().for_each(|x| x.t += shift_s);
+    }
     let Some(labels) = rec.labels() else {
         bail!("{} has no /labels: nothing to score against", a.recording.display());
     };
@@ -39,6 +45,19 @@ pub fn run(a: ScoreArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write the JSON report `{}`", path.display()))?;
     }
     Ok(())
+}
+
+/// The time to add to a live session's clock to land on the truth's: the
+/// truth time of the session's first frame, found by its `frame_id`, minus
+/// the session time of that frame.
+fn session_shift_s(session: &RecordingReader, truth: &RecordingReader) -> anyhow::Result<f64> {
+    let (Some(&id), Some(&t_session)) = (session.frame_ids().first(), session.frame_times().first()) else {
+        bail!("the session has no frames");
+    };
+    let Some(k) = truth.frame_ids().iter().position(|&i| i == id) else {
+        bail!("frame_id {id} (the session's first frame) is not in the truth recording: not the same camera?");
+    };
+    Ok(truth.frame_times()[k] - t_session)
 }
 
 /// The duration false alarms are counted over, s, and where it came from:

@@ -180,3 +180,40 @@ fn score_names_the_bad_line_and_refuses_a_recording_without_labels() {
         .failure()
         .stderr(predicate::str::contains("nolabels.h5 has no /labels: nothing to score against"));
 }
+
+/// A live session joined the rig late: its clock starts at its first frame.
+/// `--session` moves the alarms onto the truth's clock by that frame's
+/// `frame_id`, and the fault then scores as detected on time.
+#[test]
+fn score_aligns_a_late_live_session_by_frame_id() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rec = recording(dir.path());
+    let src = RecordingReader::open(&rec).expect("recording");
+    // The session saw the truth's frames from index 87 (t = 10 s) on, on a clock of its own.
+    let first = 87;
+    let session = dir.path().join("session.h5");
+    {
+        let mut w = RecordingWriter::create(&session, src.meta()).expect("create");
+        let frames = src.read_frames(first..first + 20).expect("frames");
+        for k in 0..20 {
+            let px: Vec<u16> = frames.slice(ndarray::s![k, .., ..]).iter().copied().collect();
+            let t = src.frame_times()[first + k] - src.frame_times()[first];
+            w.push_frame(t, src.frame_ids()[first + k], 0, &px).expect("frame");
+        }
+        w.finish().expect("finish");
+    }
+    let shift = src.frame_times()[first];
+    // Raised 2 s after the fault's start, on the session's clock.
+    let alarms = dir.path().join("session.jsonl");
+    std::fs::write(&alarms, line(20.0 + 2.0 - shift, "raise", "peltier_open", 3)).expect("write");
+    twin()
+        .arg("score")
+        .arg(&alarms)
+        .arg(&rec)
+        .arg("--session")
+        .arg(&session)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains(format!("alarms moved by {shift:+.3} s")))
+        .stdout(predicate::str::is_match(r"peltier_open +3 +20\.0 +yes +2\.0 +peltier_open ch 3").expect("regex"));
+}
