@@ -427,8 +427,9 @@ impl Detector {
             return out;
         }
         if self.z.is_none() {
-            let mean = points_c.iter().sum::<f64>() / N_PATCHES as f64;
-            self.z = Some(self.shadow.uniform_state(mean));
+            // Joining a running rig: start from the steady plate that reads
+            // these 16 values, not a uniform one (less to forget).
+            self.z = Some(self.shadow.steady_state_for(points_c).0);
             self.t_model_s = t_s;
             self.t_first_s = Some(t_s);
             let z = self.z.as_ref().expect("just set");

@@ -125,6 +125,48 @@ impl ShadowModel {
         self.model.init(&vec![temp_c; n]).expect("state of the model's own length")
     }
 
+    /// The steady state whose 16 point temperatures are `points_c`: the
+    /// plate at rest under the constant module heats that produce them
+    /// (ambient and sink as the parameters say). A better start than a
+    /// uniform plate when the twin joins a rig that is already running; the
+    /// heats are returned too, W. Falls back to a uniform plate at the
+    /// points' mean if the 16 x 16 steady-gain matrix is singular.
+    pub fn steady_state_for(&self, points_c: &[f64; N_PATCHES]) -> (ReducedState, [f64; N_PATCHES]) {
+        // Long enough for every mode to settle (the slowest decays in minutes).
+        const FOREVER_S: f64 = 1.0e6;
+        let rest = self.inputs(&[0; N_PATCHES]);
+        let at_rest = |w: &[f64; N_INPUTS]| {
+            let mut z = self.uniform_state(self.rig.losses.ambient_c);
+            self.step(&mut z, FOREVER_S, w);
+            z
+        };
+        let y0 = self.outputs_c(&at_rest(&rest));
+        // Column p: the points' steady rise per watt on module p.
+        let mut g = [[0.0; N_PATCHES]; N_PATCHES];
+        for p in 0..N_PATCHES {
+            let mut w = rest;
+            w[p] += 1.0;
+            let y = self.outputs_c(&at_rest(&w));
+            for i in 0..N_PATCHES {
+                g[i][p] = y[i] - y0[i];
+            }
+        }
+        let rhs: [f64; N_PATCHES] = std::array::from_fn(|i| points_c[i] - y0[i]);
+        match solve16(g, rhs) {
+            Some(heat) => {
+                let mut w = rest;
+                for p in 0..N_PATCHES {
+                    w[p] += heat[p];
+                }
+                (at_rest(&w), heat)
+            }
+            None => {
+                let mean = points_c.iter().sum::<f64>() / N_PATCHES as f64;
+                (self.uniform_state(mean), [0.0; N_PATCHES])
+            }
+        }
+    }
+
     /// Advances `z` by `dt_s` under inputs `w` (exact for constant `w`).
     pub fn step(&self, z: &mut ReducedState, dt_s: f64, w: &[f64; N_INPUTS]) {
         if dt_s > 0.0 {
@@ -158,5 +200,56 @@ impl ShadowModel {
     /// Number of modes.
     pub fn dim(&self) -> usize {
         self.model.dim()
+    }
+}
+
+/// Solves the 16 x 16 system `a x = b` by Gaussian elimination with partial
+/// pivoting; None if it is (numerically) singular.
+fn solve16(mut a: [[f64; N_PATCHES]; N_PATCHES], mut b: [f64; N_PATCHES]) -> Option<[f64; N_PATCHES]> {
+    let scale = a.iter().flatten().fold(0.0_f64, |m, v| m.max(v.abs()));
+    if scale == 0.0 || !scale.is_finite() {
+        return None;
+    }
+    for col in 0..N_PATCHES {
+        let piv = (col..N_PATCHES).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() <= 1e-12 * scale {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for row in col + 1..N_PATCHES {
+            let f = a[row][col] / a[col][col];
+            for k in col..N_PATCHES {
+                a[row][k] -= f * a[col][k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; N_PATCHES];
+    for row in (0..N_PATCHES).rev() {
+        let s: f64 = (row + 1..N_PATCHES).map(|k| a[row][k] * x[k]).sum();
+        x[row] = (b[row] - s) / a[row][row];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The steady state fitted to 16 point temperatures reproduces them
+    /// (to the solver's rounding), for a plate held well above ambient
+    /// unevenly.
+    #[test]
+    fn steady_state_reproduces_the_points_it_was_fitted_to() {
+        let rig = RigParams::default();
+        let shadow = ShadowModel::new(&rig, &CameraMapping::default(), 16, 16).expect("shadow");
+        let target: [f64; N_PATCHES] = std::array::from_fn(|i| 30.0 + 0.02 * i as f64);
+        let (z, heat) = shadow.steady_state_for(&target);
+        let y = shadow.outputs_c(&z);
+        for i in 0..N_PATCHES {
+            assert!((y[i] - target[i]).abs() < 1e-6, "point {i}: {} vs {}", y[i], target[i]);
+        }
+        assert!(heat.iter().all(|h| *h > 0.0), "heating everywhere: {heat:?}");
     }
 }

@@ -211,6 +211,16 @@ impl Scenario {
         }
     }
 
+    /// Replaces the physical parameters of the rig (the parts of a
+    /// parameter file).
+    pub fn set_rig(&mut self, rig: &RigParams) {
+        self.plate = rig.plate;
+        self.material = rig.material.clone();
+        self.losses = rig.losses;
+        self.sink = rig.sink;
+        self.patches = rig.patches.clone();
+    }
+
     /// Initial plate temperature, deg C.
     pub fn initial_temperature_c(&self) -> f64 {
         self.initial.temperature_c.unwrap_or(self.losses.ambient_c)

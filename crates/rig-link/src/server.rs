@@ -344,12 +344,12 @@ impl Pool {
     fn add(
         self: &Arc<Self>,
         stream: TcpStream,
-        hello: Option<&RigLine>,
+        greeting: &[RigLine],
         read: impl FnOnce(u64, TcpStream) -> String + Send + 'static,
     ) -> io::Result<u64> {
         let conn = self.next.fetch_add(1, Ordering::Relaxed) + 1;
         let (tx, rx) = mpsc::sync_channel::<Arc<[u8]>>(LINE_QUEUE);
-        if let Some(h) = hello {
+        for h in greeting {
             let _ = tx.try_send(Self::encode(h));
         }
         let mut w = stream.try_clone()?;
@@ -428,7 +428,7 @@ impl LineServer {
                     let _ = ev_tx.send(ServerEvent::Disconnected { conn, reason: reason.clone() });
                     reason
                 };
-                if let Err(e) = p.add(s, hello.as_ref(), read) {
+                if let Err(e) = p.add(s, hello.as_slice(), read) {
                     log::warn!("line server: cannot serve {peer}: {e}");
                 }
             })?;
@@ -502,6 +502,10 @@ impl Drop for LineServer {
 /// [`TapServer::broadcast`] line; reads and ignores whatever clients send.
 pub struct TapServer {
     local: SocketAddr,
+    /// The last `APPLIED` broadcast, sent to each new client after `HELLO`
+    /// (the tap reports changes only: a client joining a rig whose commands
+    /// hold still would otherwise never learn them).
+    applied: Arc<Mutex<Option<RigLine>>>,
     stop: Arc<StopSignal>,
     pool: Arc<Pool>,
     acceptor: Option<JoinHandle<()>>,
@@ -512,19 +516,23 @@ impl TapServer {
     pub fn bind(addr: &str, hello: RigLine) -> io::Result<TapServer> {
         let stop = Arc::new(StopSignal::default());
         let pool = Arc::new(Pool::default());
+        let applied: Arc<Mutex<Option<RigLine>>> = Arc::default();
         let p = Arc::clone(&pool);
+        let a = Arc::clone(&applied);
         let (local, acceptor) =
             start_acceptor(addr, "rig-link-tap-accept", Arc::clone(&stop), move |s, peer| {
                 let read = |_conn: u64, mut r: TcpStream| -> String {
                     drain(&mut r);
                     "closed".into()
                 };
-                match p.add(s, Some(&hello), read) {
+                let mut greeting = vec![hello.clone()];
+                greeting.extend(lock(&a).clone());
+                match p.add(s, &greeting, read) {
                     Ok(conn) => log::info!("tap: client {peer} connected (connection {conn})"),
                     Err(e) => log::warn!("tap: cannot serve {peer}: {e}"),
                 }
             })?;
-        Ok(TapServer { local, stop, pool, acceptor: Some(acceptor) })
+        Ok(TapServer { local, applied, stop, pool, acceptor: Some(acceptor) })
     }
 
     /// The address actually bound.
@@ -532,8 +540,12 @@ impl TapServer {
         self.local
     }
 
-    /// Queues `l` for every client.
+    /// Queues `l` for every client; an `APPLIED` line is also kept for
+    /// clients that connect later.
     pub fn broadcast(&self, l: &RigLine) {
+        if matches!(l, RigLine::Applied { .. }) {
+            *lock(&self.applied) = Some(l.clone());
+        }
         self.pool.broadcast(l)
     }
 

@@ -298,6 +298,23 @@ fn tap_broadcasts_to_every_client_and_ignores_their_input() {
     }
 }
 
+/// A client that joins late learns the commands in force: after HELLO it
+/// gets the last APPLIED broadcast (the tap reports changes only, and a rig
+/// whose commands hold still would otherwise never tell it).
+#[test]
+fn tap_sends_the_last_applied_line_to_a_late_client() {
+    let hello = RigLine::Hello { firmware: "tap-test".into(), n_channels: 16 };
+    let tap = TapServer::bind("127.0.0.1:0", hello.clone()).unwrap();
+    let first = RigLine::Applied { rig_ms: 10, counts: ramp() };
+    let last = RigLine::Applied { rig_ms: 20, counts: [7; 16] };
+    tap.broadcast(&first);
+    tap.broadcast(&RigLine::Watchdog { rig_ms: 15 });
+    tap.broadcast(&last);
+    let late = TapClient::spawn_with(tap.local_addr().to_string(), fast());
+    assert_eq!(next_line(|d| late.recv_timeout(d), "late"), hello);
+    assert_eq!(next_line(|d| late.recv_timeout(d), "late"), last);
+}
+
 #[test]
 fn tap_client_never_writes_a_byte() {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();

@@ -117,6 +117,15 @@ pub struct TuneArgs {
     /// Output controller section (TOML), when tuning.
     #[arg(short, long, default_value = "pi.toml")]
     pub output: PathBuf,
+    /// Rig of the closed-loop check on the twin (a parameter file); default nominal.
+    #[arg(long, value_name = "PARAMS")]
+    pub params: Option<PathBuf>,
+    /// Setpoint step of the closed-loop check, K above ambient.
+    #[arg(long, default_value_t = 5.0)]
+    pub step_k: f64,
+    /// Length of the closed-loop check after the step, s.
+    #[arg(long, default_value_t = 300.0)]
+    pub horizon_s: f64,
 }
 
 /// `twin run`.

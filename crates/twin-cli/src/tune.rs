@@ -84,6 +84,8 @@ pub fn tune(a: TuneArgs) -> anyhow::Result<()> {
             );
         }
         print!("{table}");
+        let pi = PiParams { kp_percent_per_k: PerPatch::Each(kp.to_vec()), ..f.controller };
+        print!("{}", closed_loop_on_twin(&pi, &a)?);
         return Ok(());
     }
     let mut kp = [0.0; N_PATCHES];
@@ -136,5 +138,100 @@ pub fn tune(a: TuneArgs) -> anyhow::Result<()> {
     std::fs::write(&a.output, header + &body).with_context(|| format!("writing {}", a.output.display()))?;
     print!("{table}");
     println!("-> {}", a.output.display());
+    print!("{}", closed_loop_on_twin(&pi, &a)?);
     Ok(())
+}
+
+/// Per-channel step performance of a closed loop.
+struct StepMetrics {
+    overshoot_percent: f64,
+    settling_s: Option<f64>,
+    itae_k_s2: f64,
+    final_error_k: f64,
+}
+
+/// The gains in closed loop on the twin itself (not on the identified
+/// models): every channel stepped together by `--step-k` from ambient at
+/// t = 10 s, on the rig of `--params` (else nominal), camera noise off so
+/// the figures are the loop's own; the PI acts on each camera frame as on
+/// the rig. Overshoot and settling (2 % band) per channel, ITAE over the
+/// horizon.
+fn closed_loop_on_twin(pi: &PiParams, a: &TuneArgs) -> anyhow::Result<String> {
+    let mut scenario = plate_model::Scenario::default();
+    if let Some(path) = &a.params {
+        let params = plate_io::load_params(path)?;
+        scenario.set_rig(&params.rig);
+        if let Some(m) = &params.camera {
+            scenario.camera.set_mapping(m);
+        }
+    }
+    let t_step = 10.0;
+    let horizon = a.horizon_s;
+    let mut pi = pi.clone();
+    pi.setpoints =
+        vec![plate_model::Setpoint { t_s: t_step, value_c: None, offset_k: Some(a.step_k), channels: None }];
+    scenario.controller = Some(pi);
+    scenario.inputs.clear();
+    scenario.faults.clear();
+    scenario.camera.noise_std_k = 0.0;
+    scenario.camera.ffc_interval_s = 0.0;
+    scenario.camera.ffc_times_s.clear();
+    scenario.run.duration_s = t_step + horizon;
+    scenario.run.field_interval_s = 0.0;
+    scenario.run.field_times_s.clear();
+    let ambient = scenario.rig().losses.ambient_c;
+    let mut sim = plate_sim::Simulation::new(&scenario, None).context("the closed-loop check's scenario")?;
+    let dt = 1.0 / scenario.camera.frame_rate_hz;
+    let mut series: Vec<(f64, [f64; N_PATCHES])> = Vec::new();
+    let mut t = 0.0;
+    while t < scenario.run.duration_s - 1e-9 {
+        t = (t + dt).min(scenario.run.duration_s);
+        sim.advance_to(t, &mut plate_sim::NullRecorder)?;
+        series.push((t, sim.points_c()));
+    }
+    let metrics: Vec<StepMetrics> = (0..N_PATCHES)
+        .map(|ch| {
+            let sp = ambient + a.step_k;
+            let after: Vec<(f64, f64)> =
+                series.iter().filter(|(t, _)| *t >= t_step).map(|(t, y)| (t - t_step, y[ch])).collect();
+            let peak = after.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+            let band = 0.02 * a.step_k.abs();
+            let last_out = after.iter().rev().find(|(_, y)| (y - sp).abs() > band).map(|p| p.0);
+            let settling_s = match last_out {
+                None => Some(0.0),
+                Some(t) if t < horizon - 1.0 => Some(t),
+                Some(_) => None,
+            };
+            let itae = after.windows(2).map(|w| w[1].0 * (w[1].1 - sp).abs() * (w[1].0 - w[0].0)).sum();
+            StepMetrics {
+                overshoot_percent: (100.0 * (peak - sp) / a.step_k).max(0.0),
+                settling_s,
+                itae_k_s2: itae,
+                final_error_k: after.last().map_or(f64::NAN, |p| sp - p.1),
+            }
+        })
+        .collect();
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "\nclosed loop on the twin ({}): all 16 channels stepped by {} K at t = {t_step} s, camera at {} Hz, no noise, {} s",
+        a.params.as_ref().map_or("nominal rig".to_string(), |p| p.display().to_string()),
+        a.step_k,
+        scenario.camera.frame_rate_hz,
+        horizon
+    );
+    let _ = writeln!(out, "| ch | overshoot % | settling (2 %) s | ITAE K s^2 | final error K |");
+    let _ = writeln!(out, "|---|---|---|---|---|");
+    for (ch, m) in metrics.iter().enumerate() {
+        let _ = writeln!(
+            out,
+            "| {} | {:.1} | {} | {:.3e} | {:+.3} |",
+            ch + 1,
+            m.overshoot_percent,
+            m.settling_s.map_or(format!("> {horizon:.0}"), |t| format!("{t:.1}")),
+            m.itae_k_s2,
+            m.final_error_k
+        );
+    }
+    Ok(out)
 }
