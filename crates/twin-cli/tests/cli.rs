@@ -123,12 +123,31 @@ fn tune_checks_the_papers_gains_and_writes_a_controller_a_scenario_accepts() {
         .stdout(predicate::str::contains(", inf] |"));
     let dir = tempfile::tempdir().expect("tempdir");
     let pi = dir.path().join("pi.toml");
-    twin()
-        .args(["tune", "validation/paper/table2.json", "-o"])
+    let out = twin()
+        .args(["tune", "validation/paper/table2.json", "--horizon-s", "200", "-o"])
         .arg(&pi)
         .assert()
         .success()
-        .stdout(predicate::str::contains("| 1 |"));
+        .stdout(predicate::str::contains("| 1 |"))
+        .stdout(predicate::str::contains("closed loop on the twin (nominal rig)"))
+        .get_output()
+        .stdout
+        .clone();
+    // The closed-loop table: 16 rows, each settled (a number, not "> 200")
+    // with a final error under 0.1 K.
+    let text = String::from_utf8(out).expect("utf-8");
+    let table = text.split("closed loop on the twin").nth(1).expect("closed-loop table");
+    let rows: Vec<Vec<&str>> = table
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| ch"))
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(rows.len(), 16, "{table}");
+    for r in &rows {
+        assert!(r[3].parse::<f64>().is_ok(), "settled: {r:?}");
+        let e: f64 = r[5].parse().expect("final error");
+        assert!(e.abs() < 0.1, "final error {e} K: {r:?}");
+    }
     // The written section is a scenario's [controller]: it loads and validates.
     let scenario = dir.path().join("s.toml");
     std::fs::write(&scenario, std::fs::read_to_string(&pi).expect("pi.toml")).expect("write");
