@@ -45,7 +45,8 @@
 //! - **Camera.** Frames flagged "FFC in progress" (or repeating the previous
 //!   frame exactly at all 16 points, as frozen frames do when the flags are
 //!   missing) are skipped; the `ffc_settle_s` after an FFC only re-estimate
-//!   `c`. No usable frame for `dropout_after_s` raises `camera_dropout`,
+//!   `c` (a step over `max_ffc_step_k` is a camera bias that started under
+//!   the shutter, and is raised as one). No usable frame for `dropout_after_s` raises `camera_dropout`,
 //!   cleared by the next frame; the twin runs open loop meanwhile.
 
 use std::collections::VecDeque;
@@ -83,6 +84,9 @@ pub struct DetectorConfig {
     pub cusum_drift: f64,
     /// CUSUM threshold h, in standard deviations.
     pub cusum_threshold: f64,
+    /// Largest offset step a flat-field correction makes, K; a larger step
+    /// across an FFC is a camera bias that started under the shutter.
+    pub max_ffc_step_k: f64,
     /// Smallest common image offset reported as `camera_bias`, K; smaller
     /// ones are absorbed as drift.
     pub min_bias_k: f64,
@@ -111,6 +115,7 @@ impl Default for DetectorConfig {
             cusum_drift: 0.5,
             cusum_threshold: Self::threshold_for(1.0 / 100.0, 8.7, 0.5),
             min_bias_k: 0.3,
+            max_ffc_step_k: 0.5,
             reclassify_after_s: 10.0,
             isolation_wait_s: 6.0,
             ffc_settle_s: 1.5,
@@ -484,9 +489,34 @@ impl Detector {
                 let step =
                     (0..N_PATCHES).map(|i| self.settle_sum[i] / n - self.pre_ffc_resid[i]).sum::<f64>()
                         / 16.0;
-                self.camera_offset_k += step;
                 self.fast_resid = std::array::from_fn(|i| self.settle_sum[i] / n - step);
                 self.settle_until_s = None;
+                let ending = self
+                    .active
+                    .iter()
+                    .position(|a| a.family == Family::Bias && (step + a.param).abs() < 0.5 * a.param.abs());
+                if step.abs() <= self.cfg.max_ffc_step_k || !matches!(self.phase, Phase::Monitor) {
+                    self.camera_offset_k += step;
+                } else if let Some(j) = ending {
+                    // An adopted bias ended under the shutter.
+                    let ended = self.active.remove(j);
+                    self.camera_offset_k += step + ended.param;
+                    self.reset_cusums();
+                    out.push(Alarm {
+                        t: t_s,
+                        event: AlarmEvent::Clear,
+                        kind: ended.kind,
+                        channel: ended.channel,
+                        score: step.abs() / self.cfg.max_ffc_step_k,
+                        message: format!(
+                            "the image offset went back by {step:+.2} K across a flat-field correction"
+                        ),
+                    });
+                } else {
+                    // Far more than a flat-field correction shifts: a camera
+                    // bias that started under the shutter.
+                    out.push(self.raise_bias_at_ffc(t_s, step, n));
+                }
             }
             self.push_history(t_s, false, resid, yhat, segments);
             return out;
@@ -736,6 +766,37 @@ impl Detector {
             }
         }
         out
+    }
+
+    /// Adopts a common offset `step_k` found across an FFC as a camera
+    /// bias, from `n` settle frames' evidence, and raises it.
+    fn raise_bias_at_ffc(&mut self, t_s: f64, step_k: f64, n: f64) -> Alarm {
+        let r = self.shadow.dim();
+        let w: f64 = self.noise_var.iter().map(|v| 1.0 / v.max(1e-12)).sum();
+        self.active.push(ActiveFault {
+            kind: FaultKind::CameraBias,
+            channel: -1,
+            family: Family::Bias,
+            param: step_k,
+            raised_s: t_s,
+            q_fixed: vec![0.0; r],
+            q_unit: vec![0.0; r],
+            ls_num: step_k * w * n,
+            ls_den: w * n,
+            module: None,
+        });
+        self.reset_cusums();
+        Alarm {
+            t: t_s,
+            event: AlarmEvent::Raise,
+            kind: FaultKind::CameraBias,
+            channel: -1,
+            score: step_k.abs() / self.cfg.max_ffc_step_k,
+            message: format!(
+                "the whole image reads {step_k:+.2} K off across a flat-field correction (more than the {:.2} K an FFC shifts)",
+                self.cfg.max_ffc_step_k
+            ),
+        }
     }
 
     fn adapt_bias(&mut self, resid: &[f64; N_PATCHES], tau_s: f64, dt_s: f64) {
