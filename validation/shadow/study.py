@@ -101,6 +101,7 @@ def main():
     ap.add_argument("--twin", default=str(ROOT / "target/release/twin"))
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--keep", action="store_true")
+    ap.add_argument("--out", default=str(HERE), help="where results.md/json go")
     a = ap.parse_args()
     rng = random.Random(a.seed)
     twin = a.twin
@@ -116,7 +117,7 @@ def main():
     cal = json.loads((work / "cal.json").read_text())
 
     # 3. fault datasets
-    rows, replay_s = [], []
+    rows, replay_s, fa_in_faults = [], [], []
     for i in range(a.datasets):
         sc = work / f"faults-{i}.toml"
         sc.write_text(fault_scenario(rig, rng, i))
@@ -133,6 +134,12 @@ def main():
             f["dataset"] = i
             rows.append(f)
         rows_fa = rep["summary"]["false_alarms"]
+        fa_times = set(rep["summary"]["false_alarm_times"])
+        for l in alarms.read_text().splitlines():
+            if l.strip():
+                x = json.loads(l)
+                if x["event"] == "raise" and x["t"] in fa_times:
+                    fa_in_faults.append(f"dataset {i}: t={x['t']:.1f} {x['kind']} ch {x['channel']}: {x['message']}")
         print(f"dataset {i}: {rep['summary']['detected']}/{rep['summary']['faults']} detected, "
               f"{rep['summary']['isolated']} isolated, {rows_fa} false", file=sys.stderr)
         if not a.keep:
@@ -172,8 +179,9 @@ def main():
         "calibrated": {k: cal["parameters"][k]["value"] if isinstance(cal["parameters"][k], dict) else None
                        for k in ("conductivity_w_per_m_k", "loss_w_per_m2_k")},
     }
-    (HERE / "results.json").write_text(json.dumps({"summary": summary, "faults": rows,
-                                                    "false_alarms": fa_msgs}, indent=1))
+    (Path(a.out) / "results.json").write_text(json.dumps({"summary": summary, "faults": rows,
+                                                    "false_alarms": fa_msgs,
+                                                    "false_alarms_in_fault_datasets": fa_in_faults}, indent=1))
     by_kind = {}
     for r in rows:
         k = by_kind.setdefault(r["kind"], [0, 0, 0])
@@ -194,8 +202,9 @@ def main():
     lines += ["", "Faults not isolated:", ""]
     lines += [f"- dataset {r['dataset']}: {r['kind']} ch {r['channel']} mag {r['magnitude']} -> "
               f"{r['matched_kind']} ch {r['matched_channel']} (delay {r['delay_s']})" for r in rows if not r["isolated"]] or ["- none"]
+    lines += ["", "False alarms in the fault datasets:", ""] + ([f"- {m}" for m in fa_in_faults] or ["- none"])
     lines += ["", "False alarms in the fault-free hours:", ""] + ([f"- {m}" for m in fa_msgs] or ["- none"])
-    (HERE / "results.md").write_text("\n".join(lines) + "\n")
+    (Path(a.out) / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     if not a.keep:
         shutil.rmtree(work)

@@ -87,6 +87,9 @@ pub struct DetectorConfig {
     /// Largest offset step a flat-field correction makes, K; a larger step
     /// across an FFC is a camera bias that started under the shutter.
     pub max_ffc_step_k: f64,
+    /// Largest spread across the 16 points of an FFC's step for it to be
+    /// read as a camera offset (bias) rather than the plate moving, K.
+    pub max_ffc_spread_k: f64,
     /// Smallest common image offset reported as `camera_bias`, K; smaller
     /// ones are absorbed as drift.
     pub min_bias_k: f64,
@@ -116,6 +119,7 @@ impl Default for DetectorConfig {
             cusum_threshold: Self::threshold_for(1.0 / 100.0, 8.7, 0.5),
             min_bias_k: 0.3,
             max_ffc_step_k: 0.5,
+            max_ffc_spread_k: 0.15,
             reclassify_after_s: 10.0,
             isolation_wait_s: 6.0,
             ffc_settle_s: 1.5,
@@ -205,6 +209,8 @@ pub struct Detector {
     settle_until_s: Option<f64>,
     settle_sum: [f64; N_PATCHES],
     settle_n: u32,
+    /// Until then a common offset is taken for a misjudged FFC step, not a bias, s.
+    ffc_uncertain_until_s: f64,
     cusum_pos: [f64; N_PATCHES],
     cusum_neg: [f64; N_PATCHES],
     cusum_start_pos: [f64; N_PATCHES],
@@ -252,6 +258,7 @@ impl Detector {
             settle_until_s: None,
             settle_sum: [0.0; N_PATCHES],
             settle_n: 0,
+            ffc_uncertain_until_s: f64::NEG_INFINITY,
             cusum_pos: [0.0; N_PATCHES],
             cusum_neg: [0.0; N_PATCHES],
             cusum_start_pos: [0.0; N_PATCHES],
@@ -495,9 +502,18 @@ impl Detector {
                     .active
                     .iter()
                     .position(|a| a.family == Family::Bias && (step + a.param).abs() < 0.5 * a.param.abs());
-                if step.abs() <= self.cfg.max_ffc_step_k || !matches!(self.phase, Phase::Monitor) {
+                // A true offset step moves every point alike; a plate that
+                // was changing under the shutter (a fault just ended, say)
+                // moves them unevenly.
+                let spread = ((0..N_PATCHES)
+                    .map(|i| (self.settle_sum[i] / n - self.pre_ffc_resid[i] - step).powi(2))
+                    .sum::<f64>()
+                    / N_PATCHES as f64)
+                    .sqrt();
+                let clean = spread <= self.cfg.max_ffc_spread_k && matches!(self.phase, Phase::Monitor);
+                if step.abs() <= self.cfg.max_ffc_step_k {
                     self.camera_offset_k += step;
-                } else if let Some(j) = ending {
+                } else if let (true, Some(j)) = (clean, ending) {
                     // An adopted bias ended under the shutter.
                     let ended = self.active.remove(j);
                     self.camera_offset_k += step + ended.param;
@@ -512,10 +528,15 @@ impl Detector {
                             "the image offset went back by {step:+.2} K across a flat-field correction"
                         ),
                     });
-                } else {
+                } else if clean && self.active.is_empty() {
                     // Far more than a flat-field correction shifts: a camera
                     // bias that started under the shutter.
                     out.push(self.raise_bias_at_ffc(t_s, step, n));
+                } else {
+                    // Not a clean step: take it as the FFC's, and take common
+                    // offsets found in the next minute for a misjudged step.
+                    self.camera_offset_k += step;
+                    self.ffc_uncertain_until_s = t_s + 60.0;
                 }
             }
             self.push_history(t_s, false, resid, yhat, segments);
@@ -631,7 +652,8 @@ impl Detector {
         let d = diagnose(&self.shadow, &history, onset_s, &self.active, &inv_var)?;
         // A common offset too small to be a camera fault (the spec's biases
         // are a kelvin or more) is drift: the offsets take it, no alarm.
-        let minor_bias = d.family == Family::Bias && d.param.abs() < self.cfg.min_bias_k;
+        let minor_bias = d.family == Family::Bias
+            && (d.param.abs() < self.cfg.min_bias_k || t_s < self.ffc_uncertain_until_s);
         // The twin takes the change in: state, offsets, and the residuals
         // since the onset (so the next diagnosis starts from a clean slate).
         if self.q_remnant.is_empty() {
