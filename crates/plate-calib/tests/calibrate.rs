@@ -18,7 +18,7 @@ use plate_calib::calibrate::{
 };
 use plate_io::recording::rfc3339_utc;
 use plate_io::{CameraMeta, RecordingMeta, RecordingWriter};
-use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, PerPatch, RigParams, Scenario};
+use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, PerPatch, RigParams, Scenario, Sink};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
 
@@ -306,10 +306,6 @@ fn bad_input_gets_an_error_naming_the_file_or_the_option() {
     assert!(matches!(e, CalibrateError::UnknownParameter { .. }), "{e}");
     assert!(e.to_string().contains("`gian`") && e.to_string().contains("gain_cooling"), "{e}");
 
-    let o = CalibrateOptions { fit: vec![FitParam::SinkDynamics], ..quick() };
-    let e = calibrate(&path, &o).unwrap_err();
-    assert!(e.to_string().contains("sink_dynamics"), "{e}");
-
     for (window, validate, option) in
         [(Some([5000.0, 6000.0]), None, "window"), (None, Some([100.0, 50.0]), "validate")]
     {
@@ -448,6 +444,136 @@ fn pixels_all_fits_every_plate_pixel_in_blocks() {
     assert_eq!(r.fit.fit_percent.len(), 16);
     let ceiling = evaluate(&path, &truth(), &o).unwrap();
     assert!((r.fit.rmse_k - ceiling.fit.rmse_k).abs() < 0.002, "{} vs {}", r.fit.rmse_k, ceiling.fit.rmse_k);
+}
+
+/// Parameters drawn as the issue asks (k 120..200, gains 0.5..1.5 W, g_p
+/// 100..400 W/(m^2 K), h 5..20 W/(m^2 K)) from `seed` (a xorshift: no
+/// dependency for a handful of numbers).
+fn drawn_truth(seed: u64) -> RigParams {
+    let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut u = move |lo: f64, hi: f64| {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        lo + (hi - lo) * (x >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut rig = RigParams::default();
+    rig.material.conductivity_w_per_m_k = u(120.0, 200.0);
+    rig.losses.loss_w_per_m2_k = u(5.0, 20.0);
+    rig.patches.gain_w = PerPatch::Each((0..N_PATCHES).map(|_| u(0.5, 1.5)).collect());
+    rig.patches.sink_conductance_w_per_m2_k =
+        PerPatch::Each((0..N_PATCHES).map(|_| u(100.0, 400.0)).collect());
+    rig
+}
+
+#[test]
+fn every_plate_pixel_separates_h_from_the_sink_conductances() {
+    // The fast version of validation/calibration/study.py: two drawn
+    // truths on a 60 x 60 grid, 6-minute recordings, fitted on 40 x 40 with
+    // every plate pixel. With the 16 points alone h and the g_p lie on a
+    // nearly flat valley (tens of per cent); the whole plate pins them.
+    let dir = tempfile::tempdir().unwrap();
+    let (mut covered, mut total) = (0, 0);
+    for seed in [1u64, 2] {
+        let t = drawn_truth(seed);
+        let path = dir.path().join(format!("drawn{seed}.h5"));
+        record(&scenario(&t, 60, 360.0, 20 + seed), &path, None);
+        let o = CalibrateOptions {
+            pixels_all: true,
+            frame_stride: 2,
+            window_s: Some([0.0, 270.0]),
+            validate_s: Some([270.0, 360.0]),
+            ..CalibrateOptions::default()
+        };
+        let r = calibrate(&path, &o).unwrap();
+        covered += print_comparison(&r, &t);
+        assert!(r.converged, "stopped: {:?}", r.stop_reason);
+        for (name, e, tr) in compare(&r, &t) {
+            total += 1;
+            let bound = if name == "h" || name.starts_with('g') { 10.0 } else { 2.0 };
+            assert!(err_pct(e, tr).abs() < bound, "seed {seed}: {name} = {:?}, truth {tr}", e.value);
+            assert!(e.grid_error.is_some(), "{name}: the grid error is estimated by default");
+        }
+        let ceiling = evaluate(&path, &t, &o).unwrap();
+        let (val, val_ceiling) = (r.validation.as_ref().unwrap(), ceiling.validation.as_ref().unwrap());
+        for (a, b) in [(&r.fit, &ceiling.fit), (val, val_ceiling)] {
+            for i in 0..N_PATCHES {
+                assert!(
+                    a.fit_percent[i] > b.fit_percent[i] - 1.0,
+                    "point {i}: FIT {} vs {}",
+                    a.fit_percent[i],
+                    b.fit_percent[i]
+                );
+            }
+        }
+    }
+    assert!(covered * 10 >= total * 9, "the 95 % intervals cover the truth for {covered} of {total}");
+}
+
+#[test]
+fn a_lumped_sink_and_unequal_cooling_gains_are_fitted() {
+    // The truth has a sink node (tau = 120 s) and cooling gains 80 % of the
+    // heating ones; a +/-4000 PRBS drives both. Without `sink_dynamics`
+    // and `gain_cooling` the validation FIT % falls far below what the
+    // truth scores; with them it is back within a point.
+    let dir = tempfile::tempdir().unwrap();
+    let mut t = truth();
+    t.patches.gain_cooling_w =
+        Some(PerPatch::Each((0..N_PATCHES).map(|p| 0.8 * t.patches.gain_w.get(p)).collect()));
+    t.sink = Sink::Lumped { capacity_j_per_k: 240.0, conductance_to_ambient_w_per_k: 2.0, initial_c: None };
+    let mut s = scenario(&t, 40, 600.0, 31);
+    if let InputSpec::Prbs { amplitude_counts, offset_counts, .. } = &mut s.inputs[0] {
+        *amplitude_counts = 4000.0;
+        *offset_counts = 0.0;
+    }
+    let path = dir.path().join("lumped.h5");
+    record(&s, &path, None);
+    let base = CalibrateOptions {
+        grid: [20, 20],
+        frame_stride: 2,
+        window_s: Some([0.0, 450.0]),
+        validate_s: Some([450.0, 600.0]),
+        ..CalibrateOptions::default()
+    };
+    let ceiling = evaluate(&path, &t, &base).unwrap();
+    let plain = calibrate(&path, &base).unwrap();
+    let mut fit = FitParam::defaults();
+    fit.extend([FitParam::GainCooling, FitParam::SinkDynamics]);
+    let full = calibrate(&path, &CalibrateOptions { fit, ..base.clone() }).unwrap();
+    let gap = |r: &CalibrationReport| -> f64 {
+        let v = r.validation.as_ref().unwrap();
+        (0..N_PATCHES)
+            .map(|i| v.fit_percent[i] - ceiling.validation.as_ref().unwrap().fit_percent[i])
+            .fold(f64::INFINITY, f64::min)
+    };
+    eprintln!(
+        "validation FIT % - ceiling: {:.2} without, {:.3} with the sink node and cooling gains",
+        gap(&plain),
+        gap(&full)
+    );
+    assert!(gap(&plain) < -3.0, "the plain model should miss the sink dynamics: {}", gap(&plain));
+    assert!(gap(&full) > -1.0, "{}", gap(&full));
+    assert!(full.converged, "stopped: {:?}", full.stop_reason);
+    let p = &full.parameters;
+    let c = p.sink_capacity_j_per_k.as_ref().unwrap();
+    let g = p.sink_conductance_to_ambient_w_per_k.as_ref().unwrap();
+    // Not asserted: this short, coarse recording does not determine the
+    // sink's capacity and conductance one by one (measured: with the 16
+    // points C 74 J/K and G 0.45 W/K, with every pixel 150 and 1.0, each
+    // with the FIT % at the ceiling); the 20-minute study measures them
+    // (validation/calibration/results-dynamic.md).
+    eprintln!("sink {:?} J/K, {:?} W/K (truth 240, 2)", c.value, g.value);
+    assert!(c.ci95.is_some() && g.ci95.is_some());
+    for i in 0..N_PATCHES {
+        let gc = &p.gain_cooling_w.as_ref().unwrap()[i];
+        let want = 0.8 * t.patches.gain_w.get(i);
+        // 5 %: a 20 x 20 fit of a 40 x 40 truth biases the gains by 2-3 %
+        // (the study's 40 x 40 fit of 80 x 80 truths: within 0.3 %).
+        assert!(err_pct(gc, want).abs() < 5.0, "gain_cooling_w[{i}] = {:?}, truth {want}", gc.value);
+    }
+    // The parameter file carries the fitted sink node.
+    assert!(matches!(full.params_file.rig.sink, Sink::Lumped { .. }));
+    assert!(plain.parameters.sink_capacity_j_per_k.is_none());
 }
 
 /// The coverage study: 20 recordings of the 80 x 80 truth (different noise,

@@ -21,7 +21,7 @@ pub fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
     let mut opts = CalibrateOptions { fit: FitParam::parse_list(&a.fit)?, ..CalibrateOptions::default() };
     opts.window_s = window(&a.window, "--window")?;
     opts.validate_s = window(&a.validate, "--validate")?;
-    opts.pixels_all = a.pixels_all;
+    opts.pixels_all = a.pixels_all || a.pixels == "all";
     if let Some(g) = &a.grid {
         let (nx, ny) = crate::run::parse_grid(g)?;
         opts.grid = [nx, ny];

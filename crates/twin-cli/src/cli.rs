@@ -59,8 +59,12 @@ pub struct CalibrateArgs {
     /// Grid of the fitted model.
     #[arg(long, value_name = "NXxNY")]
     pub grid: Option<String>,
-    /// Fit every plate pixel (in blocks), not only the 16 points.
-    #[arg(long)]
+    /// Pixels to fit: points (the 16 measurement points) or all (also every
+    /// pixel wholly on the plate, averaged in 4 x 4 blocks).
+    #[arg(long, value_name = "points|all", default_value = "points", value_parser = ["points", "all"])]
+    pub pixels: String,
+    /// The same as `--pixels all` (the flag's earlier spelling).
+    #[arg(long, hide = true)]
     pub pixels_all: bool,
     /// The fitted parameter file.
     #[arg(short, long, default_value = "fitted.toml")]

@@ -55,7 +55,9 @@ fn session_shift_s(session: &RecordingReader, truth: &RecordingReader) -> anyhow
         bail!("the session has no frames");
     };
     let Some(k) = truth.frame_ids().iter().position(|&i| i == id) else {
-        bail!("frame_id {id} (the session's first frame) is not in the truth recording: not the same camera?");
+        bail!(
+            "frame_id {id} (the session's first frame) is not in the truth recording: not the same camera?"
+        );
     };
     Ok(truth.frame_times()[k] - t_session)
 }

@@ -215,5 +215,7 @@ fn score_aligns_a_late_live_session_by_frame_id() {
         .assert()
         .success()
         .stdout(predicate::str::contains(format!("alarms moved by {shift:+.3} s")))
-        .stdout(predicate::str::is_match(r"peltier_open +3 +20\.0 +yes +2\.0 +peltier_open ch 3").expect("regex"));
+        .stdout(
+            predicate::str::is_match(r"peltier_open +3 +20\.0 +yes +2\.0 +peltier_open ch 3").expect("regex"),
+        );
 }

@@ -59,6 +59,8 @@ pub(crate) struct Data {
     pub outputs: Vec<Vec<usize>>,
     /// The fit grid.
     pub grid: Grid,
+    /// The camera pixels the outputs average, (column, row).
+    pub pixels: Vec<(usize, usize)>,
     /// Output functionals on the fit grid: cell weights and background fraction.
     pub functionals: Vec<(Functional, f64)>,
     /// Events the model is stepped through.
@@ -91,6 +93,41 @@ impl Data {
     pub(crate) fn n_out(&self) -> usize {
         self.outputs.len()
     }
+
+    /// The same data seen through a model on another grid.
+    pub(crate) fn on_grid(&self, nx: usize, ny: usize) -> Data {
+        let grid = Grid::new(&self.plate, nx, ny);
+        let fp = PixelFootprints::new(&self.mapping, &self.plate, &grid);
+        let functionals = functionals_for(&fp, &grid, &self.pixels, &self.outputs);
+        Data { grid, functionals, ..self.clone() }
+    }
+}
+
+/// Each output's cell weights on `grid` and its background fraction: the
+/// mean of its pixels' exact footprints.
+fn functionals_for(
+    fp: &PixelFootprints,
+    grid: &Grid,
+    pixels: &[(usize, usize)],
+    outputs: &[Vec<usize>],
+) -> Vec<(Functional, f64)> {
+    outputs
+        .iter()
+        .map(|members| {
+            let w = 1.0 / members.len() as f64;
+            let mut cells: std::collections::BTreeMap<usize, f64> = Default::default();
+            let mut bg = 0.0;
+            for &i in members {
+                let (c, r) = pixels[i];
+                let (f, b) = fp.pixel_functional(grid, c, r);
+                for (cell, v) in f {
+                    *cells.entry(cell).or_default() += w * v;
+                }
+                bg += w * b;
+            }
+            (cells.into_iter().collect(), bg)
+        })
+        .collect()
 }
 
 fn window_of(
@@ -260,23 +297,7 @@ pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibrateError>
             outputs.push(idx);
         }
     }
-    let functionals: Vec<(Functional, f64)> = outputs
-        .iter()
-        .map(|members| {
-            let w = 1.0 / members.len() as f64;
-            let mut cells: std::collections::BTreeMap<usize, f64> = Default::default();
-            let mut bg = 0.0;
-            for &i in members {
-                let (c, r) = pixels[i];
-                let (f, b) = fp.pixel_functional(&grid, c, r);
-                for (cell, v) in f {
-                    *cells.entry(cell).or_default() += w * v;
-                }
-                bg += w * b;
-            }
-            (cells.into_iter().collect(), bg)
-        })
-        .collect();
+    let functionals = functionals_for(&fp, &grid, &pixels, &outputs);
 
     // Ambient.
     let ambient = rec.ambient().and_then(|(t, v)| {
@@ -357,6 +378,7 @@ pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibrateError>
         mapping,
         outputs,
         grid,
+        pixels,
         functionals,
         timeline,
         ambient_ref_c,

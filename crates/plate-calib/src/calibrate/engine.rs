@@ -22,7 +22,7 @@
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
-use plate_model::{Grid, PerPatch, RigParams};
+use plate_model::{Grid, PerPatch, RigParams, Sink};
 use plate_solver::ReducedParams;
 use rayon::prelude::*;
 
@@ -40,6 +40,37 @@ pub(crate) enum Nl {
     Sink(usize),
     /// Face loss h.
     Loss,
+    /// Heat capacity of the lumped sink node.
+    SinkCapacity,
+    /// Conductance of the lumped sink node to ambient.
+    SinkToAmbient,
+}
+
+impl Nl {
+    /// The name of the parameter in the report.
+    pub(crate) fn name(self) -> String {
+        match self {
+            Nl::Conductivity => "conductivity_w_per_m_k".into(),
+            Nl::Sink(i) => format!("sink_conductance_w_per_m2_k[{i}]"),
+            Nl::Loss => "loss_w_per_m2_k".into(),
+            Nl::SinkCapacity => "sink_capacity_j_per_k".into(),
+            Nl::SinkToAmbient => "sink_conductance_to_ambient_w_per_k".into(),
+        }
+    }
+
+    /// Its value in `rig` (the sink's only when it is lumped).
+    pub(crate) fn value(self, rig: &RigParams) -> f64 {
+        match (self, rig.sink) {
+            (Nl::Conductivity, _) => rig.material.conductivity_w_per_m_k,
+            (Nl::Sink(i), _) => rig.patches.sink_conductance_w_per_m2_k.get(i),
+            (Nl::Loss, _) => rig.losses.loss_w_per_m2_k,
+            (Nl::SinkCapacity, Sink::Lumped { capacity_j_per_k, .. }) => capacity_j_per_k,
+            (Nl::SinkToAmbient, Sink::Lumped { conductance_to_ambient_w_per_k, .. }) => {
+                conductance_to_ambient_w_per_k
+            }
+            (Nl::SinkCapacity | Nl::SinkToAmbient, Sink::Constant { .. }) => f64::NAN,
+        }
+    }
 }
 
 /// Bounds of the nonlinear parameters, in their own units.
@@ -49,6 +80,9 @@ pub(crate) fn bounds(p: Nl) -> [f64; 2] {
         // The lower ends stand for 0 in the log parametrization.
         Nl::Sink(_) => [1e-2, 2000.0],
         Nl::Loss => [1e-3, 100.0],
+        // From a bare module base (tens of J/K) to a water-cooled block.
+        Nl::SinkCapacity => [1.0, 1e6],
+        Nl::SinkToAmbient => [1e-3, 1e3],
     }
 }
 
@@ -76,6 +110,16 @@ pub(crate) fn rig_for(base: &RigParams, nl: &[Nl], theta: &[f64]) -> RigParams {
             Nl::Conductivity => rig.material.conductivity_w_per_m_k = v,
             Nl::Sink(i) => g[i] = v,
             Nl::Loss => rig.losses.loss_w_per_m2_k = v,
+            Nl::SinkCapacity => {
+                if let Sink::Lumped { capacity_j_per_k, .. } = &mut rig.sink {
+                    *capacity_j_per_k = v;
+                }
+            }
+            Nl::SinkToAmbient => {
+                if let Sink::Lumped { conductance_to_ambient_w_per_k, .. } = &mut rig.sink {
+                    *conductance_to_ambient_w_per_k = v;
+                }
+            }
         }
     }
     rig.patches.sink_conductance_w_per_m2_k = PerPatch::Each(g.to_vec());
@@ -253,6 +297,7 @@ impl StopReason {
 }
 
 /// Settings of the outer iteration.
+#[derive(Debug, Clone, Copy)]
 pub(crate) struct LmSettings {
     pub max_iterations: usize,
     pub gradient_tol: f64,

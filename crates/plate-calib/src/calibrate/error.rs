@@ -66,14 +66,6 @@ pub enum CalibrateError {
         /// The names allowed.
         allowed: &'static str,
     },
-    /// A parameter calibration knows by name but does not fit yet.
-    #[error("option `fit`: `{name}` is not implemented: {why}")]
-    Unsupported {
-        /// The parameter.
-        name: &'static str,
-        /// Why, and what to do instead.
-        why: &'static str,
-    },
     /// An option outside its allowed range.
     #[error("option `{option}`: found {found}; allowed: {allowed}")]
     InvalidOption {

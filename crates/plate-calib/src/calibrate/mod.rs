@@ -20,7 +20,10 @@
 //! u_p). A measurement pixel reads the exact area average of the cells
 //! under it, mixed with the background (ambient) by area
 //! (`plate_model::PixelFootprints::pixel_functional`). The sink is held at
-//! the ambient temperature. The heat capacity (density, specific heat and
+//! the ambient temperature, or, with `sink_dynamics` (or a lumped sink in
+//! the base), is one node with a heat capacity and a conductance to
+//! ambient that starts at ambient and gives the plate what the modules
+//! pump into it (plus their Joule heat, taken as known). The heat capacity (density, specific heat and
 //! thickness) is taken as known: with the gains free, only the ratios of
 //! the other parameters to it are identifiable.
 //!
@@ -37,12 +40,19 @@
 //! Separable least squares (variable projection): for given conductivity
 //! k, sink conductances g_p and loss h the prediction is linear in the
 //! gains and the offsets, which a QR least-squares solve eliminates; an
-//! outer Levenberg-Marquardt iteration on ln k, ln g_p, ln h (within
-//! k 50..400 W/(m K), g 0..2000 and h 0..100 W/(m^2 K)) minimizes the
+//! outer Levenberg-Marquardt iteration on ln k, ln g_p, ln h and the sink
+//! node's ln C, ln G (within k 50..400 W/(m K), g 0..2000 and h 0..100
+//! W/(m^2 K), C 1..1e6 J/K, G 0..1000 W/K) minimizes the
 //! projected residual, with a forward-difference Jacobian (Kaufman's
 //! approximation). Standard errors come from the Jacobian of all
 //! parameters at the optimum with the noise estimated from the residuals,
-//! s^2 = RSS / (n - p); they assume white noise and a correct model.
+//! s^2 = RSS / (n - p); they assume white noise. The model's own error is
+//! estimated by refitting on a grid of half the resolution
+//! ([`CalibrateOptions::grid_error`]) and combined into every standard
+//! uncertainty and interval. With `pixels_all` the single-pixel points and
+//! the block averages (of bin^2 pixels, so less noisy) are weighted
+//! equally and share one s^2: inefficient for the points, conservative
+//! for what the blocks determine.
 //!
 //! # What the data determine
 //!
@@ -58,7 +68,11 @@
 //! g_p A_p + h A / 16 ([`Derived`]) is within a few per cent. A zero-mean
 //! excitation (PRBS of +/-4000) leaves h nearly undetermined: it then
 //! follows the model's discretization error to a bound. `pixels_all`
-//! adds the information between the points.
+//! adds the information between the points and separates them: on 20
+//! such recordings (truth on 80 x 80, parameters drawn in k 120..200,
+//! gains 0.5..1.5 W, g_p 100..400, h 5..20; validation/calibration/) k
+//! within 0.13 %, gains 0.12 %, g_p 1.2 %, h 3.4 %, the intervals (with
+//! the grid error) covering the truth for 96-100 % of each family.
 //!
 //! # Assumptions
 //!
@@ -67,9 +81,8 @@
 //! that the commands before it count). The sink stays at ambient. Frame
 //! times and command times share one clock.
 //!
-//! Not implemented: `sink_dynamics` (a lumped sink node), the
-//! thermoelectric actuator model, conductivity fields, priors on the
-//! parameters.
+//! Not implemented: the thermoelectric actuator model, conductivity
+//! fields, priors on the parameters, weights per output.
 
 mod data;
 mod engine;
@@ -109,7 +122,7 @@ pub enum FitParam {
     SinkConductance,
     /// The face loss h, W/(m^2 K).
     Loss,
-    /// A lumped sink node (capacity, conductance to ambient): not implemented.
+    /// A lumped sink node: its heat capacity and its conductance to ambient.
     SinkDynamics,
     /// A constant camera offset, K (needs `/ambient`).
     CameraBias,
@@ -213,6 +226,18 @@ pub struct CalibrateOptions {
     /// columns, the gain columns' responses) in parallel on the caller's
     /// rayon pool. The dense algebra is sequential. Default true.
     pub parallel: bool,
+    /// Estimate the discretization error of the fit grid and include it in
+    /// every standard uncertainty and interval: the fit is repeated on a
+    /// grid of half the resolution, started from the optimum, and with the
+    /// model's second-order convergence (errors ~ dx^2 + dy^2) the error of
+    /// the fit grid's optimum is estimated as the difference of the two
+    /// optima divided by (h_coarse^2 / h_fit^2 - 1) = 3. With the whole
+    /// plate in the fit (`pixels_all`) the statistical errors are so small
+    /// that this term dominates them; without it the intervals would cover
+    /// the truth of a finer-grid recording far less than 95 % of the time.
+    /// Costs a few more model evaluations. Default true (ignored on grids
+    /// coarser than 8 x 8).
+    pub grid_error: bool,
 }
 
 impl Default for CalibrateOptions {
@@ -233,6 +258,7 @@ impl Default for CalibrateOptions {
             fd_step: 1e-4,
             reduced: ReducedParams::default(),
             parallel: true,
+            grid_error: true,
         }
     }
 }
@@ -254,34 +280,56 @@ pub enum EstimateStatus {
 pub struct Estimate {
     /// The value (None when unidentified).
     pub value: Option<f64>,
-    /// Standard error (fitted values only).
+    /// Standard uncertainty (fitted values only): the statistical standard
+    /// error combined with the estimated discretization error of the fit
+    /// grid, sqrt(se^2 + grid_error^2).
     pub std: Option<f64>,
-    /// 95 % confidence interval [lo, hi] (fitted values only). For the
-    /// log-parametrized k, g_p, h it is exp(ln v +/- 1.96 std(ln v)).
+    /// 95 % confidence interval [lo, hi] (fitted values only), value
+    /// +/- 1.96 std; for the log-parametrized k, g_p, h and the sink it is
+    /// exp(ln v +/- 1.96 std(ln v)).
     pub ci95: Option<[f64; 2]>,
+    /// The estimated discretization error of the fit grid, in the value's
+    /// units (see [`CalibrateOptions::grid_error`]), when estimated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid_error: Option<f64>,
     /// Fitted, fixed or unidentified.
     pub status: EstimateStatus,
 }
 
 impl Estimate {
     fn fixed(v: f64) -> Self {
-        Estimate { value: Some(v), std: None, ci95: None, status: EstimateStatus::Fixed }
+        Estimate { value: Some(v), std: None, ci95: None, grid_error: None, status: EstimateStatus::Fixed }
     }
     fn unidentified() -> Self {
-        Estimate { value: None, std: None, ci95: None, status: EstimateStatus::Unidentified }
+        Estimate {
+            value: None,
+            std: None,
+            ci95: None,
+            grid_error: None,
+            status: EstimateStatus::Unidentified,
+        }
     }
-    fn linear(v: f64, var: f64) -> Self {
-        let s = var.sqrt();
+    /// A linear parameter with statistical variance `var` and grid error `bias`.
+    fn linear(v: f64, var: f64, bias: Option<f64>) -> Self {
+        let s = (var + bias.map_or(0.0, |b| b * b)).sqrt();
         let ci = s.is_finite().then_some([v - 1.96 * s, v + 1.96 * s]);
-        Estimate { value: Some(v), std: s.is_finite().then_some(s), ci95: ci, status: EstimateStatus::Fitted }
+        Estimate {
+            value: Some(v),
+            std: s.is_finite().then_some(s),
+            ci95: ci,
+            grid_error: bias.map(f64::abs),
+            status: EstimateStatus::Fitted,
+        }
     }
-    fn log(v: f64, var_log: f64) -> Self {
-        let s = var_log.sqrt();
+    /// A log-parametrized one: variance and grid error of ln v.
+    fn log(v: f64, var_log: f64, bias_log: Option<f64>) -> Self {
+        let s = (var_log + bias_log.map_or(0.0, |b| b * b)).sqrt();
         let ci = s.is_finite().then_some([v * (-1.96 * s).exp(), v * (1.96 * s).exp()]);
         Estimate {
             value: Some(v),
             std: s.is_finite().then_some(v * s),
             ci95: ci,
+            grid_error: bias_log.map(|b| v * b.abs()),
             status: EstimateStatus::Fitted,
         }
     }
@@ -308,6 +356,13 @@ pub struct Parameters {
     /// offset (which includes any camera bias), or the recording's
     /// `/ambient` at the start.
     pub ambient_c: Estimate,
+    /// Heat capacity of the lumped sink node, J/K, when the model has one
+    /// (`sink_dynamics` fitted, or a lumped sink in the base).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sink_capacity_j_per_k: Option<Estimate>,
+    /// The lumped sink node's conductance to ambient, W/K, when the model has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sink_conductance_to_ambient_w_per_k: Option<Estimate>,
 }
 
 /// Combinations of the parameters that the data determine better than
@@ -416,6 +471,50 @@ pub struct Evaluation {
     pub validation: Option<FitStats>,
 }
 
+/// LM iterations of the half-resolution fit of [`CalibrateOptions::grid_error`]
+/// (it starts next to its optimum).
+const GRID_ERROR_ITERATIONS: usize = 3;
+
+/// Cells of the coarse grid of [`CalibrateOptions::grid_error`] along an
+/// axis of `n`: half. (Measured on the PHELP layout: a 30 x 30 grid against
+/// the 40 x 40 fit, whose cells do not line up with the patch edges, gives
+/// an erratic estimate; 20 x 20 gives one about 3 times the true error of
+/// the 40 x 40 fit against an 80 x 80 truth, conservative but steady.)
+fn coarse_cells(n: usize) -> usize {
+    n / 2
+}
+
+/// The estimated discretization error of the fit grid's optimum.
+struct GridError {
+    /// Of each nonlinear parameter (log units).
+    theta: Vec<f64>,
+    /// Of each gain column (W), where both fits kept it.
+    coef: Vec<Option<f64>>,
+}
+
+impl GridError {
+    /// From the optima on the fit grid and on the coarse one: errors
+    /// ~ dx^2 + dy^2, so the fit grid's is their difference over
+    /// (h_coarse^2 / h_fit^2 - 1).
+    fn new(
+        fine: &plate_model::Grid,
+        coarse: &plate_model::Grid,
+        ev: &engine::Eval,
+        ev_c: &engine::Eval,
+    ) -> Self {
+        let h2 = |g: &plate_model::Grid| g.dx_m * g.dx_m + g.dy_m * g.dy_m;
+        let denom = h2(coarse) / h2(fine) - 1.0;
+        let theta = ev.theta.iter().zip(&ev_c.theta).map(|(a, b)| (a - b) / denom).collect();
+        let coef = (0..ev.ls.coef.len())
+            .map(|c| {
+                (!ev.dropped.contains(&c) && !ev_c.dropped.contains(&c))
+                    .then(|| (ev.ls.coef[c] - ev_c.ls.coef[c]) / denom)
+            })
+            .collect();
+        GridError { theta, coef }
+    }
+}
+
 fn check_options(o: &CalibrateOptions) -> Result<(), CalibrateError> {
     let bad = |option, found: String, allowed: &str| CalibrateError::InvalidOption {
         option,
@@ -443,12 +542,6 @@ fn check_options(o: &CalibrateOptions) -> Result<(), CalibrateError> {
             return Err(bad(name, v.to_string(), "a finite value >= 0"));
         }
     }
-    if o.fit.contains(&FitParam::SinkDynamics) {
-        return Err(CalibrateError::Unsupported {
-            name: "sink_dynamics",
-            why: "the calibration model holds the sink at the ambient temperature; leave it out of `fit`",
-        });
-    }
     Ok(())
 }
 
@@ -461,9 +554,26 @@ fn base_rig(o: &CalibrateOptions, data: &Data) -> RigParams {
     rig.patches.actuator = ActuatorModel::Linear;
     let amb = data.ambient_ref_c.unwrap_or(rig.losses.ambient_c);
     rig.losses.ambient_c = amb;
-    rig.sink = Sink::Constant { temperature_c: amb };
+    // The sink starts at ambient: the model predicts deviations from rest.
+    rig.sink = match rig.sink {
+        Sink::Lumped { capacity_j_per_k, conductance_to_ambient_w_per_k, .. } => {
+            Sink::Lumped { capacity_j_per_k, conductance_to_ambient_w_per_k, initial_c: None }
+        }
+        Sink::Constant { .. } if o.fit.contains(&FitParam::SinkDynamics) => Sink::Lumped {
+            capacity_j_per_k: DEFAULT_SINK_CAPACITY_J_PER_K,
+            conductance_to_ambient_w_per_k: DEFAULT_SINK_TO_AMBIENT_W_PER_K,
+            initial_c: None,
+        },
+        Sink::Constant { .. } => Sink::Constant { temperature_c: amb },
+    };
     rig
 }
+
+/// Starting sink capacity for `sink_dynamics` when the base has a constant
+/// sink: an aluminium block of about a kilogram, J/K.
+const DEFAULT_SINK_CAPACITY_J_PER_K: f64 = 900.0;
+/// Starting sink conductance to ambient: a finned block on a fan, W/K.
+const DEFAULT_SINK_TO_AMBIENT_W_PER_K: f64 = 3.0;
 
 fn load(path: &Path, o: &CalibrateOptions) -> Result<Data, CalibrateError> {
     check_options(o)?;
@@ -575,16 +685,14 @@ pub fn calibrate(
     if fit(FitParam::Loss) {
         nl.push(Nl::Loss);
     }
+    if fit(FitParam::SinkDynamics) {
+        nl.extend([Nl::SinkCapacity, Nl::SinkToAmbient]);
+    }
     let theta0: Vec<f64> = nl
         .iter()
         .map(|&p| {
-            let v = match p {
-                Nl::Conductivity => base.material.conductivity_w_per_m_k,
-                Nl::Sink(i) => base.patches.sink_conductance_w_per_m2_k.get(i),
-                Nl::Loss => base.losses.loss_w_per_m2_k,
-            };
             let [lo, hi] = engine::bounds(p);
-            v.clamp(lo, hi).ln()
+            p.value(&base).clamp(lo, hi).ln()
         })
         .collect();
 
@@ -652,6 +760,24 @@ pub fn calibrate(
         ));
     }
     let cov = engine::covariance(&pb, ev, &lm.d);
+    let ge = if o.grid_error && o.grid[0] >= 8 && o.grid[1] >= 8 {
+        let coarse = data.on_grid(coarse_cells(o.grid[0]), coarse_cells(o.grid[1]));
+        let pb_c = Problem {
+            data: &coarse,
+            base: base.clone(),
+            grid: coarse.grid,
+            reduced: o.reduced.clone(),
+            layout: pb.layout.clone(),
+            par: Par::Seq,
+            parallel,
+            fd_step: o.fd_step,
+        };
+        let s_c = LmSettings { max_iterations: GRID_ERROR_ITERATIONS, ..settings };
+        let lm_c = engine::levenberg_marquardt(&pb_c, ev.theta.clone(), &s_c)?;
+        Some(GridError::new(&data.grid, &coarse.grid, ev, &lm_c.eval))
+    } else {
+        None
+    };
     let n_th = nl.len();
 
     // Predictions and offsets.
@@ -668,7 +794,9 @@ pub fn calibrate(
     let theta = &ev.theta;
     let var = |i: usize| cov.cov[(i, i)];
     let nl_est = |p: Nl| -> Option<Estimate> {
-        nl.iter().position(|&q| q == p).map(|i| Estimate::log(theta[i].exp(), var(i)))
+        nl.iter()
+            .position(|&q| q == p)
+            .map(|i| Estimate::log(theta[i].exp(), var(i), ge.as_ref().map(|g| g.theta[i])))
     };
     let bound_hits: Vec<(Nl, f64)> = nl
         .iter()
@@ -682,6 +810,9 @@ pub fn calibrate(
     let k_est =
         nl_est(Nl::Conductivity).unwrap_or_else(|| Estimate::fixed(base.material.conductivity_w_per_m_k));
     let h_est = nl_est(Nl::Loss).unwrap_or_else(|| Estimate::fixed(base.losses.loss_w_per_m2_k));
+    let lumped = matches!(base.sink, Sink::Lumped { .. });
+    let sink_est = |p: Nl| lumped.then(|| nl_est(p).unwrap_or_else(|| Estimate::fixed(p.value(&base))));
+    let (sink_c_est, sink_g_est) = (sink_est(Nl::SinkCapacity), sink_est(Nl::SinkToAmbient));
     let g_est: Vec<Estimate> = (0..N_PATCHES)
         .map(|p| {
             nl_est(Nl::Sink(p))
@@ -699,7 +830,8 @@ pub fn calibrate(
             if ev.dropped.contains(&c) {
                 return Some(Estimate::unidentified());
             }
-            return Some(Estimate::linear(ev.ls.coef[c], var(n_th + c)));
+            let bias = ge.as_ref().and_then(|g| g.coef[c]);
+            return Some(Estimate::linear(ev.ls.coef[c], var(n_th + c), bias));
         }
         unexcited.iter().any(|&(q, s)| q == p && matches(s)).then(Estimate::unidentified)
     };
@@ -745,7 +877,7 @@ pub fn calibrate(
     };
     let ambient_est = match data.ambient_ref_c {
         Some(t) => Estimate::fixed(t),
-        None => Estimate::linear(offsets[0], offset_var(0)),
+        None => Estimate::linear(offsets[0], offset_var(0), None),
     };
     let bias_est = fit(FitParam::CameraBias).then(|| match data.ambient_ref_c {
         None => {
@@ -757,7 +889,7 @@ pub fn calibrate(
             Estimate::unidentified()
         }
         Some(t_ref) => match data.fit.global_interval.first() {
-            Some(0) => Estimate::linear(offsets[0] - t_ref, offset_var(0)),
+            Some(0) => Estimate::linear(offsets[0] - t_ref, offset_var(0), None),
             _ => {
                 warnings.push(
                     "camera_bias: the fit window does not include the frames before the first FFC: unidentified"
@@ -768,12 +900,7 @@ pub fn calibrate(
         },
     });
     for (p, v) in bound_hits {
-        let name = match p {
-            Nl::Conductivity => "conductivity_w_per_m_k".to_string(),
-            Nl::Sink(i) => format!("sink_conductance_w_per_m2_k[{i}]"),
-            Nl::Loss => "loss_w_per_m2_k".to_string(),
-        };
-        warnings.push(format!("{name} = {v} is at its bound: its interval is not meaningful"));
+        warnings.push(format!("{} = {v} is at its bound: its interval is not meaningful", p.name()));
     }
 
     // Derived losses: linear combinations of g_p and h, with the covariance
@@ -794,7 +921,11 @@ pub fn calibrate(
                 }
             }
         }
-        Estimate::linear(value, v)
+        // The grid error of the combination: that of each term, in its own units.
+        let bias = ge.as_ref().map(|g| {
+            weights.iter().filter_map(|&(a, w)| a.map(|a| w * theta[a].exp() * g.theta[a])).sum::<f64>()
+        });
+        Estimate::linear(value, v, bias)
     };
     let g_vals: Vec<f64> = g_est.iter().map(|e| e.value.unwrap_or(0.0)).collect();
     let patch_loss: Vec<Estimate> = (0..N_PATCHES)
@@ -813,14 +944,7 @@ pub fn calibrate(
     let derived = Derived { patch_loss_w_per_k: patch_loss, total_loss_w_per_k: total_loss };
 
     // Correlations of the fitted parameters.
-    let mut names: Vec<String> = nl
-        .iter()
-        .map(|p| match p {
-            Nl::Conductivity => "conductivity_w_per_m_k".to_string(),
-            Nl::Sink(i) => format!("sink_conductance_w_per_m2_k[{i}]"),
-            Nl::Loss => "loss_w_per_m2_k".to_string(),
-        })
-        .collect();
+    let mut names: Vec<String> = nl.iter().map(|p| p.name()).collect();
     names.extend(cols.iter().map(col_name));
     let dim = names.len();
     let matrix: Vec<Vec<f64>> = (0..dim)
@@ -838,7 +962,9 @@ pub fn calibrate(
     let ambient_c = ambient_est.value.unwrap_or(base.losses.ambient_c);
     let mut rig = engine::rig_for(&base, &nl, theta);
     rig.losses.ambient_c = ambient_c;
-    rig.sink = Sink::Constant { temperature_c: ambient_c };
+    if let Sink::Constant { temperature_c } = &mut rig.sink {
+        *temperature_c = ambient_c;
+    }
     rig.patches.gain_w = PerPatch::Each(gains.0.to_vec());
     rig.patches.gain_cooling_w = (fit(FitParam::GainCooling) || base.patches.gain_cooling_w.is_some())
         .then(|| PerPatch::Each(gains.1.to_vec()));
@@ -863,6 +989,8 @@ pub fn calibrate(
             sink_conductance_w_per_m2_k: g_est,
             camera_bias_k: bias_est,
             ambient_c: ambient_est,
+            sink_capacity_j_per_k: sink_c_est,
+            sink_conductance_to_ambient_w_per_k: sink_g_est,
         },
         derived,
         correlation: Correlation { names, matrix },

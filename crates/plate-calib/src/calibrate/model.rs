@@ -16,7 +16,9 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use plate_model::{Grid, N_PATCHES, PWM_FULL_COUNTS, RigParams};
-use plate_solver::{Functional, INPUT_AMBIENT, N_INPUTS, Operator, ReducedModel, ReducedParams, SolverError};
+use plate_solver::{
+    Functional, INPUT_AMBIENT, INPUT_SINK, N_INPUTS, Operator, ReducedModel, ReducedParams, SolverError,
+};
 
 /// Which part of a command drives a gain column.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,6 +78,8 @@ pub(crate) struct Modal {
     pub l: Mat<f64>,
     /// Background fraction of each output (reads ambient).
     pub background: Vec<f64>,
+    /// With a lumped sink: each module's Joule heat into it at full duty, W.
+    pub joule_w: Option<[f64; N_PATCHES]>,
 }
 
 fn model_err(what: impl Into<String>) -> impl FnOnce(SolverError) -> super::CalibrateError {
@@ -121,6 +125,16 @@ impl Modal {
             }
             b[k * r..(k + 1) * r].copy_from_slice(&project(&v)?);
         }
+        // With a lumped sink, the heat a module pumps into the plate comes
+        // out of the sink node (the linear actuator model): the gain's
+        // input column is the patch's minus the sink node's.
+        let joule_w = op.sink_index().map(|_| {
+            let (pumped, sink) = b.split_at_mut(INPUT_SINK * r);
+            for k in 0..N_PATCHES {
+                pumped[k * r..(k + 1) * r].iter_mut().zip(&sink[..r]).for_each(|(b, s)| *b -= s);
+            }
+            rig.patches.joule_w_at_full_duty.values()
+        });
         let m = outputs.len();
         let mut l = Mat::<f64>::zeros(m, r);
         for (o, (f, _)) in outputs.iter().enumerate() {
@@ -139,6 +153,7 @@ impl Modal {
             b,
             l,
             background: outputs.iter().map(|o| o.1).collect(),
+            joule_w,
         })
     }
 
@@ -350,6 +365,10 @@ pub(crate) fn predict(
                 w[p] = gains.0[p] * Side::Heating.drive(u[p]) + gains.1[p] * Side::Cooling.drive(u[p]);
             }
             w[INPUT_AMBIENT] = timeline.ambient_dev.as_ref().map_or(0.0, |a| a[j]);
+            if let Some(joule) = &modal.joule_w {
+                let full = f64::from(PWM_FULL_COUNTS);
+                w[INPUT_SINK] = (0..N_PATCHES).map(|p| joule[p] * (f64::from(u[p]) / full).powi(2)).sum();
+            }
             if w.iter().all(|&v| v == 0.0) {
                 return false;
             }
