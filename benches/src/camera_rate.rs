@@ -40,6 +40,8 @@ struct Candidate {
     loop_s: f64,
     setup_s: f64,
     err_k: f64,
+    /// Reduced models: modes still moving at the last frame.
+    moving: Option<usize>,
 }
 
 /// The chosen configuration, with its screening log.
@@ -134,11 +136,16 @@ pub fn run(ctx: &Ctx) -> Res<Section> {
         "Twin: reduced model (exact exponential integrator, point functionals at the patch centres) on \
          {TWIN_GRID}x{TWIN_GRID}, {frames} frames of {frame_s} s with the 16 outputs recorded at each, \
          screened with fewer shifts than the default first: {}; chosen {}, {:.0} ns per frame, build \
-         (setup, not timed in the rows) {}.",
+         (setup, not timed in the rows) {}. The inputs are held all run: each mode whose exact update \
+         leaves it unchanged in floating point is settled (its output contribution folded into a \
+         constant, exactly), and {} of the {} modes are still moving at 600 s (`cargo run --release -p \
+         plate-benches -- --micro` shows the count along the run and the cost without settling).",
         twin.log.join("; "),
         twin.cand.desc,
         twin_s / frames as f64 * 1e9,
-        fmt_s(twin.cand.setup_s)
+        fmt_s(twin.cand.setup_s),
+        twin.cand.moving.map_or("?".into(), |m| m.to_string()),
+        twin.cand.desc.rsplit(' ').next().unwrap_or("?"),
     )];
     notes.push(format!(
         "For comparison, the default reduced model ({}): loop {} (one run), error {}, build {}.",
@@ -205,6 +212,7 @@ fn peer_candidate(ctx: &Ctx, p: &Peer, g: usize, reference: &FrameSeries) -> Res
         loop_s: r.loop_s,
         setup_s: r.setup_s,
         err_k: series_error(&series, reference).0,
+        moving: None,
     })
 }
 
@@ -235,13 +243,18 @@ fn reduced_candidate(
     model.outputs(&z, &mut y);
     rec.push(y);
     for _ in 1..frames {
-        model.step(&mut z, frame_s, &w)?;
-        model.outputs(&z, &mut y);
+        model.step_outputs(&mut z, frame_s, &w, &mut y)?;
         rec.push(y);
     }
     let loop_s = since(t1);
     let err_k = series_error(&as_series(rec, frame_s), reference).0;
-    Ok(Candidate { desc: format!("{n_shifts} shifts, dim {}", info.dim), loop_s, setup_s, err_k })
+    Ok(Candidate {
+        desc: format!("{n_shifts} shifts, dim {}", info.dim),
+        loop_s,
+        setup_s,
+        err_k,
+        moving: Some(model.moving_modes(&z)),
+    })
 }
 
 /// `n` shifts log-spaced over [`ReducedParams`]' default range.
@@ -284,5 +297,103 @@ fn explicit_candidate(sc: &Scenario, g: usize, reference: &FrameSeries, dedicate
     }
     let loop_s = since(t1);
     let err_k = series_error(&as_series(rec, frame_s), reference).0;
-    Ok(Candidate { desc: grid_desc(g, frame_s / m as f64), loop_s, setup_s, err_k })
+    Ok(Candidate { desc: grid_desc(g, frame_s / m as f64), loop_s, setup_s, err_k, moving: None })
+}
+
+/// `--micro`: case 2's loops alone, without the Python peers and without
+/// writing a report: the reduced model (split `step` + `outputs` and fused
+/// `step_outputs`, with the number of modes still moving) and the
+/// dedicated stencil, best of `reps`, printed per frame.
+pub fn micro(ctx: &Ctx) -> Res<()> {
+    let sc = scenario(&ctx.root.join("scenarios/plate16.toml"), &[])?;
+    let reference = load_series(&ctx.root.join("validation/plate16/reference_points.csv"))?;
+    let frame_s = reference.frame_s();
+    let frames = reference.times_s.len();
+    let op = operator(&sc, TWIN_GRID)?;
+    for n in [2, 3, 4] {
+        let c = reduced_candidate(&sc, &op, n, &reference)?;
+        let best = (1..ctx.reps)
+            .map(|_| reduced_candidate(&sc, &op, n, &reference).map(|c| c.loop_s))
+            .try_fold(c.loop_s, |b, t| t.map(|t| b.min(t)))?;
+        println!(
+            "reduced {}: {:.0} ns/frame (best of {}), error {}",
+            c.desc,
+            best / frames as f64 * 1e9,
+            ctx.reps,
+            fmt_k(c.err_k)
+        );
+    }
+    // Where the time goes, dim of the chosen 3 shifts: split calls, and
+    // how many modes are still moving along the run.
+    let probes = centre_probes(&sc, &op);
+    let params = ReducedParams { shifts_per_s: log_shifts(3), ..ReducedParams::default() };
+    let (model, _) = ReducedModel::build(&op, &probes, &params)?;
+    let w = inputs_at(&sc, &op, 0.0);
+    let mut best_split = f64::INFINITY;
+    let mut moving = Vec::new();
+    for _ in 0..ctx.reps {
+        let mut z = model.init(&op.initial_state())?;
+        let mut y = [0.0; 16];
+        let mut rec: Vec<Points> = Vec::with_capacity(frames);
+        moving.clear();
+        let t1 = Instant::now();
+        for k in 1..frames {
+            model.step(&mut z, frame_s, &w)?;
+            model.outputs(&z, &mut y);
+            rec.push(y);
+            if k % (frames / 10) == 0 {
+                moving.push(model.moving_modes(&z));
+            }
+        }
+        best_split = best_split.min(since(t1));
+    }
+    // The output product as the twin did it before (out-of-register
+    // accumulation over every mode), from the public modal data.
+    let mut best_plain = f64::INFINITY;
+    for _ in 0..ctx.reps {
+        let mut z = model.init(&op.initial_state())?;
+        let mut y = [0.0; 16];
+        let mut rec: Vec<Points> = Vec::with_capacity(frames);
+        let t1 = Instant::now();
+        for _ in 1..frames {
+            model.step(&mut z, frame_s, &w)?;
+            y.fill(0.0);
+            for (i, &qi) in z.coords().iter().enumerate() {
+                y.iter_mut().zip(model.mode_outputs(i)).for_each(|(y, c)| *y += c * qi);
+            }
+            rec.push(y);
+        }
+        best_plain = best_plain.min(since(t1));
+    }
+    // The register-blocked product alone over every mode (a state with
+    // none settled), what each frame costs when the inputs keep changing.
+    let mut best_all = f64::INFINITY;
+    let z0 = model.init(&op.initial_state())?;
+    for _ in 0..ctx.reps {
+        let mut y = [0.0; 16];
+        let mut rec: Vec<Points> = Vec::with_capacity(frames);
+        let t1 = Instant::now();
+        for _ in 1..frames {
+            model.outputs(std::hint::black_box(&z0), &mut y);
+            rec.push(y);
+        }
+        best_all = best_all.min(since(t1));
+    }
+    println!(
+        "reduced dim {}: split step + outputs {:.0} ns/frame; plain product over all modes (as before) \
+         {:.0} ns/frame; outputs alone over all modes {:.0} ns/call; modes still moving at each tenth of \
+         the run: {moving:?}",
+        model.dim(),
+        best_split / frames as f64 * 1e9,
+        best_plain / frames as f64 * 1e9,
+        best_all / frames as f64 * 1e9
+    );
+    // The fastest peer's grid in results.md (24x24 meets 0.01 K).
+    let g = 24;
+    let c = explicit_candidate(&sc, g, &reference, true)?;
+    let best = (1..ctx.reps)
+        .map(|_| explicit_candidate(&sc, g, &reference, true).map(|c| c.loop_s))
+        .try_fold(c.loop_s, |b, t| t.map(|t| b.min(t)))?;
+    println!("stencil {}: {} for the run, error {}", c.desc, fmt_s(best), fmt_k(c.err_k));
+    Ok(())
 }

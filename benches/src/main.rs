@@ -44,11 +44,16 @@ pub struct Ctx {
 
 const USAGE: &str = "\
 usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
+       plate-benches --micro [--quick]
 
   --quick      fewer repetitions (2 in process, 1 per subprocess instead of 5 and 3)
   --cases      run only these cases (default all; the file then holds only them)
   --out FILE   where to write the markdown (default benches/results.md)
   --no-build   use target/release/twin as it is (default: cargo build --release -p twin-cli first)
+  --micro      only case 2's in-process loops (reduced model, dedicated stencil), printed per
+               frame; no peers, no report
+
+The twin binary is taken from $CARGO_TARGET_DIR/release (default target/release).
 
 Needs the peers' venv: bash benches/peers/setup.sh";
 
@@ -57,15 +62,17 @@ struct Args {
     cases: Vec<u32>,
     out: Option<PathBuf>,
     build: bool,
+    micro: bool,
 }
 
 fn parse_args() -> Res<Args> {
-    let mut a = Args { quick: false, cases: vec![1, 2, 3, 4, 5], out: None, build: true };
+    let mut a = Args { quick: false, cases: vec![1, 2, 3, 4, 5], out: None, build: true, micro: false };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
         match arg.as_str() {
             "--quick" => a.quick = true,
             "--no-build" => a.build = false,
+            "--micro" => a.micro = true,
             "--cases" => {
                 let v = it.next().ok_or("--cases needs a list, e.g. 1,3")?;
                 a.cases = v
@@ -130,13 +137,20 @@ fn run() -> Res<()> {
     let args = parse_args()?;
     let t_start = Instant::now();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").canonicalize()?;
+    let reps = if args.quick { 2 } else { 5 };
+    if args.micro {
+        let ctx = Ctx { root, python: PathBuf::new(), twin: PathBuf::new(), reps, sub_reps: 1 };
+        return camera_rate::micro(&ctx);
+    }
     let python = root.join(".venv/bin/python");
     if !python.exists() {
         return Err(
             format!("{} is missing: run `bash benches/peers/setup.sh` first", python.display()).into()
         );
     }
-    let twin = root.join("target/release/twin");
+    // Where `cargo build` below puts it: CARGO_TARGET_DIR if set.
+    let target_dir = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+    let twin = target_dir.join("release/twin");
     if args.build {
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
         eprintln!("building the twin binary (cargo build --release -p twin-cli)...");
@@ -149,13 +163,7 @@ fn run() -> Res<()> {
     if !twin.exists() {
         return Err(format!("{} is missing: cargo build --release -p twin-cli", twin.display()).into());
     }
-    let ctx = Ctx {
-        root: root.clone(),
-        python,
-        twin,
-        reps: if args.quick { 2 } else { 5 },
-        sub_reps: if args.quick { 1 } else { 3 },
-    };
+    let ctx = Ctx { root: root.clone(), python, twin, reps, sub_reps: if args.quick { 1 } else { 3 } };
 
     let load_before = load_average();
     // The sweep (case 5) needs both cores and is the most sensitive to

@@ -148,24 +148,11 @@ pub fn session_meta(
     mode: &str,
     grid: (usize, usize),
 ) -> RecordingMeta {
-    let centres = rig.patches.centres(&rig.plate);
-    RecordingMeta {
-        source: source.into(),
-        created: created.into(),
-        plate_size_m: [rig.plate.length_x_m, rig.plate.length_y_m, rig.plate.thickness_m],
-        patch_centres_m: centres,
-        patch_size_m: rig.patches.size_m,
-        camera: CameraMeta {
-            width: mapping.width,
-            height: mapping.height,
-            plate_corners_px: mapping.plate_corners_px,
-            points_px: mapping.points(&rig.plate, &centres),
-            noise_std_k: None,
-        },
-        params: vec![
-            ("live.mode".into(), ParamValue::Str(mode.into())),
-            ("live.grid.nx".into(), ParamValue::I64(grid.0 as i64)),
-            ("live.grid.ny".into(), ParamValue::I64(grid.1 as i64)),
-        ],
-    }
+    let mut meta = RecordingMeta::for_rig(rig, mapping, source, created);
+    meta.params = vec![
+        ("live.mode".into(), ParamValue::Str(mode.into())),
+        ("live.grid.nx".into(), ParamValue::I64(grid.0 as i64)),
+        ("live.grid.ny".into(), ParamValue::I64(grid.1 as i64)),
+    ];
+    meta
 }

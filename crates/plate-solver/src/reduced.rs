@@ -20,9 +20,16 @@
 //! 4. For w constant over a step of length dt the modes are integrated
 //!    exactly: q_i <- e^{-lambda_i dt} q_i + (1 - e^{-lambda_i dt})/lambda_i b_i . w.
 //!
-//! The time loop ([`ReducedModel::step`], [`ReducedModel::outputs`]) is
-//! allocation-free and touches only contiguous arrays: O(r (18 + m)) per
-//! step for dimension r and m outputs.
+//! The time loop ([`ReducedModel::step`], [`ReducedModel::outputs`], or
+//! both in one call, [`ReducedModel::step_outputs`]) is allocation-free and
+//! touches only contiguous arrays: O(r (18 + m)) per step for dimension r
+//! and m outputs when the inputs change, O(r_a m) while they are held, where
+//! r_a <= r counts the modes still moving. A mode whose update leaves it
+//! unchanged in floating point (q_i = e^{-lambda_i dt} q_i + f_i exactly)
+//! stays unchanged for as long as dt and w do: its output contribution is
+//! folded into a constant and it is skipped until dt or w change. This is
+//! exact (the same numbers as stepping it, up to the order of summation)
+//! and makes long runs with held inputs cheaper as the fast modes settle.
 
 use std::sync::Arc;
 
@@ -115,8 +122,12 @@ pub struct ReducedModel {
     lambda: Vec<f64>,
     /// Modal input matrix, column-major r x 18 (column k contiguous).
     b_modal: Vec<f64>,
-    /// Modal output matrix, column-major m x r (mode i's outputs contiguous).
+    /// Modal output matrix, column-major with a leading dimension of
+    /// `m_pad` (mode i's outputs contiguous at `i * m_pad`, zero-padded),
+    /// so that the output product runs in fixed-size register blocks.
     l_modal: Vec<f64>,
+    /// `m` rounded up to a multiple of [`OUT_BLOCK`].
+    m_pad: usize,
     /// Modal basis V Q, column-major n x r.
     basis: Vec<f64>,
     capacity: Arc<Vec<f64>>,
@@ -124,8 +135,8 @@ pub struct ReducedModel {
 }
 
 /// The state of a reduced run: modal coordinates plus the per-dt and per-w
-/// caches that keep [`ReducedModel::step`] cheap. Create with
-/// [`ReducedModel::init`].
+/// caches that keep [`ReducedModel::step`] cheap, and which modes have
+/// settled under the current dt and w. Create with [`ReducedModel::init`].
 #[derive(Debug, Clone)]
 pub struct ReducedState {
     q: Vec<f64>,
@@ -136,12 +147,79 @@ pub struct ReducedState {
     forced: Vec<f64>,
     last_dt: f64,
     last_w: [f64; N_INPUTS],
+    /// Modes still moving under (last_dt, last_w), ascending.
+    active: Vec<usize>,
+    /// Sum of `l_modal` column times q over the settled modes (the others),
+    /// `m_pad` entries.
+    settled_out: Vec<f64>,
 }
 
 impl ReducedState {
     /// The modal coordinates.
     pub fn coords(&self) -> &[f64] {
         &self.q
+    }
+}
+
+/// Output block of the modal output product: 8 f64 accumulators fill 4
+/// SSE2 registers (or 2 AVX, 1 AVX-512) and stay there over all modes.
+const OUT_BLOCK: usize = 8;
+
+/// `out[o] = base[o] + sum_{i in modes} l[i * stride + o] q[i]` for
+/// `o < out.len() <= stride`, `stride` a multiple of [`OUT_BLOCK`]: blocks
+/// of 16 (then 8) outputs accumulate in registers over all modes, instead
+/// of loading and storing the outputs once per mode.
+fn modal_product(l: &[f64], stride: usize, modes: &[usize], q: &[f64], base: &[f64], out: &mut [f64]) {
+    let mut o0 = 0;
+    while o0 < out.len() {
+        if stride - o0 >= 2 * OUT_BLOCK {
+            o0 = modal_block::<{ 2 * OUT_BLOCK }>(l, stride, o0, modes, q, base, out);
+        } else {
+            o0 = modal_block::<OUT_BLOCK>(l, stride, o0, modes, q, base, out);
+        }
+    }
+}
+
+/// One block of [`modal_product`]: outputs `o0..o0 + B`; returns `o0 + B`.
+#[inline(always)]
+fn modal_block<const B: usize>(
+    l: &[f64],
+    stride: usize,
+    o0: usize,
+    modes: &[usize],
+    q: &[f64],
+    base: &[f64],
+    out: &mut [f64],
+) -> usize {
+    let mut acc = [0.0f64; B];
+    acc.copy_from_slice(&base[o0..o0 + B]);
+    for &i in modes {
+        let col = &l[i * stride + o0..i * stride + o0 + B];
+        let qi = q[i];
+        for (a, c) in acc.iter_mut().zip(col) {
+            *a += c * qi;
+        }
+    }
+    let end = out.len().min(o0 + B);
+    out[o0..end].copy_from_slice(&acc[..end - o0]);
+    o0 + B
+}
+
+/// `forced = gain w` for the column-major r x 18 `gain`: blocks of
+/// [`OUT_BLOCK`] modes accumulate in registers over the inputs.
+fn forcing(gain: &[f64], r: usize, w: &[f64; N_INPUTS], forced: &mut [f64]) {
+    let full = r - r % OUT_BLOCK;
+    for (b, blk) in forced[..full].chunks_exact_mut(OUT_BLOCK).enumerate() {
+        let i0 = b * OUT_BLOCK;
+        let mut acc = [0.0f64; OUT_BLOCK];
+        for (k, &wk) in w.iter().enumerate() {
+            let g = &gain[k * r + i0..k * r + i0 + OUT_BLOCK];
+            acc.iter_mut().zip(g).for_each(|(a, g)| *a += wk * g);
+        }
+        blk.copy_from_slice(&acc);
+    }
+    for (i, f) in forced.iter_mut().enumerate().skip(full) {
+        *f = w.iter().enumerate().map(|(k, wk)| wk * gain[k * r + i]).sum();
     }
 }
 
@@ -389,10 +467,11 @@ impl ReducedModel {
                 b_modal[k * r + i] = bm[(i, k)];
             }
         }
-        let mut l_modal = vec![0.0; m * r];
+        let m_pad = m.next_multiple_of(OUT_BLOCK);
+        let mut l_modal = vec![0.0; m_pad * r];
         for i in 0..r {
             for o in 0..m {
-                l_modal[i * m + o] = lm[(o, i)];
+                l_modal[i * m_pad + o] = lm[(o, i)];
             }
         }
         let mut basis = vec![0.0; n * r];
@@ -415,6 +494,7 @@ impl ReducedModel {
             lambda,
             b_modal,
             l_modal,
+            m_pad,
             basis,
             capacity: cap,
             outputs: outputs.to_vec(),
@@ -466,7 +546,7 @@ impl ReducedModel {
     /// The outputs of mode `i` per unit modal coordinate (column `i` of the
     /// modal output matrix, one entry per output).
     pub fn mode_outputs(&self, i: usize) -> &[f64] {
-        &self.l_modal[i * self.m..(i + 1) * self.m]
+        &self.l_modal[i * self.m_pad..i * self.m_pad + self.m]
     }
 
     /// Projects a full state onto the reduced basis: q = (VQ)^T C T, exact
@@ -483,12 +563,16 @@ impl ReducedModel {
             forced: vec![0.0; self.r],
             last_dt: f64::NAN,
             last_w: [f64::NAN; N_INPUTS],
+            active: (0..self.r).collect(),
+            settled_out: vec![0.0; self.m_pad],
         })
     }
 
     /// Advances `z` by `dt_s` with the inputs `w` held constant: exact for
     /// the reduced system. Allocation-free; the exponentials are recomputed
-    /// only when dt changes and the forcing only when w changes.
+    /// only when dt changes and the forcing only when w changes, and modes
+    /// the update no longer changes are skipped until one of them does
+    /// (see the module docs).
     pub fn step(&self, z: &mut ReducedState, dt_s: f64, w: &[f64; N_INPUTS]) -> Result<(), SolverError> {
         let r = self.r;
         if z.q.len() != r {
@@ -512,29 +596,65 @@ impl ReducedModel {
             refresh = true;
         }
         if refresh || *w != z.last_w {
-            z.forced.fill(0.0);
-            for (k, &wk) in w.iter().enumerate() {
-                if wk != 0.0 {
-                    let g = &z.gain[k * r..(k + 1) * r];
-                    z.forced.iter_mut().zip(g).for_each(|(f, g)| *f += wk * g);
-                }
-            }
+            forcing(&z.gain, r, w, &mut z.forced);
             z.last_w = *w;
+            refresh = true;
         }
-        z.q.iter_mut().zip(&z.decay).zip(&z.forced).for_each(|((q, e), f)| *q = e * *q + f);
+        if refresh {
+            // New fixed points: every mode moves again. Settling waits for
+            // the next step (one step later costs nothing but that step),
+            // so that inputs changing every step take the plain update.
+            z.active.clear();
+            z.active.extend(0..r);
+            z.settled_out.fill(0.0);
+            z.q.iter_mut().zip(&z.decay).zip(&z.forced).for_each(|((q, e), f)| *q = e * *q + f);
+            return Ok(());
+        }
+        // Update the moving modes; settle those the update leaves unchanged
+        // (then every later update does too), keeping `active` ascending.
+        let stride = self.m_pad;
+        let mut kept = 0;
+        for j in 0..z.active.len() {
+            let i = z.active[j];
+            let next = z.decay[i] * z.q[i] + z.forced[i];
+            if next == z.q[i] {
+                let col = &self.l_modal[i * stride..(i + 1) * stride];
+                z.settled_out.iter_mut().zip(col).for_each(|(y, c)| *y += c * next);
+            } else {
+                z.q[i] = next;
+                z.active[kept] = i;
+                kept += 1;
+            }
+        }
+        z.active.truncate(kept);
         Ok(())
+    }
+
+    /// [`Self::step`] followed by [`Self::outputs`] of the new state: the
+    /// camera-rate loop in one call.
+    pub fn step_outputs(
+        &self,
+        z: &mut ReducedState,
+        dt_s: f64,
+        w: &[f64; N_INPUTS],
+        out: &mut [f64],
+    ) -> Result<(), SolverError> {
+        self.step(z, dt_s, w)?;
+        self.outputs(z, out);
+        Ok(())
+    }
+
+    /// Number of modes of `z` still moving under its last dt and inputs
+    /// (all of them after [`Self::init`] or a change of dt or w): the cost
+    /// of the next [`Self::outputs`] is proportional to it.
+    pub fn moving_modes(&self, z: &ReducedState) -> usize {
+        z.active.len()
     }
 
     /// The outputs of `z`: `out` gets `min(out.len(), n_outputs())` values.
     pub fn outputs(&self, z: &ReducedState, out: &mut [f64]) {
-        let m = self.m;
-        let len = m.min(out.len());
-        let out = &mut out[..len];
-        out.fill(0.0);
-        for (i, &qi) in z.q.iter().enumerate() {
-            let col = &self.l_modal[i * m..i * m + len];
-            out.iter_mut().zip(col).for_each(|(y, c)| *y += c * qi);
-        }
+        let len = self.m.min(out.len());
+        modal_product(&self.l_modal, self.m_pad, &z.active, &z.q, &z.settled_out, &mut out[..len]);
     }
 
     /// The full field of `z` (all states), for camera synthesis and
@@ -565,7 +685,7 @@ impl ReducedModel {
                     let c = ph[i] * self.b_modal[k * r + i];
                     if c != 0.0 {
                         for o in 0..m {
-                            out[(k * m + o) * nt + ti] += self.l_modal[i * m + o] * c;
+                            out[(k * m + o) * nt + ti] += self.l_modal[i * self.m_pad + o] * c;
                         }
                     }
                 }
@@ -815,5 +935,87 @@ impl Stepper for ReducedStepper {
 
     fn method(&self) -> Method {
         Method::Reduced
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use plate_model::{Grid, RigParams};
+
+    /// The model on a coarse grid with the patch centres as outputs.
+    fn model() -> (Operator, ReducedModel) {
+        let rig = RigParams::default();
+        let op = Operator::new(&rig, &Grid::new(&rig.plate, 12, 12)).unwrap();
+        let centres = rig.patches.centres(&rig.plate);
+        let outputs: Vec<_> = centres.iter().map(|c| op.point_functional(c[0], c[1])).collect();
+        let (m, _) = ReducedModel::build(&op, &outputs, &ReducedParams::default()).unwrap();
+        (op, m)
+    }
+
+    /// Settling modes is exact: with inputs held long enough for most
+    /// modes to settle, and then changed, the coordinates follow the
+    /// closed-form modal recursion and the outputs equal the plain sum
+    /// over all modes; a change of w (or dt) sets every mode moving again.
+    #[test]
+    fn settled_modes_change_nothing_but_the_cost() {
+        let (op, m) = model();
+        let r = m.dim();
+        let dt = 1.0 / 8.7;
+        let mut z = m.init(&op.initial_state()).unwrap();
+        let mut q_ref = z.coords().to_vec();
+        let mut y = vec![0.0; m.n_outputs()];
+        let mut fewest = r;
+        let mut w = op.rest_inputs();
+        w[2] = 0.8;
+        w[9] = -0.4;
+        for k in 0..4000 {
+            if k == 3000 {
+                w[2] = -0.2;
+            }
+            m.step_outputs(&mut z, dt, &w, &mut y).unwrap();
+            // Reference: every mode integrated in closed form.
+            for (i, q) in q_ref.iter_mut().enumerate() {
+                let l = m.rates_per_s()[i];
+                let bw: f64 = (0..N_INPUTS).map(|j| m.modal_input(j)[i] * w[j]).sum();
+                *q = (-l * dt).exp() * *q + phi(l, dt) * bw;
+            }
+            let scale = q_ref.iter().fold(1.0f64, |a, q| a.max(q.abs()));
+            let dq = z.coords().iter().zip(&q_ref).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(dq <= 1e-11 * scale, "frame {k}: coordinates off by {dq}");
+            for (o, &yo) in y.iter().enumerate() {
+                let plain: f64 = (0..r).map(|i| m.mode_outputs(i)[o] * z.coords()[i]).sum();
+                assert!((yo - plain).abs() <= 1e-11 * plain.abs().max(1.0), "frame {k}, output {o}");
+            }
+            if k == 2999 {
+                fewest = m.moving_modes(&z);
+            }
+            if k == 3000 {
+                assert!(m.moving_modes(&z) > fewest, "a change of w must set modes moving again");
+            }
+        }
+        assert!(fewest < r / 2, "only {r} - {fewest} modes settled in 3000 held frames");
+    }
+
+    /// The fused call is the two calls, and fewer outputs than the model
+    /// has (an odd number, below one register block) are a prefix.
+    #[test]
+    fn step_outputs_is_step_then_outputs() {
+        let (op, m) = model();
+        let mut w = op.rest_inputs();
+        w[5] = 1.0;
+        let mut a = m.init(&op.initial_state()).unwrap();
+        let mut b = a.clone();
+        let (mut ya, mut yb, mut y3) = (vec![0.0; 16], vec![0.0; 16], vec![0.0; 3]);
+        for _ in 0..50 {
+            m.step_outputs(&mut a, 0.1, &w, &mut ya).unwrap();
+            m.step(&mut b, 0.1, &w).unwrap();
+            m.outputs(&b, &mut yb);
+            m.outputs(&b, &mut y3);
+            assert_eq!(ya, yb);
+            assert_eq!(y3, yb[..3]);
+        }
+        assert!(ya[5] > ya[0] + 0.01);
     }
 }

@@ -5,9 +5,7 @@
 
 use indicatif::ProgressBar;
 use plate_io::ParamsFile;
-use plate_io::recording::{
-    CameraMeta, ParamValue, RecordingMeta, RecordingWriter, WriterOptions, rfc3339_utc,
-};
+use plate_io::recording::{ParamValue, RecordingMeta, RecordingWriter, WriterOptions, rfc3339_utc};
 use plate_model::{N_PATCHES, Scenario};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
@@ -145,24 +143,10 @@ impl Recorder for H5Recorder {
 
 /// The recording metadata of a scenario.
 pub fn recording_meta(s: &Scenario) -> RecordingMeta {
-    let rig = s.rig();
-    let centres = rig.patches.centres(&rig.plate);
-    let mapping = s.camera.mapping();
-    RecordingMeta {
-        source: "twin".into(),
-        created: created_stamp(),
-        plate_size_m: [rig.plate.length_x_m, rig.plate.length_y_m, rig.plate.thickness_m],
-        patch_centres_m: centres,
-        patch_size_m: rig.patches.size_m,
-        camera: CameraMeta {
-            width: mapping.width,
-            height: mapping.height,
-            plate_corners_px: mapping.plate_corners_px,
-            points_px: mapping.points(&rig.plate, &centres),
-            noise_std_k: Some(s.camera.noise_std_k),
-        },
-        params: params_attrs(s),
-    }
+    let mut meta = RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "twin", &created_stamp());
+    meta.camera.noise_std_k = Some(s.camera.noise_std_k);
+    meta.params = params_attrs(s);
+    meta
 }
 
 /// `created`: now, or SOURCE_DATE_EPOCH when set, so that the same seed

@@ -1,7 +1,7 @@
 //! The metadata of a recording: root attributes, `/camera` attributes and
 //! `/params`, and the rules both the writer and the reader check.
 
-use plate_model::{Fault, N_PATCHES};
+use plate_model::{CameraMapping, Fault, N_PATCHES, RigParams};
 
 use super::error::Violation;
 use super::points_pixel;
@@ -30,6 +30,30 @@ pub struct RecordingMeta {
     /// information only: a calibration must never use them as input.
     /// The reader returns them sorted by name.
     pub params: Vec<(String, ParamValue)>,
+}
+
+impl RecordingMeta {
+    /// The metadata of a recording of `rig` seen through `mapping`: plate
+    /// and patch geometry, the camera's attributes (the 16 points from the
+    /// mapping), no noise figure and no `/params` (set those after).
+    pub fn for_rig(rig: &RigParams, mapping: &CameraMapping, source: &str, created: &str) -> Self {
+        let centres = rig.patches.centres(&rig.plate);
+        RecordingMeta {
+            source: source.into(),
+            created: created.into(),
+            plate_size_m: [rig.plate.length_x_m, rig.plate.length_y_m, rig.plate.thickness_m],
+            patch_centres_m: centres,
+            patch_size_m: rig.patches.size_m,
+            camera: CameraMeta {
+                width: mapping.width,
+                height: mapping.height,
+                plate_corners_px: mapping.plate_corners_px,
+                points_px: mapping.points(&rig.plate, &centres),
+                noise_std_k: None,
+            },
+            params: Vec::new(),
+        }
+    }
 }
 
 /// The attributes of `/camera`.

@@ -11,14 +11,20 @@ use super::error::RecordingError;
 use super::meta::{ParamValue, RecordingMeta, check_label, check_meta};
 use super::{COMMAND_LIMIT_COUNTS, FORMAT_NAME, FORMAT_VERSION, is_rfc3339};
 
-/// Frames kept in memory before they are written as one batch.
-const FRAME_BATCH_ROWS: usize = 8;
+/// Frames kept in memory before they are written as one batch, at most:
+/// few, large writes, because every HDF5 call of every thread of the
+/// process goes through one global lock (hdf5-metno's), and a sweep's
+/// runs on other threads wait for it at each batch.
+const FRAME_BATCH_ROWS: usize = 64;
+/// ... and at most this many bytes of pixels (large frames: fewer rows).
+const FRAME_BATCH_BYTES: usize = 1 << 20;
 /// Rows of the smaller tables (commands, ambient) kept before a batch write.
 const SMALL_BATCH_ROWS: usize = 64;
 /// Field snapshots kept before a batch write.
 const FIELD_BATCH_ROWS: usize = 4;
-/// No batch holds rows spanning more than this, s.
-const MAX_BATCH_SPAN_S: f64 = 1.0;
+/// No batch holds rows spanning more than this, s (of the rows' own
+/// time), for producers that flush rarely.
+const MAX_BATCH_SPAN_S: f64 = 8.0;
 /// Chunk length of the 1-D time-like datasets.
 const CHUNK_ROWS_1D: usize = 1024;
 /// Chunk rows of `/actuators/command`.
@@ -243,6 +249,14 @@ impl FieldTable {
 
 impl Inner {
     fn write_all_pending(&mut self) -> hdf5::Result<()> {
+        hdf5::sync::sync(|| self.write_all_pending_locked())
+    }
+
+    /// The library's lock is taken once per batch, creation, flush and
+    /// close (`hdf5::sync::sync`; the calls inside re-enter it without
+    /// waiting) instead of once per call, each a chance to queue behind
+    /// another thread's writer.
+    fn write_all_pending_locked(&mut self) -> hdf5::Result<()> {
         self.frames.write_pending()?;
         self.commands.write_pending()?;
         if let Some(a) = &mut self.ambient {
@@ -260,13 +274,20 @@ impl Inner {
 
 /// Writes a recording as it happens, with memory independent of its length.
 ///
-/// Rows are kept in memory and written in small batches (at most 8 frames
-/// and never more than 1 s of data per batch). [`RecordingWriter::flush`]
-/// writes what is pending and flushes the HDF5 file: call it about once a
-/// second, and a crash or `kill -9` leaves a readable file holding every row
-/// pushed before the last flush, with all datasets of a group the same
-/// length. [`RecordingWriter::finish`] closes the file and reports errors;
-/// dropping the writer does the same on a best-effort basis, silently.
+/// Rows are kept in memory and written in batches (at most 64 frames or
+/// 1 MiB of pixels, and never more than 8 s of data per batch).
+/// [`RecordingWriter::flush`] writes what is pending and flushes the HDF5
+/// file: call it about once a second, and a crash or `kill -9` leaves a
+/// readable file holding every row pushed before the last flush, with all
+/// datasets of a group the same length. [`RecordingWriter::finish`] closes
+/// the file and reports errors; dropping the writer does the same on a
+/// best-effort basis, silently.
+///
+/// Writers on several threads of one process (a sweep) share the HDF5
+/// library, which hdf5-metno guards with one global lock: each batch,
+/// flush, creation and close takes that lock once for all its calls, and
+/// batches are large, so that threads rarely wait for each other. Frames
+/// stay one per chunk, as the recording spec asks, whatever the batch.
 ///
 /// ```no_run
 /// # fn demo(meta: &plate_io::RecordingMeta) -> Result<(), plate_io::RecordingError> {
@@ -354,10 +375,9 @@ impl RecordingWriter {
         if let Some(n) = names.iter().find(|n| n.is_empty()) {
             return Err(RecordingError::Usage { path, what: format!("parameter name {n:?} is empty") });
         }
-        let inner = Self::create_inner(&path, meta, options).map_err(|source| RecordingError::Hdf5 {
-            path: path.clone(),
-            context: "creating the file".into(),
-            source,
+        // The library lock once for the whole layout (see FRAME_BATCH_ROWS).
+        let inner = hdf5::sync::sync(|| Self::create_inner(&path, meta, options)).map_err(|source| {
+            RecordingError::Hdf5 { path: path.clone(), context: "creating the file".into(), source }
         })?;
         Ok(RecordingWriter { path, inner: Some(inner) })
     }
@@ -387,7 +407,7 @@ impl RecordingWriter {
             time: Column::create(&camera, "time", &[], CHUNK_ROWS_1D, None)?,
             id: Column::create(&camera, "frame_id", &[], CHUNK_ROWS_1D, None)?,
             flags: Column::create(&camera, "flags", &[], CHUNK_ROWS_1D, None)?,
-            rows: Rows::new(FRAME_BATCH_ROWS),
+            rows: Rows::new((FRAME_BATCH_BYTES / (2 * w * h).max(1)).clamp(1, FRAME_BATCH_ROWS)),
         };
 
         let act = file.create_group("actuators")?;
@@ -477,7 +497,7 @@ impl RecordingWriter {
         t.flags.push(&[flags]);
         if t.rows.pushed(time_s) {
             let n = t.rows.written;
-            let res = t.write_pending();
+            let res = hdf5::sync::sync(|| t.write_pending());
             res.map_err(self.h5(format!("writing frames from {n} to /camera")))?;
         }
         Ok(())
@@ -508,7 +528,7 @@ impl RecordingWriter {
         t.time.push(&[time_s]);
         if t.rows.pushed(time_s) {
             let n = t.rows.written;
-            let res = t.write_pending();
+            let res = hdf5::sync::sync(|| t.write_pending());
             res.map_err(self.h5(format!("writing commands from row {n} to /actuators")))?;
         }
         Ok(())
@@ -542,7 +562,7 @@ impl RecordingWriter {
         t.time.push(&[time_s]);
         t.temp.push(&[temp_c]);
         if t.rows.pushed(time_s) {
-            let res = t.write_pending();
+            let res = hdf5::sync::sync(|| t.write_pending());
             res.map_err(self.h5("writing /ambient"))?;
         }
         Ok(())
@@ -600,7 +620,7 @@ impl RecordingWriter {
         t.data.push(temperature_c);
         t.time.push(&[time_s]);
         if t.rows.pushed(time_s) {
-            let res = t.write_pending();
+            let res = hdf5::sync::sync(|| t.write_pending());
             res.map_err(self.h5("writing /field"))?;
         }
         Ok(())
@@ -707,7 +727,7 @@ impl RecordingWriter {
         }
         t.time.push(&[time_s]);
         if t.rows.pushed(time_s) {
-            let res = t.write_pending();
+            let res = hdf5::sync::sync(|| t.write_pending());
             res.map_err(self.h5("writing an extra table"))?;
         }
         Ok(())
@@ -776,17 +796,20 @@ impl RecordingWriter {
     /// pushed so far and consistent dataset lengths. Call about once a second.
     pub fn flush(&mut self) -> Result<(), RecordingError> {
         let inner = self.inner()?;
-        let res = inner.write_all_pending().and_then(|()| inner.file.flush());
+        let res = hdf5::sync::sync(|| inner.write_all_pending().and_then(|()| inner.file.flush()));
         res.map_err(self.h5("flushing"))
     }
 
     /// Writes every pending row, flushes and closes the file.
     pub fn finish(mut self) -> Result<(), RecordingError> {
         let Some(mut inner) = self.inner.take() else { return Ok(()) };
-        let res = inner.write_all_pending().and_then(|()| inner.file.flush());
-        let file = inner.file.clone();
-        drop(inner);
-        res.and_then(|()| file.close()).map_err(self.h5("closing"))
+        let res = hdf5::sync::sync(|| {
+            let res = inner.write_all_pending().and_then(|()| inner.file.flush());
+            let file = inner.file.clone();
+            drop(inner);
+            res.and_then(|()| file.close())
+        });
+        res.map_err(self.h5("closing"))
     }
 }
 
@@ -795,8 +818,11 @@ impl Drop for RecordingWriter {
     /// (use [`RecordingWriter::finish`] to see them).
     fn drop(&mut self) {
         if let Some(mut inner) = self.inner.take() {
-            let _ = inner.write_all_pending();
-            let _ = inner.file.flush();
+            hdf5::sync::sync(|| {
+                let _ = inner.write_all_pending();
+                let _ = inner.file.flush();
+                drop(inner);
+            });
         }
     }
 }

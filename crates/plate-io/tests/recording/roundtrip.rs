@@ -252,3 +252,33 @@ fn extra_tables_stream_and_read_back() {
     assert_eq!(shape, vec![700, 2]);
     assert_eq!((res[2 * 699], res[2 * 699 + 1]), (349.5, -1.0));
 }
+
+/// Frames written in several full batches, a flush in the middle of a
+/// batch and a partial batch at the end all come back in order, one frame
+/// per chunk, whatever the batch size.
+#[test]
+fn frames_across_batch_and_flush_boundaries_read_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("batches.h5");
+    let n = 2 * 64 + 37;
+    let mut w = RecordingWriter::create(&path, &sample_meta()).unwrap();
+    for k in 0..n {
+        w.push_frame(k as f64 / 8.7, k as u32, 0, &frame(k)).unwrap();
+        if k == 90 {
+            w.flush().unwrap();
+        }
+    }
+    w.finish().unwrap();
+    let rec = RecordingReader::open(&path).unwrap();
+    assert_eq!(rec.n_frames(), n);
+    let frames = rec.read_frames(0..n).unwrap();
+    for k in 0..n {
+        assert_eq!(rec.frame_ids()[k], k as u32);
+        assert_eq!(rec.frame_times()[k], k as f64 / 8.7);
+        for (r, c) in [(0, 0), (H / 2, W / 3), (H - 1, W - 1)] {
+            assert_eq!(frames[[k, r, c]], pixel(k, r, c), "frame {k} ({r}, {c})");
+        }
+    }
+    let file = hdf5::File::open(&path).unwrap();
+    assert_eq!(file.dataset("camera/frames").unwrap().chunk(), Some(vec![1, H, W]));
+}
