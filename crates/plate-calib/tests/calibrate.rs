@@ -17,7 +17,7 @@ use plate_calib::calibrate::{
     evaluate,
 };
 use plate_io::recording::rfc3339_utc;
-use plate_io::{CameraMeta, RecordingMeta, RecordingWriter};
+use plate_io::{RecordingMeta, RecordingWriter};
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, PerPatch, RigParams, Scenario, Sink};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
@@ -46,24 +46,10 @@ impl Recorder for H5 {
 }
 
 fn meta(s: &Scenario) -> RecordingMeta {
-    let rig = s.rig();
-    let centres = rig.patches.centres(&rig.plate);
-    let mapping = s.camera.mapping();
-    RecordingMeta {
-        source: "plate-calib test".into(),
-        created: rfc3339_utc(std::time::SystemTime::now()),
-        plate_size_m: [rig.plate.length_x_m, rig.plate.length_y_m, rig.plate.thickness_m],
-        patch_centres_m: centres,
-        patch_size_m: rig.patches.size_m,
-        camera: CameraMeta {
-            width: mapping.width,
-            height: mapping.height,
-            plate_corners_px: mapping.plate_corners_px,
-            points_px: mapping.points(&rig.plate, &centres),
-            noise_std_k: Some(s.camera.noise_std_k),
-        },
-        params: Vec::new(),
-    }
+    let created = rfc3339_utc(std::time::SystemTime::now());
+    let mut meta = RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "plate-calib test", &created);
+    meta.camera.noise_std_k = Some(s.camera.noise_std_k);
+    meta
 }
 
 /// Runs `s` into a recording at `path`; with `ambient_c`, also writes `/ambient`.

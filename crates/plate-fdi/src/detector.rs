@@ -334,7 +334,7 @@ impl Detector {
         let excess: [f64; N_PATCHES] =
             std::array::from_fn(|p| self.last_model_c[p] - self.shadow.ambient_c());
         let (_, d, ph) = &self.fault_decay;
-        let (mut fu, mut ff) = (vec![0.0; r], vec![0.0; r]);
+        let mut fu = vec![0.0; r];
         for a in &mut self.active {
             if let Some(m) = &mut a.module {
                 let b = self.shadow.patch_modal(m.patch);
@@ -346,11 +346,9 @@ impl Detector {
                 continue;
             }
             fu.fill(0.0);
-            ff.fill(0.0);
-            a.add_forcing(&self.shadow, &self.powers_w, &excess, &mut fu, &mut ff);
+            a.add_forcing(&self.shadow, &self.powers_w, &excess, &mut fu);
             for i in 0..r {
                 a.q_unit[i] = d[i] * a.q_unit[i] + ph[i] * fu[i];
-                a.q_fixed[i] = d[i] * a.q_fixed[i] + ph[i] * ff[i];
             }
         }
         for i in 0..r {
@@ -784,7 +782,6 @@ impl Detector {
                 a.kind = kind;
                 a.channel = channel;
                 m.pending = None;
-                m.settled_since_s = t_s;
             }
         }
         out
@@ -801,7 +798,6 @@ impl Detector {
             family: Family::Bias,
             param: step_k,
             raised_s: t_s,
-            q_fixed: vec![0.0; r],
             q_unit: vec![0.0; r],
             ls_num: step_k * w * n,
             ls_den: w * n,

@@ -70,10 +70,8 @@ pub struct ActiveFault {
     pub param: f64,
     /// When it was raised, s.
     pub raised_s: f64,
-    /// Modal state of the parameter-free part of its effect (stuck: minus
-    /// the commanded heat), and of its effect per unit parameter.
-    pub q_fixed: Vec<f64>,
-    /// See `q_fixed`.
+    /// Modal state of its effect per unit parameter (module faults keep
+    /// theirs in [`ActiveFault::module`]).
     pub q_unit: Vec<f64>,
     /// Least-squares sums since the onset: sum <s, target>, sum <s, s>
     /// (weighted), whose ratio is the parameter.
@@ -99,8 +97,6 @@ pub struct ModuleFit {
     /// Weighted sums of r0.r0, r0.g, r0.s, g.g, s.s, g.s over the usable
     /// frames (r0: the residual without this fault).
     pub sums: [f64; 6],
-    /// Time of the last change of family or kind, s.
-    pub settled_since_s: f64,
     /// A kind the data has preferred since the given time, not yet reported.
     pub pending: Option<(FaultKind, f64)>,
 }
@@ -148,32 +144,27 @@ impl ModuleFit {
 const GAIN_RANGE: std::ops::RangeInclusive<f64> = -2.5..=0.25;
 
 impl ActiveFault {
-    /// Adds this fault's modal forcing over a segment, per unit parameter
-    /// into `unit` and the parameter-free part into `fixed`, with module
+    /// Adds this fault's modal forcing per unit parameter over a segment
+    /// into `unit`, with module
     /// heats `powers_w` and predicted point excess temperatures `excess_k`.
+    /// Module faults (gain, stuck) are propagated through their
+    /// [`ModuleFit`] instead, and add nothing here.
     pub fn add_forcing(
         &self,
         shadow: &ShadowModel,
         powers_w: &[f64; N_PATCHES],
         excess_k: &[f64; N_PATCHES],
         unit: &mut [f64],
-        fixed: &mut [f64],
     ) {
-        let add =
-            |f: &mut [f64], modal: &[f64], s: f64| f.iter_mut().zip(modal).for_each(|(f, m)| *f += s * m);
+        let mut add = |modal: &[f64], s: f64| unit.iter_mut().zip(modal).for_each(|(f, m)| *f += s * m);
         match self.family {
-            Family::Gain(p) => add(unit, shadow.patch_modal(p), powers_w[p]),
-            Family::Stuck(p) => {
-                add(unit, shadow.patch_modal(p), 1.0);
-                add(fixed, shadow.patch_modal(p), -powers_w[p]);
-            }
-            Family::Disturbance(p) => add(unit, shadow.disturbance_modal(p), excess_k[p]),
+            Family::Disturbance(p) => add(shadow.disturbance_modal(p), excess_k[p]),
             Family::Supply => {
                 for p in 0..N_PATCHES {
-                    add(unit, shadow.patch_modal(p), powers_w[p]);
+                    add(shadow.patch_modal(p), powers_w[p]);
                 }
             }
-            Family::Bias | Family::End(_) => {}
+            Family::Gain(_) | Family::Stuck(_) | Family::Bias | Family::End(_) => {}
         }
     }
 
@@ -186,11 +177,7 @@ impl ActiveFault {
             (Some(m), Family::Stuck(_)) => {
                 out.iter_mut().zip(m.q_s.iter().zip(&m.q_g)).for_each(|(o, (s, g))| *o += self.param * s - g);
             }
-            _ => {
-                out.iter_mut()
-                    .zip(self.q_fixed.iter().zip(&self.q_unit))
-                    .for_each(|(o, (f, u))| *o += f + self.param * u);
-            }
+            _ => out.iter_mut().zip(&self.q_unit).for_each(|(o, u)| *o += self.param * u),
         }
     }
 
@@ -225,10 +212,8 @@ pub struct Diagnosis {
     /// The fitted signature's modal state at the last sample (add it to the
     /// twin's state when adopting the change).
     pub modal_state: Vec<f64>,
-    /// The winning signature per unit parameter (states and responses),
-    /// and its parameter-free part.
+    /// The winning signature per unit parameter (states and responses).
     unit: Sig,
-    fixed: Option<Sig>,
     /// Least-squares sums of the fit (see [`ActiveFault::ls_num`]).
     ls_num: f64,
     ls_den: f64,
@@ -240,14 +225,12 @@ pub struct Diagnosis {
 impl Diagnosis {
     /// The fault the twin adopts from this diagnosis (not for an `End`).
     pub fn adopt(&self, raised_s: f64) -> ActiveFault {
-        let r = self.unit.q.len();
         ActiveFault {
             kind: self.kind,
             channel: self.channel,
             family: self.family,
             param: self.param,
             raised_s,
-            q_fixed: self.fixed.as_ref().map_or_else(|| vec![0.0; r], |f| f.q.clone()),
             q_unit: self.unit.q.clone(),
             ls_num: self.ls_num,
             ls_den: self.ls_den,
@@ -493,7 +476,6 @@ fn fit_window(
             q_g: gains[p].q.clone(),
             q_s: steps[p].q.clone(),
             sums: [0.0; 6],
-            settled_since_s: window[window.len() - 1].t_s,
             pending: None,
         };
         for k in (0..n).filter(|&k| valid[k]) {
@@ -553,7 +535,6 @@ pub fn diagnose(
         fitted_k: fitted.y,
         modal_state: fitted.q,
         unit: fit.unit,
-        fixed: fit.fixed,
         ls_num: fit.ls.0,
         ls_den: fit.ls.1,
         module: fit.module,
