@@ -14,7 +14,7 @@ use std::path::Path;
 
 use plate_calib::calibrate::{
     CalibrateError, CalibrateOptions, CalibrationReport, Estimate, EstimateStatus, FitParam, calibrate,
-    evaluate,
+    evaluate, fitted_series,
 };
 use plate_io::recording::rfc3339_utc;
 use plate_io::{RecordingMeta, RecordingWriter};
@@ -430,6 +430,52 @@ fn pixels_all_fits_every_plate_pixel_in_blocks() {
     assert_eq!(r.fit.fit_percent.len(), 16);
     let ceiling = evaluate(&path, &truth(), &o).unwrap();
     assert!((r.fit.rmse_k - ceiling.fit.rmse_k).abs() < 0.002, "{} vs {}", r.fit.rmse_k, ceiling.fit.rmse_k);
+}
+
+/// The series behind `twin calibrate --plot`: with the true parameters the
+/// points' predictions score what `evaluate` reports, and the residual at
+/// every plate pixel is the camera's noise (0.05 K RMS, zero mean); with a
+/// conductivity 40 % off the map shows a misfit well above the noise.
+#[test]
+fn fitted_series_match_evaluate_and_map_the_residual_over_the_plate() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = short(dir.path(), "series.h5", |_| {});
+    let o = CalibrateOptions { validate_s: Some([100.0, 150.0]), window_s: Some([0.0, 100.0]), ..quick() };
+    let t = truth();
+    let series = fitted_series(&path, &t, &o, 300).unwrap();
+    let ev = evaluate(&path, &t, &o).unwrap();
+    let fit_pct = |w: &plate_calib::calibrate::WindowSeries, p: usize| {
+        let n = w.time_s.len() as f64;
+        let mean = w.measured_c.iter().map(|m| m[p]).sum::<f64>() / n;
+        let e2: f64 = w.measured_c.iter().zip(&w.predicted_c).map(|(m, y)| (m[p] - y[p]).powi(2)).sum();
+        let v2: f64 = w.measured_c.iter().map(|m| (m[p] - mean).powi(2)).sum();
+        100.0 * (1.0 - (e2 / v2).sqrt())
+    };
+    let val = series.validation.as_ref().unwrap();
+    assert_eq!(series.fit.time_s.len(), ev.fit.frames);
+    assert!(series.fit.time_s.windows(2).all(|w| w[0] <= w[1]) && series.fit.time_s[0] >= 0.0);
+    assert!(val.time_s.iter().all(|&t| (100.0..=150.0).contains(&t)));
+    for p in 0..N_PATCHES {
+        assert!((fit_pct(&series.fit, p) - ev.fit.fit_percent[p]).abs() < 1e-9, "point {p}");
+        assert!((fit_pct(val, p) - ev.validation.as_ref().unwrap().fit_percent[p]).abs() < 1e-9);
+    }
+    let m = &series.residual_map;
+    assert_eq!((m.width, m.height, m.rms_k.len()), (80, 60, 4800));
+    assert!(m.frames <= 300 && m.frames >= 250, "{} frames", m.frames);
+    let on: Vec<usize> = (0..m.rms_k.len()).filter(|&i| m.rms_k[i].is_finite()).collect();
+    // The default camera sees the plate as 52 x 52 pixels wholly inside it.
+    assert_eq!(on.len(), 52 * 52);
+    let mean_rms = on.iter().map(|&i| m.rms_k[i]).sum::<f64>() / on.len() as f64;
+    assert!((mean_rms - 0.05).abs() < 0.004, "mean RMS {mean_rms}");
+    let worst_mean = on.iter().map(|&i| m.mean_k[i].abs()).fold(0.0, f64::max);
+    // 5 standard errors of a mean of ~290 noisy frames, with room for the 20 x 20 fit grid.
+    assert!(worst_mean < 5.0 * 0.05 / 250f64.sqrt() + 0.005, "worst mean residual {worst_mean}");
+
+    let mut wrong = t.clone();
+    wrong.material.conductivity_w_per_m_k *= 1.4;
+    let bad = fitted_series(&path, &wrong, &o, 300).unwrap().residual_map;
+    let bad_rms = on.iter().map(|&i| bad.rms_k[i]).sum::<f64>() / on.len() as f64;
+    assert!(bad_rms > mean_rms + 0.01, "k 40 % off: mean RMS {bad_rms} vs {mean_rms}");
 }
 
 /// Parameters drawn as the issue asks (k 120..200, gains 0.5..1.5 W, g_p

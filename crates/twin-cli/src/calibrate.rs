@@ -16,6 +16,11 @@ fn window(s: &Option<String>, flag: &str) -> anyhow::Result<Option<[f64; 2]>> {
         .transpose()
 }
 
+/// Frames of the fit window the residual map averages over at most (every
+/// n-th): enough for a steady RMS, and a map of every plate pixel stays a
+/// second's work.
+const MAP_FRAMES: usize = 800;
+
 /// The `twin calibrate` command.
 pub fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
     let mut opts = CalibrateOptions { fit: FitParam::parse_list(&a.fit)?, ..CalibrateOptions::default() };
@@ -48,5 +53,18 @@ pub fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
         report.fit.fit_percent.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
     );
     println!("-> {} (parameters), {} (report)", a.output.display(), a.report.display());
+    if let Some(dir) = &a.plot {
+        let series =
+            plate_calib::calibrate::fitted_series(&a.recording, &report.params_file.rig, &opts, MAP_FRAMES)?;
+        let files = crate::plot::calibration::plot_calibration(
+            &a.recording,
+            &report,
+            &series,
+            &crate::plot::PlotOptions::new(dir),
+        )?;
+        for f in files {
+            println!("-> {}", f.display());
+        }
+    }
     Ok(())
 }

@@ -72,6 +72,10 @@ pub struct CalibrateArgs {
     /// The JSON report.
     #[arg(long, default_value = "calibration.json")]
     pub report: PathBuf,
+    /// Also write figures into this directory: measured vs fitted and the
+    /// residuals at the 16 points, and maps of the residual over the plate.
+    #[arg(long, value_name = "DIR")]
+    pub plot: Option<PathBuf>,
 }
 
 /// `twin identify`.

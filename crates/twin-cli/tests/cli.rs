@@ -175,9 +175,27 @@ fn calibrate_recovers_conductivity_from_a_recording_and_run_accepts_the_fit() {
         .arg(&fitted)
         .arg("--report")
         .arg(&report)
+        .arg("--plot")
+        .arg(dir.path().join("plots"))
         .assert()
         .success()
         .stdout(predicate::str::contains("converged"));
+    // The figures of --plot: PNGs of the default size (their content is
+    // checked by plate-calib's fitted_series test and by eye).
+    for name in [
+        "calibration_points.png",
+        "calibration_residuals.png",
+        "calibration_residual_rms.png",
+        "calibration_residual_mean.png",
+    ] {
+        let png = std::fs::read(dir.path().join("plots").join(name)).expect(name);
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name} is not a PNG");
+        let (w, h) = (
+            u32::from_be_bytes(png[16..20].try_into().expect("width")),
+            u32::from_be_bytes(png[20..24].try_into().expect("height")),
+        );
+        assert_eq!((w, h), (1600, 1000), "{name}");
+    }
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).expect("report")).expect("json");
     let k = r["parameters"]["conductivity_w_per_m_k"]["value"].as_f64().expect("k");

@@ -89,6 +89,7 @@ mod engine;
 mod error;
 mod linalg;
 mod model;
+mod series;
 
 use std::path::Path;
 use std::str::FromStr;
@@ -102,6 +103,7 @@ use serde::{Deserialize, Serialize};
 
 pub use engine::StopReason;
 pub use error::CalibrateError;
+pub use series::{FittedSeries, ResidualMap, WindowSeries, fitted_series};
 
 use data::{Data, FrameSet, LoadSpec};
 use engine::{Layout, LmSettings, Nl, Problem, gains_with, predict_with_offsets, scores};
@@ -627,31 +629,7 @@ pub fn evaluate(
     params: &RigParams,
     options: &CalibrateOptions,
 ) -> Result<Evaluation, CalibrateError> {
-    let path = path.as_ref();
-    let mut o = options.clone();
-    o.fit.retain(|p| *p != FitParam::SinkDynamics);
-    o.base = Some(params.clone());
-    let data = load(path, &o)?;
-    let base = base_rig(&o, &data);
-    let gains = (base.patches.heating_gains_w(), base.patches.cooling_gains_w());
-    let pb = Problem {
-        data: &data,
-        base: base.clone(),
-        grid: data.grid,
-        reduced: o.reduced.clone(),
-        layout: Layout { nl: Vec::new(), cols: Vec::new(), fixed: gains },
-        par: Par::Seq,
-        parallel: o.parallel,
-        fd_step: o.fd_step,
-    };
-    let (modal, prop) = pb.modal(&[])?;
-    let one = |fs: &FrameSet| {
-        let (yhat, off) = predict_with_offsets(&pb, &modal, &prop, fs, &gains);
-        stats(&data, fs, &yhat, off)
-    };
-    let fit = one(&data.fit);
-    let validation = data.validate.as_ref().map(&one);
-    Ok(Evaluation { fit, validation })
+    series::evaluate_given(path.as_ref(), params, options)
 }
 
 /// Calibrates the plate model against the recording at `path`.

@@ -23,12 +23,14 @@
 //! # }
 //! ```
 
+pub mod calibration;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use ab_glyph::{Font, FontRef, PxScale, ScaleFont};
 use anyhow::{Context, Result, anyhow, bail};
-use plate_io::recording::{FLAG_FFC_IN_PROGRESS, RecordingReader, counts_to_celsius};
+use plate_io::recording::{CameraMeta, FLAG_FFC_IN_PROGRESS, RecordingReader, counts_to_celsius};
 use plate_model::{FaultKind, N_PATCHES};
 use plotters::coord::Shift;
 use plotters::coord::ranged1d::{BoldPoints, Ranged};
@@ -42,7 +44,7 @@ use plotters::style::{FontStyle, register_font};
 /// text itself is drawn by [`put`].
 const FONT: &str = "sans-serif";
 /// DejaVu Sans (license in `assets/DejaVuSans-LICENSE.txt`).
-static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 /// Points drawn per line at most; more add nothing at figure resolution.
 const MAX_POINTS_PER_LINE: usize = 4000;
 /// Where the default heat-map times fall in the frames' time span.
@@ -57,6 +59,8 @@ const COMMAND_COLOR: RGBColor = RGBColor(33, 102, 172);
 const SETPOINT_COLOR: RGBColor = RGBColor(0, 0, 0);
 const FFC_COLOR: RGBColor = RGBColor(110, 110, 110);
 const GRID_COLOR: RGBColor = RGBColor(225, 225, 225);
+/// Background of heat-map cells without a value.
+const NO_VALUE_COLOR: RGBColor = RGBColor(200, 200, 200);
 /// Opacity of the label shading.
 const SHADE_ALPHA: f64 = 0.28;
 /// Opacity of the FFC shading: FFCs are short, so a little darker.
@@ -314,13 +318,33 @@ fn inferno(f: f64) -> RGBColor {
         (249, 201, 50),
         (252, 255, 164),
     ];
+    sampled(&SAMPLES, f)
+}
+
+/// Diverging colour map for signed values (0.5 is zero): blue, white, red,
+/// approximating ColorBrewer's RdBu reversed.
+fn diverging(f: f64) -> RGBColor {
+    const SAMPLES: [(u8, u8, u8); 7] = [
+        (33, 102, 172),
+        (103, 169, 207),
+        (209, 229, 240),
+        (247, 247, 247),
+        (253, 219, 199),
+        (239, 138, 98),
+        (178, 24, 43),
+    ];
+    sampled(&SAMPLES, f)
+}
+
+/// Linear interpolation between equally spaced colour samples; grey for NaN.
+fn sampled(samples: &[(u8, u8, u8)], f: f64) -> RGBColor {
     if !f.is_finite() {
         return RGBColor(128, 128, 128);
     }
-    let x = f.clamp(0.0, 1.0) * (SAMPLES.len() - 1) as f64;
-    let i = (x.floor() as usize).min(SAMPLES.len() - 2);
+    let x = f.clamp(0.0, 1.0) * (samples.len() - 1) as f64;
+    let i = (x.floor() as usize).min(samples.len() - 2);
     let w = x - i as f64;
-    let (a, b) = (SAMPLES[i], SAMPLES[i + 1]);
+    let (a, b) = (samples[i], samples[i + 1]);
     let mix = |p: u8, q: u8| (f64::from(p) + w * (f64::from(q) - f64::from(p))).round() as u8;
     RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
 }
@@ -778,12 +802,9 @@ fn plot_points(rec: &RecordingReader, file: &Path, opts: &PlotOptions) -> Result
     let sz = Sizes::new(opts);
     let root = BitMapBackend::new(file, (opts.width_px, opts.height_px)).into_drawing_area();
     root.fill(&WHITE)?;
-    let (w, h) = (opts.width_px as i32, opts.height_px as i32);
-    let pad = sz.pad;
 
     // Header: title, description, legend.
     let title = format!("{}: measurement points and commands", display_name(rec.path()));
-    put(&root, &title, (pad, pad), Label::new(sz.title))?;
     let mut about = format!(
         "source {}, {} frames over {:.1} {unit}, camera {} x {}; one panel per patch as on the plate \
          (p0 at the origin corner, bottom left; y up)",
@@ -796,9 +817,6 @@ fn plot_points(rec: &RecordingReader, file: &Path, opts: &PlotOptions) -> Result
     if let Err(why) = &setpoints {
         about.push_str(&format!("; setpoints not drawn: {why}"));
     }
-    let y_about = pad + (1.5 * sz.title) as i32;
-    let y_below = put_wrapped(&root, &about, (pad, y_about), sz.text, f64::from(w - 2 * pad))?;
-
     let mut items = vec![
         (Swatch::Line(TEMPERATURE_COLOR), "point temperature (°C, left axis)".to_string()),
         (Swatch::Line(COMMAND_COLOR), "command (counts, right axis)".to_string()),
@@ -818,56 +836,17 @@ fn plot_points(rec: &RecordingReader, file: &Path, opts: &PlotOptions) -> Result
     for k in &kinds {
         items.push((Swatch::Fill(label_color(*k).mix(SHADE_ALPHA)), format!("label {k}")));
     }
-    let y_legend = y_below + (0.8 * sz.text) as i32;
-    let y_last = draw_legend(&root, pad, y_legend, w - pad, &items, sz.text)?;
-    let header_h = y_last + (1.2 * sz.text) as i32;
+    let header_h = draw_header(&root, &title, &about, &items, &sz)?;
 
-    // Grid: axis titles in strips at the sides and the bottom; tick labels
-    // only on the outer panels, so that the inner ones are all plot.
-    let strip = (1.8 * sz.text) as i32;
-    let left_ticks = (3.6 * sz.tick) as i32;
-    let right_ticks = (3.8 * sz.tick) as i32;
-    let bottom_ticks = (1.9 * sz.tick) as i32;
-    let gap = (0.6 * sz.tick) as i32;
-    let grid_x0 = pad + strip;
-    let grid_x1 = w - pad - strip;
-    let grid_y0 = header_h;
-    let grid_y1 = h - pad - strip;
-    let pw = (grid_x1 - grid_x0 - left_ticks - right_ticks) / 4;
-    let ph = (grid_y1 - grid_y0 - bottom_ticks) / 4;
-    if pw < 40 || ph < 30 {
-        bail!("the figure is too small for 16 panels (header and legend take {header_h} pixels)");
-    }
-
-    let sample = tick_text(x.1, &ticks(x, 6));
-    let n_ticks = (tick_count(pw, &sample, sz.tick, false)?, tick_count(ph, "0", sz.tick, true)?);
+    let grid = PanelGrid::new(opts, header_h, true)?;
+    let n_ticks = grid.tick_counts(x, &sz)?;
     for gr in 0..4 {
         for gc in 0..4 {
-            let p = 4 * (3 - gr) + gc;
-            let cx0 = grid_x0 + if gc == 0 { 0 } else { left_ticks + gc as i32 * pw };
-            let cw = pw + if gc == 0 { left_ticks } else { 0 } + if gc == 3 { right_ticks } else { 0 };
-            let cy0 = grid_y0 + gr as i32 * ph;
-            let ch = ph + if gr == 3 { bottom_ticks } else { 0 };
-            let cell = root.clone().shrink((cx0, cy0), (cw, ch));
-            let mut builder = ChartBuilder::on(&cell);
-            builder.margin_top(gap / 2).margin_bottom(gap / 2);
-            if gc != 0 {
-                builder.margin_left(gap / 2);
-            }
-            if gc != 3 {
-                builder.margin_right(gap / 2);
-            }
-            if gc == 0 {
-                builder.y_label_area_size(left_ticks);
-            }
-            if gc == 3 {
-                builder.right_y_label_area_size(right_ticks);
-            }
-            if gr == 3 {
-                builder.x_label_area_size(bottom_ticks);
-            }
+            let p = PanelGrid::patch(gr, gc);
+            let cell = grid.cell(&root, gr, gc);
             let counts = (-COMMAND_AXIS_COUNTS, COMMAND_AXIS_COUNTS);
-            let mut chart = builder
+            let mut chart = grid
+                .builder(&cell, gr, gc)
                 .build_cartesian_2d(x.0..x.1, y.0..y.1)?
                 .set_secondary_coord(x.0..x.1, counts.0..counts.1);
             let sides = TickSides { bottom: gr == 3, left: gc == 0, right: (gc == 3).then_some(counts) };
@@ -909,31 +888,167 @@ fn plot_points(rec: &RecordingReader, file: &Path, opts: &PlotOptions) -> Result
                 }
             }
             let title = if own.is_empty() { format!("p{p}") } else { format!("p{p}: {}", own.join(", ")) };
-            let (px, py) = chart.plotting_area().get_pixel_range();
-            let (tw, th) = text_size(&title, sz.text)?;
-            let (bx, by) = (px.start + 2, py.start + 2);
-            let bg = [(bx, by), (bx + tw as i32 + 6, by + th as i32 + 2)];
-            root.draw(&Rectangle::new(bg, WHITE.mix(0.85).filled()))?;
-            put(&root, &title, (bx + 3, by + 1), Label::new(sz.text))?;
+            panel_title(&root, chart.plotting_area().get_pixel_range(), &title, &sz)?;
         }
     }
-
-    // Axis titles.
-    let mid_y = (grid_y0 + grid_y1 - bottom_ticks) / 2;
-    let side = Label::new(sz.text).at(HPos::Center, VPos::Top);
-    put(&root, "temperature (°C)", (pad, mid_y), side.rot(Rot::Up))?;
-    let long = "command (PWM counts, ±4000 = ±100 % duty)";
-    let fits = text_size(long, sz.text)?.0 < f64::from(grid_y1 - grid_y0);
-    put(&root, if fits { long } else { "command (counts)" }, (w - pad, mid_y), side.rot(Rot::Down))?;
-    let mid_x = (grid_x0 + left_ticks + grid_x1 - right_ticks) / 2;
-    put(
-        &root,
-        &format!("time ({unit})"),
-        (mid_x, h - pad),
-        Label::new(sz.text).at(HPos::Center, VPos::Bottom),
-    )?;
+    let right = ["command (PWM counts, ±4000 = ±100 % duty)", "command (counts)"];
+    grid.axis_titles(&root, "temperature (°C)", Some(right), &format!("time ({unit})"), &sz)?;
     root.present()?;
     Ok(())
+}
+
+/// A figure's title, description (wrapped) and legend; returns the height
+/// they take.
+fn draw_header(root: &Area, title: &str, about: &str, items: &[(Swatch, String)], sz: &Sizes) -> Result<i32> {
+    let (w, _) = root.dim_in_pixel();
+    let (w, pad) = (w as i32, sz.pad);
+    put(root, title, (pad, pad), Label::new(sz.title))?;
+    let y_about = pad + (1.5 * sz.title) as i32;
+    let y_below = put_wrapped(root, about, (pad, y_about), sz.text, f64::from(w - 2 * pad))?;
+    let y_legend = y_below + (0.8 * sz.text) as i32;
+    let y_last = draw_legend(root, pad, y_legend, w - pad, items, sz.text)?;
+    Ok(y_last + (1.2 * sz.text) as i32)
+}
+
+/// A panel's title inside its plot, top left, on a light box.
+fn panel_title(
+    root: &Area,
+    (px, py): (std::ops::Range<i32>, std::ops::Range<i32>),
+    title: &str,
+    sz: &Sizes,
+) -> Result<()> {
+    let (tw, th) = text_size(title, sz.text)?;
+    let (bx, by) = (px.start + 2, py.start + 2);
+    let bg = [(bx, by), (bx + tw as i32 + 6, by + th as i32 + 2)];
+    root.draw(&Rectangle::new(bg, WHITE.mix(0.85).filled()))?;
+    put(root, title, (bx + 3, by + 1), Label::new(sz.text))
+}
+
+/// The 4 x 4 panels of the per-patch figures, one per patch as on the
+/// plate (p0 bottom left), below a header: axis titles in strips at the
+/// sides and the bottom, tick labels only on the outer panels, so that the
+/// inner ones are all plot.
+struct PanelGrid {
+    pad: i32,
+    size: (i32, i32),
+    x0: i32,
+    x1: i32,
+    y0: i32,
+    y1: i32,
+    pw: i32,
+    ph: i32,
+    left_ticks: i32,
+    right_ticks: i32,
+    bottom_ticks: i32,
+    gap: i32,
+}
+
+impl PanelGrid {
+    /// The layout under a header of `header_h` pixels, with room for a
+    /// secondary axis on the right when `right_axis`.
+    fn new(opts: &PlotOptions, header_h: i32, right_axis: bool) -> Result<Self> {
+        let sz = Sizes::new(opts);
+        let (w, h) = (opts.width_px as i32, opts.height_px as i32);
+        let strip = (1.8 * sz.text) as i32;
+        let left_ticks = (3.6 * sz.tick) as i32;
+        let right_ticks = if right_axis { (3.8 * sz.tick) as i32 } else { 0 };
+        let bottom_ticks = (1.9 * sz.tick) as i32;
+        let x0 = sz.pad + strip;
+        let x1 = w - sz.pad - if right_axis { strip } else { sz.pad };
+        let (y0, y1) = (header_h, h - sz.pad - strip);
+        let pw = (x1 - x0 - left_ticks - right_ticks) / 4;
+        let ph = (y1 - y0 - bottom_ticks) / 4;
+        if pw < 40 || ph < 30 {
+            bail!("the figure is too small for 16 panels (header and legend take {header_h} pixels)");
+        }
+        let gap = (0.6 * sz.tick) as i32;
+        Ok(PanelGrid {
+            pad: sz.pad,
+            size: (w, h),
+            x0,
+            x1,
+            y0,
+            y1,
+            pw,
+            ph,
+            left_ticks,
+            right_ticks,
+            bottom_ticks,
+            gap,
+        })
+    }
+
+    /// The patch in grid row `gr` (0 at the top) and column `gc`.
+    fn patch(gr: usize, gc: usize) -> usize {
+        4 * (3 - gr) + gc
+    }
+
+    /// How many ticks fit along a panel's x (time range `x`) and y.
+    fn tick_counts(&self, x: (f64, f64), sz: &Sizes) -> Result<(usize, usize)> {
+        let sample = tick_text(x.1, &ticks(x, 6));
+        Ok((tick_count(self.pw, &sample, sz.tick, false)?, tick_count(self.ph, "0", sz.tick, true)?))
+    }
+
+    /// The drawing area of panel (gr, gc), its tick-label strips included.
+    fn cell<'a>(&self, root: &Area<'a>, gr: usize, gc: usize) -> Area<'a> {
+        let (gr, gc) = (gr as i32, gc as i32);
+        let x = self.x0 + if gc == 0 { 0 } else { self.left_ticks + gc * self.pw };
+        let w =
+            self.pw + if gc == 0 { self.left_ticks } else { 0 } + if gc == 3 { self.right_ticks } else { 0 };
+        let y = self.y0 + gr * self.ph;
+        let h = self.ph + if gr == 3 { self.bottom_ticks } else { 0 };
+        root.clone().shrink((x, y), (w, h))
+    }
+
+    /// A chart builder on `cell` with the panel's margins and label areas.
+    fn builder<'c, 'b>(
+        &self,
+        cell: &'c DrawingArea<BitMapBackend<'b>, Shift>,
+        gr: usize,
+        gc: usize,
+    ) -> ChartBuilder<'c, 'b, BitMapBackend<'b>> {
+        let half = self.gap / 2;
+        let mut b = ChartBuilder::on(cell);
+        b.margin_top(half).margin_bottom(half);
+        if gc != 0 {
+            b.margin_left(half);
+        }
+        if gc != 3 {
+            b.margin_right(half);
+        }
+        if gc == 0 {
+            b.y_label_area_size(self.left_ticks);
+        }
+        if gc == 3 && self.right_ticks > 0 {
+            b.right_y_label_area_size(self.right_ticks);
+        }
+        if gr == 3 {
+            b.x_label_area_size(self.bottom_ticks);
+        }
+        b
+    }
+
+    /// The axis titles: left, right (a long form and a short one used when
+    /// the long one does not fit), bottom.
+    fn axis_titles(
+        &self,
+        root: &Area,
+        left: &str,
+        right: Option<[&str; 2]>,
+        bottom: &str,
+        sz: &Sizes,
+    ) -> Result<()> {
+        let (w, h) = self.size;
+        let mid_y = (self.y0 + self.y1 - self.bottom_ticks) / 2;
+        let side = Label::new(sz.text).at(HPos::Center, VPos::Top);
+        put(root, left, (self.pad, mid_y), side.rot(Rot::Up))?;
+        if let Some([long, short]) = right {
+            let fits = text_size(long, sz.text)?.0 < f64::from(self.y1 - self.y0);
+            put(root, if fits { long } else { short }, (w - self.pad, mid_y), side.rot(Rot::Down))?;
+        }
+        let mid_x = (self.x0 + self.left_ticks + self.x1 - self.right_ticks) / 2;
+        put(root, bottom, (mid_x, h - self.pad), Label::new(sz.text).at(HPos::Center, VPos::Bottom))
+    }
 }
 
 /// A heat map on an equal-aspect chart with a colour bar: `values` row-major
@@ -950,6 +1065,12 @@ struct HeatMap<'a> {
     x_desc: &'a str,
     y_desc: &'a str,
     y_text: &'a dyn Fn(f64, &[f64]) -> String,
+    /// Unit of the values, over the colour bar.
+    unit: &'a str,
+    /// Colour of a value scaled to 0..1.
+    palette: fn(f64) -> RGBColor,
+    /// Colour-bar range; default: the values' finite range.
+    range: Option<(f64, f64)>,
 }
 
 /// Draws `map`, then `overlay` on its chart (which also gets the root area
@@ -970,7 +1091,7 @@ fn draw_heatmap(
     let top = put_wrapped(&root, &map.subtitle, (pad, y_sub), sz.text, f64::from(w - 2 * pad))?
         + (1.4 * sz.text) as i32;
 
-    let (lo, hi) = padded(finite_range(map.values.iter().copied()), 0.0, 0.1);
+    let (lo, hi) = map.range.unwrap_or_else(|| padded(finite_range(map.values.iter().copied()), 0.0, 0.1));
     let left = (3.2 * sz.tick + 2.0 * sz.text) as i32;
     let bottom = (2.0 * sz.tick + 2.0 * sz.text) as i32;
     let cb_gap = (2.0 * sz.tick) as i32;
@@ -995,10 +1116,15 @@ fn draw_heatmap(
     let sample = tick_text(map.x.1, &ticks(map.x, 10));
     let n = (tick_count(pw, &sample, sz.tick, false)?, tick_count(ph, "0", sz.tick, true)?);
     draw_axes(&root, &mut chart, map.x, map.y, n, sides, false, map.y_text, &sz)?;
+    // Cells without a value (NaN) show a light grey background.
+    if map.values.iter().any(|v| !v.is_finite()) {
+        let bg = Rectangle::new([(map.x.0, map.y.0), (map.x.1, map.y.1)], NO_VALUE_COLOR.filled());
+        chart.draw_series(std::iter::once(bg))?;
+    }
     let cells = (0..map.ny).flat_map(|j| (0..map.nx).map(move |i| (i, j)));
-    chart.draw_series(cells.map(|(i, j)| {
+    chart.draw_series(cells.filter(|&(i, j)| map.values[j * map.nx + i].is_finite()).map(|(i, j)| {
         let v = map.values[j * map.nx + i];
-        Rectangle::new((map.cell)(i, j), inferno((v - lo) / (hi - lo)).filled())
+        Rectangle::new((map.cell)(i, j), (map.palette)((v - lo) / (hi - lo)).filled())
     }))?;
     overlay(&root, &mut chart, &sz)?;
     let (px, py) = chart.plotting_area().get_pixel_range();
@@ -1026,7 +1152,7 @@ fn draw_heatmap(
         let (a, b) = (k as f64 / STEPS as f64, (k + 1) as f64 / STEPS as f64);
         Rectangle::new(
             [(0.0, lo + a * (hi - lo)), (1.0, lo + b * (hi - lo))],
-            inferno(0.5 * (a + b)).filled(),
+            (map.palette)(0.5 * (a + b)).filled(),
         )
     }))?;
     let (bx, by) = cb.plotting_area().get_pixel_range();
@@ -1037,7 +1163,7 @@ fn draw_heatmap(
         put(&root, &tick_text(v, &t), at, Label::new(sz.tick).at(HPos::Left, VPos::Center))?;
     }
     let unit = Label::new(sz.text).at(HPos::Left, VPos::Bottom);
-    put(&root, "°C", (bx.start, by.start - (0.6 * sz.text) as i32), unit)?;
+    put(&root, map.unit, (bx.start, by.start - (0.6 * sz.text) as i32), unit)?;
     root.present()?;
     Ok(())
 }
@@ -1077,6 +1203,9 @@ fn plot_field(rec: &RecordingReader, t: f64, file: &Path, opts: &PlotOptions) ->
         x_desc: "x (mm)",
         y_desc: "y (mm)",
         y_text: &tick_text,
+        unit: "°C",
+        palette: inferno,
+        range: None,
     };
     // Measurement points in plate coordinates: `plate_corners_px` maps
     // affinely per axis (possibly mirrored).
@@ -1133,28 +1262,35 @@ fn plot_camera(rec: &RecordingReader, t: f64, file: &Path, opts: &PlotOptions) -
         x_desc: "column (pixels)",
         y_desc: "row (pixels)",
         y_text: &|v, t| tick_text(-v, t),
+        unit: "°C",
+        palette: inferno,
+        range: None,
     };
-    let overlay = |root: &Area, chart: &mut Chart, sz: &Sizes| -> Result<()> {
-        let [c0, c1] = cam.plate_corners_px;
-        let outline = [(c0[0], -c0[1]), (c1[0], -c0[1]), (c1[0], -c1[1]), (c0[0], -c1[1]), (c0[0], -c0[1])];
-        chart.draw_series(DashedLineSeries::new(outline, 8, 5, WHITE.mix(0.8).stroke_width(1)))?;
-        for (p, (pt, (pc, pr))) in cam.points_px.iter().zip(cam.point_pixels()).enumerate() {
-            let (pc, pr) = (pc as f64, pr as f64);
-            let px = [(pc, -pr), (pc + 1.0, -(pr + 1.0))];
-            chart.draw_series(std::iter::once(Rectangle::new(px, BLACK.stroke_width(3))))?;
-            chart.draw_series(std::iter::once(Rectangle::new(px, WHITE.stroke_width(1))))?;
-            marker(chart, (pt[0], -pt[1]), sz)?;
-            let (x, y) = chart.backend_coord(&(pc + 1.0, -pr));
-            put_outlined(
-                root,
-                &format!("p{p}"),
-                (x + 4, y - 2),
-                Label::new(sz.tick).at(HPos::Left, VPos::Bottom),
-            )?;
-        }
-        Ok(())
-    };
+    let overlay = |root: &Area, chart: &mut Chart, sz: &Sizes| camera_marks(root, chart, cam, sz);
     draw_heatmap(file, opts, &map, &overlay)
+}
+
+/// On a camera image (chart y = -row): the plate outline dashed, and each
+/// measurement point with its pixel and name.
+fn camera_marks(root: &Area, chart: &mut Chart, cam: &CameraMeta, sz: &Sizes) -> Result<()> {
+    let [c0, c1] = cam.plate_corners_px;
+    let outline = [(c0[0], -c0[1]), (c1[0], -c0[1]), (c1[0], -c1[1]), (c0[0], -c1[1]), (c0[0], -c0[1])];
+    chart.draw_series(DashedLineSeries::new(outline, 8, 5, WHITE.mix(0.8).stroke_width(1)))?;
+    for (p, (pt, (pc, pr))) in cam.points_px.iter().zip(cam.point_pixels()).enumerate() {
+        let (pc, pr) = (pc as f64, pr as f64);
+        let px = [(pc, -pr), (pc + 1.0, -(pr + 1.0))];
+        chart.draw_series(std::iter::once(Rectangle::new(px, BLACK.stroke_width(3))))?;
+        chart.draw_series(std::iter::once(Rectangle::new(px, WHITE.stroke_width(1))))?;
+        marker(chart, (pt[0], -pt[1]), sz)?;
+        let (x, y) = chart.backend_coord(&(pc + 1.0, -pr));
+        put_outlined(
+            root,
+            &format!("p{p}"),
+            (x + 4, y - 2),
+            Label::new(sz.tick).at(HPos::Left, VPos::Bottom),
+        )?;
+    }
+    Ok(())
 }
 
 /// A measurement point: a white ring with a dark edge.
