@@ -172,17 +172,11 @@ pub struct ChannelModel {
     pub input: usize,
     /// Output (measurement point) channel, 0-based.
     pub output: usize,
-    /// Gain `K`, deg C per input unit.
-    #[serde(rename = "K")]
-    pub k: f64,
-    /// Coefficient `T` of `s^alpha`.
-    #[serde(rename = "T")]
-    pub t: f64,
-    /// Fractional order (1 for FOPDT).
-    pub alpha: f64,
-    /// Delay, s (0 for `fo`).
-    #[serde(rename = "L")]
-    pub l: f64,
+    /// The transfer function `K e^(-L s) / (T s^alpha + 1)`: `K` in deg C
+    /// per input unit, `alpha` 1 for FOPDT, `L` 0 for `fo` (JSON keys `K`,
+    /// `T`, `alpha`, `L` beside the others).
+    #[serde(flatten)]
+    pub model: FoModel,
     /// `100 (1 - ||y - y_model|| / ||y - mean(y)||)`, %.
     pub fit_percent: f64,
     /// Whether the fit met its convergence test.
@@ -199,8 +193,8 @@ pub struct ChannelModel {
 
 impl ChannelModel {
     /// The identified transfer function, e.g. for [`crate::tune::tune_pi`].
-    pub fn plant(&self) -> crate::fractional::FoModel {
-        crate::fractional::FoModel { k: self.k, t: self.t, alpha: self.alpha, l: self.l }
+    pub fn plant(&self) -> FoModel {
+        self.model
     }
 }
 
@@ -249,34 +243,10 @@ fn kind_of(row: &[i16; N_PATCHES]) -> PieceKind {
     }
 }
 
-/// The constant pieces `[start, end)` of the schedule up to `end_s`, from
-/// `begin_s`, each with its commands.
-fn pieces(schedule: &CommandSchedule, begin_s: f64, end_s: f64) -> Vec<(f64, f64, [i16; N_PATCHES])> {
-    let mut out = Vec::new();
-    let (times, rows) = (schedule.times_s(), schedule.rows());
-    let mut t = begin_s;
-    let mut cur = [0i16; N_PATCHES];
-    for (k, &tk) in times.iter().enumerate() {
-        if tk > t {
-            out.push((t, tk.min(end_s), cur));
-            t = tk;
-        }
-        cur = rows[k];
-        if t >= end_s {
-            break;
-        }
-    }
-    if t < end_s {
-        out.push((t, end_s, cur));
-    }
-    out.retain(|p| p.1 > p.0);
-    out
-}
-
 /// The segments in `[begin_s, end_s)` in which exactly one input channel is
 /// stepped, with every other command 0 (module docs, step 1), in time order.
 pub fn excitations(schedule: &CommandSchedule, begin_s: f64, end_s: f64) -> Vec<Excitation> {
-    let ps = pieces(schedule, begin_s, end_s);
+    let ps = schedule.pieces(begin_s, end_s);
     let mut out = Vec::new();
     let mut idle_from = begin_s;
     let mut k = 0;
@@ -680,10 +650,7 @@ fn final_fits(
         out.push(ChannelModel {
             input: i,
             output,
-            k: r.model.k,
-            t: r.model.t,
-            alpha: r.model.alpha,
-            l: r.model.l,
+            model: r.model,
             fit_percent: r.fit_percent,
             converged: r.converged,
             at_bound: r.at_bound,
@@ -866,11 +833,11 @@ pub fn format_table(report: &IdentifyReport) -> String {
             }
             s.push('\n');
         };
-        row("K", &|c| format!("{:.2}", c.k));
-        row("T", &|c| format!("{:.2}", c.t));
-        row("alpha", &|c| format!("{:.2}", c.alpha));
+        row("K", &|c| format!("{:.2}", c.model.k));
+        row("T", &|c| format!("{:.2}", c.model.t));
+        row("alpha", &|c| format!("{:.2}", c.model.alpha));
         if delay {
-            row("L", &|c| format!("{:.2}", c.l));
+            row("L", &|c| format!("{:.2}", c.model.l));
         }
         row("FIT %", &|c| format!("{:.2}", c.fit_percent));
     }
@@ -891,12 +858,12 @@ pub fn format_table(report: &IdentifyReport) -> String {
                 c.output + 1,
                 c.input + 1,
                 star(c),
-                c.k,
-                c.t,
-                c.alpha
+                c.model.k,
+                c.model.t,
+                c.model.alpha
             );
             if delay {
-                let _ = write!(s, " {:.2} |", c.l);
+                let _ = write!(s, " {:.2} |", c.model.l);
             }
             let _ = writeln!(s, " {:.2} |", c.fit_percent);
         }

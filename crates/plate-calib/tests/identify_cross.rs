@@ -39,7 +39,9 @@ fn all_pairs_find_the_coupling_and_ignore_frozen_ffc_frames() {
         let c = get(p.input, p.output);
         assert!(c.converged, "{c:?}");
         assert!(
-            close(c.k, p.k, 0.03) && close(c.t, p.t, 0.03) && (c.alpha - p.alpha).abs() < 0.03,
+            close(c.model.k, p.k, 0.03)
+                && close(c.model.t, p.t, 0.03)
+                && (c.model.alpha - p.alpha).abs() < 0.03,
             "{p:?}: {c:?}"
         );
         assert!(c.fit_percent > 95.0, "{c:?}");
@@ -73,7 +75,7 @@ fn gain_scales_with_the_input_unit_and_fopdt_runs() {
 
     let counts = IdentifyOptions { input_unit: InputUnit::Counts, ..IdentifyOptions::default() };
     let c = identify_recording(&path, &counts).unwrap().channels[0].clone();
-    assert!(close(c.k, 1.30 / 40.0, 0.03), "{c:?}");
+    assert!(close(c.model.k, 1.30 / 40.0, 0.03), "{c:?}");
     // 2 W heating, 1 W cooling at full duty: u = +-2 W or -1 W etc.; the
     // plant is linear in duty, so with unequal gains the fit is worse, but
     // with equal gains of 4 W, K is K_percent * 100 / 4.
@@ -81,10 +83,10 @@ fn gain_scales_with_the_input_unit_and_fopdt_runs() {
     let watts = IdentifyOptions { input_unit: InputUnit::Watts(gains), ..IdentifyOptions::default() };
     let report = identify_recording(&path, &watts).unwrap();
     assert_eq!(report.input_unit, "W");
-    assert!(close(report.channels[0].k, 1.30 * 100.0 / 4.0, 0.03), "{:?}", report.channels[0]);
+    assert!(close(report.channels[0].model.k, 1.30 * 100.0 / 4.0, 0.03), "{:?}", report.channels[0]);
 
     let fopdt = IdentifyOptions { model: ModelKind::Fopdt, ..IdentifyOptions::default() };
     let c = identify_recording(&path, &fopdt).unwrap().channels[0].clone();
-    assert_eq!(c.alpha, 1.0);
-    assert!(c.l >= 0.0 && c.t > 0.0 && c.fit_percent < 99.0, "{c:?}");
+    assert_eq!(c.model.alpha, 1.0);
+    assert!(c.model.l >= 0.0 && c.model.t > 0.0 && c.fit_percent < 99.0, "{c:?}");
 }

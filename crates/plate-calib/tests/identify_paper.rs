@@ -53,9 +53,9 @@ fn paper_table_2_is_recovered_from_a_stepped_recording() {
     for c in &report.channels {
         let i = c.input;
         assert_eq!(c.output, i);
-        let ek = c.k / PAPER_K[i] - 1.0;
-        let et = c.t / PAPER_T[i] - 1.0;
-        let ea = c.alpha - PAPER_ALPHA[i];
+        let ek = c.model.k / PAPER_K[i] - 1.0;
+        let et = c.model.t / PAPER_T[i] - 1.0;
+        let ea = c.model.alpha - PAPER_ALPHA[i];
         eprintln!(
             "channel {:2}: K {:+.2} %, T {:+.2} %, alpha {:+.4}, FIT {:.2} %, converged {}",
             i + 1,
@@ -70,7 +70,7 @@ fn paper_table_2_is_recovered_from_a_stepped_recording() {
         worst_a = worst_a.max(ea.abs());
         assert!(c.converged, "channel {} did not converge", i + 1);
         assert!(ek.abs() < 0.03 && et.abs() < 0.03 && ea.abs() < 0.03, "channel {}: {c:?}", i + 1);
-        assert_eq!(c.l, 0.0);
+        assert_eq!(c.model.l, 0.0);
     }
     eprintln!("worst: K {:.2} %, T {:.2} %, alpha {:.4}", 100.0 * worst_k, 100.0 * worst_t, worst_a);
 

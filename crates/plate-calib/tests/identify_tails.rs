@@ -52,7 +52,7 @@ fn plant() -> Vec<Path_> {
 }
 
 fn check(name: &str, found: &plate_calib::ChannelModel, (k, t, alpha): (f64, f64, f64)) -> (f64, f64, f64) {
-    let (ek, et, ea) = (found.k / k - 1.0, found.t / t - 1.0, found.alpha - alpha);
+    let (ek, et, ea) = (found.model.k / k - 1.0, found.model.t / t - 1.0, found.model.alpha - alpha);
     eprintln!(
         "{name}: K {:+.2} %, T {:+.2} %, alpha {:+.4}, FIT {:.2} %",
         100.0 * ek,

@@ -41,7 +41,7 @@ pub fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
     for w in &report.warnings {
         eprintln!("warning: {w}");
     }
-    println!(
+    outln!(
         "{}: {} after {} iterations ({:?}) in {:.2} s; fit RMSE {:.4} K, FIT % {:.1}..{:.1}",
         a.recording.display(),
         if report.converged { "converged" } else { "NOT converged" },
@@ -52,7 +52,7 @@ pub fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
         report.fit.fit_percent.iter().cloned().fold(f64::INFINITY, f64::min),
         report.fit.fit_percent.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
     );
-    println!("-> {} (parameters), {} (report)", a.output.display(), a.report.display());
+    outln!("-> {} (parameters), {} (report)", a.output.display(), a.report.display());
     if let Some(dir) = &a.plot {
         let series =
             plate_calib::calibrate::fitted_series(&a.recording, &report.params_file.rig, &opts, MAP_FRAMES)?;
@@ -63,7 +63,7 @@ pub fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
             &crate::plot::PlotOptions::new(dir),
         )?;
         for f in files {
-            println!("-> {}", f.display());
+            outln!("-> {}", f.display());
         }
     }
     Ok(())

@@ -57,11 +57,11 @@ pub fn identify(a: IdentifyArgs) -> anyhow::Result<()> {
     let report = plate_calib::identify_recording(&recording, &options)?;
     std::fs::write(&a.output, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("writing {}", a.output.display()))?;
-    print!("{}", plate_calib::format_table(&report));
+    out!("{}", plate_calib::format_table(&report));
     if !report.not_excited.is_empty() {
         eprintln!("warning: channels never stepped alone (not identified): {:?}", report.not_excited);
     }
-    println!("-> {}", a.output.display());
+    outln!("-> {}", a.output.display());
     Ok(())
 }
 

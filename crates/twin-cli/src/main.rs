@@ -1,6 +1,9 @@
 //! `twin`: the plate twin's one binary. Argument parsing (clap), progress
 //! bars (indicatif) and error reporting (anyhow) live here and nowhere else.
 
+#[macro_use]
+mod stdout;
+
 mod calibrate;
 mod cli;
 mod emulate;
@@ -29,7 +32,7 @@ fn main() -> std::process::ExitCode {
         Command::Emulate(a) => emulate::emulate(a),
         Command::Score(a) => score::run(a),
         Command::Live(a) => live::live(a),
-        Command::Info(a) => info::describe(&a.recording).map(|s| print!("{s}")),
+        Command::Info(a) => info::describe(&a.recording).map(|s| out!("{s}")),
         Command::Plot(a) => {
             let out = a.output.unwrap_or_else(|| {
                 let stem =
@@ -40,7 +43,7 @@ fn main() -> std::process::ExitCode {
             opts.times_s = a.times;
             plot::plot_recording(&a.recording, &opts).map(|files| {
                 for f in files {
-                    println!("{}", f.display());
+                    outln!("{}", f.display());
                 }
             })
         }
@@ -48,8 +51,39 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// The error and its causes, "a: b: c", leaving out a cause whose text the
+/// message already holds (the library errors name their source in their
+/// own message, as one sentence, and also return it as `source()`).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if !msg.contains(&c) {
+            if !msg.is_empty() {
+                msg.push_str(": ");
+            }
+            msg.push_str(&c);
+        }
+    }
+    msg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_chain;
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        let e = anyhow::Error::new(io).context("cannot read `x.h5`: No such file").context("while plotting");
+        assert_eq!(error_chain(&e), "while plotting: cannot read `x.h5`: No such file");
+        let e = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(error_chain(&e), "outer: inner");
     }
 }

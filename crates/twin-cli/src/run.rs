@@ -84,7 +84,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         for rep in results.iter().flatten() {
             let out = if results.len() > 1 { dir.join(&rep.name) } else { dir.clone() };
             let files = crate::plot::plot_recording(&rep.path, &crate::plot::PlotOptions::new(out))?;
-            println!(
+            outln!(
                 "  figures: {}",
                 files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
             );
@@ -144,7 +144,7 @@ fn output_paths(scenarios: &[Scenario], output: Option<&Path>) -> anyhow::Result
 pub fn print_report(rep: &RunReport) {
     let s = &rep.summary;
     let rtf = if rep.wall_s > 0.0 { s.simulated_s / rep.wall_s } else { f64::INFINITY };
-    println!(
+    outln!(
         "{}: {:.1} s simulated in {:.2} s wall ({:.0}x real time), {} frames, {} steps -> {}{}",
         rep.name,
         s.simulated_s,
@@ -155,13 +155,13 @@ pub fn print_report(rep: &RunReport) {
         rep.path.display(),
         if s.stopped_early { " (stopped early; the recording holds everything up to then)" } else { "" }
     );
-    println!("  final point temperatures, deg C (noise-free; rows of patches 12-15 down to 0-3):");
+    outln!("  final point temperatures, deg C (noise-free; rows of patches 12-15 down to 0-3):");
     for row in (0..4).rev() {
         let cells: Vec<String> =
             (0..4).map(|c| format!("p{:<2} {:7.3}", 4 * row + c, s.final_points_c[4 * row + c])).collect();
-        println!("    {}", cells.join("   "));
+        outln!("    {}", cells.join("   "));
     }
     if let Some(t) = s.tracking_rms_k {
-        println!("  tracking error (RMS, setpoint - point): {t:.3} K");
+        outln!("  tracking error (RMS, setpoint - point): {t:.3} K");
     }
 }

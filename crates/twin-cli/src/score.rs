@@ -30,7 +30,7 @@ pub fn run(a: ScoreArgs) -> anyhow::Result<()> {
     if let Some(session) = &a.session {
         let shift_s = session_shift_s(&RecordingReader::open(session)?, &rec)
             .with_context(|| format!("aligning {} with {}", session.display(), a.recording.display()))?;
-        println!("alarms moved by {shift_s:+.3} s onto the clock of {}", a.recording.display());
+        outln!("alarms moved by {shift_s:+.3} s onto the clock of {}", a.recording.display());
         alarms.iter_mut().for_each(|x| x.t += shift_s);
     }
     let Some(labels) = rec.labels() else {
@@ -38,7 +38,7 @@ pub fn run(a: ScoreArgs) -> anyhow::Result<()> {
     };
     let (duration_s, from) = recording_duration_s(rec.frame_times(), labels);
     let report = score(&alarms, labels, duration_s, a.grace_s);
-    print!("{}", render(&report, &from));
+    out!("{}", render(&report, &from));
     if let Some(path) = &a.json {
         let json = serde_json::to_string_pretty(&report).context("serializing the report")?;
         std::fs::write(path, json + "\n")

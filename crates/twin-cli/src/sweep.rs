@@ -212,7 +212,7 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     }
     w.flush()?;
     let wall = t0.elapsed().as_secs_f64();
-    println!(
+    outln!(
         "{name}: {} runs in {wall:.2} s wall on {jobs} threads ({:.2} runs/s) -> {}",
         runs.len(),
         runs.len() as f64 / wall.max(1e-9),

@@ -83,9 +83,9 @@ pub fn tune(a: TuneArgs) -> anyhow::Result<()> {
                 fmt_gm(m0.gain_margin_db)
             );
         }
-        print!("{table}");
+        out!("{table}");
         let pi = PiParams { kp_percent_per_k: PerPatch::Each(kp.to_vec()), ..f.controller };
-        print!("{}", closed_loop_on_twin(&pi, &a)?);
+        out!("{}", closed_loop_on_twin(&pi, &a)?);
         return Ok(());
     }
     let mut kp = [0.0; N_PATCHES];
@@ -136,9 +136,9 @@ pub fn tune(a: TuneArgs) -> anyhow::Result<()> {
         spec.gain_margin_db.1
     );
     std::fs::write(&a.output, header + &body).with_context(|| format!("writing {}", a.output.display()))?;
-    print!("{table}");
-    println!("-> {}", a.output.display());
-    print!("{}", closed_loop_on_twin(&pi, &a)?);
+    out!("{table}");
+    outln!("-> {}", a.output.display());
+    out!("{}", closed_loop_on_twin(&pi, &a)?);
     Ok(())
 }
 

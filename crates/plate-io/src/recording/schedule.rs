@@ -71,6 +71,30 @@ impl CommandSchedule {
         self.times_s.get(self.times_s.partition_point(|&x| x <= t_s)).copied()
     }
 
+    /// The constant pieces `(start, end, commands)` of the hold that cover
+    /// `[begin_s, end_s)`, in time order, each of positive length (rows
+    /// before `begin_s` set the first piece's commands).
+    pub fn pieces(&self, begin_s: f64, end_s: f64) -> Vec<(f64, f64, [i16; N_PATCHES])> {
+        let mut out = Vec::new();
+        let mut t = begin_s;
+        let mut cur = [0i16; N_PATCHES];
+        for (&tk, row) in self.times_s.iter().zip(&self.rows) {
+            if tk > t {
+                out.push((t, tk.min(end_s), cur));
+                t = tk;
+            }
+            cur = *row;
+            if t >= end_s {
+                break;
+            }
+        }
+        if t < end_s {
+            out.push((t, end_s, cur));
+        }
+        out.retain(|p| p.1 > p.0);
+        out
+    }
+
     /// Row times, s.
     pub fn times_s(&self) -> &[f64] {
         &self.times_s
@@ -96,6 +120,25 @@ impl CommandSchedule {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    /// The pieces agree with `at` inside each, start where asked, and skip
+    /// rows superseded at the same time.
+    #[test]
+    fn pieces_cover_the_span_with_the_held_commands() {
+        let s = CommandSchedule::new(
+            vec![1.0, 5.0, 5.0, 9.0],
+            vec![row(0, 100), row(1, 7), row(2, 8), row(3, 9)],
+        )
+        .unwrap();
+        let p = s.pieces(0.0, 7.0);
+        assert_eq!(p, vec![(0.0, 1.0, [0; N_PATCHES]), (1.0, 5.0, row(0, 100)), (5.0, 7.0, row(2, 8))]);
+        for &(a, b, u) in &p {
+            assert_eq!(s.at(0.5 * (a + b)), u);
+        }
+        // From inside a piece: the rows before set the commands.
+        assert_eq!(s.pieces(6.0, 20.0), vec![(6.0, 9.0, row(2, 8)), (9.0, 20.0, row(3, 9))]);
+        assert!(s.pieces(3.0, 3.0).is_empty());
+    }
 
     fn row(ch: usize, v: i16) -> [i16; N_PATCHES] {
         let mut r = [0; N_PATCHES];
