@@ -29,19 +29,9 @@ pub fn plot_calibration(
     series: &FittedSeries,
     opts: &PlotOptions,
 ) -> Result<Vec<PathBuf>> {
-    if opts.width_px < MIN_SIZE_PX.0 || opts.height_px < MIN_SIZE_PX.1 {
-        bail!(
-            "figure size {} x {} pixels is too small; allowed: at least {} x {}",
-            opts.width_px,
-            opts.height_px,
-            MIN_SIZE_PX.0,
-            MIN_SIZE_PX.1
-        );
-    }
-    register_embedded_font()?;
+    check_options(opts)?;
     let rec = RecordingReader::open(recording)?;
-    std::fs::create_dir_all(&opts.out_dir)
-        .with_context(|| format!("cannot create the output directory `{}`", opts.out_dir.display()))?;
+    create_out_dir(opts)?;
     let ctx = Figures { name: display_name(recording), report, series };
     let mut written = Vec::new();
     for (name, panel) in

@@ -98,16 +98,7 @@ impl PlotOptions {
 /// [`RecordingReader::open`]), it has no camera frames, a time is not
 /// finite, the figure size is too small, or a PNG cannot be written.
 pub fn plot_recording(path: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>> {
-    if opts.width_px < MIN_SIZE_PX.0 || opts.height_px < MIN_SIZE_PX.1 {
-        bail!(
-            "figure size {} x {} pixels is too small; allowed: at least {} x {}",
-            opts.width_px,
-            opts.height_px,
-            MIN_SIZE_PX.0,
-            MIN_SIZE_PX.1
-        );
-    }
-    register_embedded_font()?;
+    check_options(opts)?;
     let rec = RecordingReader::open(path)?;
     if rec.n_frames() == 0 {
         bail!(
@@ -116,8 +107,7 @@ pub fn plot_recording(path: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>> {
         );
     }
     let times = heatmap_times(rec.frame_times(), &opts.times_s)?;
-    std::fs::create_dir_all(&opts.out_dir)
-        .with_context(|| format!("cannot create the output directory `{}`", opts.out_dir.display()))?;
+    create_out_dir(opts)?;
 
     let mut written = Vec::new();
     let file = opts.out_dir.join("points.png");
@@ -138,6 +128,27 @@ pub fn plot_recording(path: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>> {
         written.push(file);
     }
     Ok(written)
+}
+
+/// Refuses figures smaller than [`MIN_SIZE_PX`]; makes the font ready.
+fn check_options(opts: &PlotOptions) -> Result<()> {
+    if opts.width_px < MIN_SIZE_PX.0 || opts.height_px < MIN_SIZE_PX.1 {
+        bail!(
+            "figure size {} x {} pixels is too small; allowed: at least {} x {}",
+            opts.width_px,
+            opts.height_px,
+            MIN_SIZE_PX.0,
+            MIN_SIZE_PX.1
+        );
+    }
+    register_embedded_font()?;
+    Ok(())
+}
+
+fn create_out_dir(opts: &PlotOptions) -> Result<()> {
+    std::fs::create_dir_all(&opts.out_dir)
+        .with_context(|| format!("cannot create the output directory `{}`", opts.out_dir.display()))?;
+    Ok(())
 }
 
 fn figure_context(file: &Path, recording: &Path) -> String {
