@@ -20,16 +20,15 @@
 //! differences (one cheap model build and one simulation per parameter, in
 //! parallel on the caller's rayon pool).
 
-use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, Par};
+use faer::{Mat, MatRef, Par};
 use plate_model::{Grid, PerPatch, RigParams, Sink};
 use plate_solver::ReducedParams;
 use rayon::prelude::*;
 
 use super::CalibrateError;
 use super::data::{Data, FrameSet};
-use super::linalg::{Groups, LinearSolve, lstsq, solve_spd, spd_inverse};
-use super::model::{Gains, Modal, Propagator, Side, predict, signal_response};
+use super::linalg::{Groups, LinearSolve, at_b, lstsq, solve_spd, solve_upper_t, spd_inverse};
+use super::model::{Gains, Modal, Propagator, Side, predict, predict_into, signal_response_into};
 
 /// A nonlinear parameter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -167,6 +166,20 @@ pub(crate) struct Eval {
     pub cost: f64,
 }
 
+/// The forward-difference derivatives of the prediction at fixed gains,
+/// D (m x n_theta, centred per interval), reduced to what the outer
+/// iteration and the covariance need.
+pub(crate) struct Derivs {
+    /// Per-interval means of each column of D before centring.
+    pub means: Vec<Vec<f64>>,
+    /// D^T D, n_theta x n_theta.
+    pub dtd: Mat<f64>,
+    /// D^T A with A the kept gain columns scaled to unit norm, n_theta x nk.
+    pub dta: Mat<f64>,
+    /// D^T r with r the residual.
+    pub dtr: Vec<f64>,
+}
+
 fn groups(fs: &FrameSet, n_out: usize) -> Groups<'_> {
     Groups { interval: &fs.interval, n_int: fs.n_int, n_out }
 }
@@ -176,10 +189,18 @@ impl Problem<'_> {
         self.data.n_out()
     }
 
+    /// The model at theta, with the propagators of the fit frames' intervals.
     pub(crate) fn modal(&self, theta: &[f64]) -> Result<(Modal, Propagator), CalibrateError> {
+        let last = self.data.fit.events.last().copied().unwrap_or(0);
+        self.modal_upto(theta, last)
+    }
+
+    /// The model at theta, with the propagators of the first `n` intervals
+    /// stored (the rest are computed as a run reaches them).
+    fn modal_upto(&self, theta: &[f64], n: usize) -> Result<(Modal, Propagator), CalibrateError> {
         let rig = rig_for(&self.base, &self.layout.nl, theta);
         let modal = Modal::build(&rig, &self.grid, &self.data.functionals, &self.reduced)?;
-        let prop = modal.propagator(&self.data.timeline);
+        let prop = modal.propagator(&self.data.timeline, n);
         Ok((modal, prop))
     }
 
@@ -190,21 +211,27 @@ impl Problem<'_> {
         let fs = &self.data.fit;
         let g = groups(fs, self.n_out());
         let tl = &self.data.timeline;
-        let one = |&(p, side): &(usize, Side)| {
-            let mut col = signal_response(&modal, &prop, tl, &fs.events, p, side);
-            let means = g.center(&mut col);
-            (col, means)
+        let m = fs.y.len();
+        let nc = self.layout.cols.len();
+        // The gain columns' responses, then y minus the fixed prediction,
+        // each centred per interval.
+        let mut ay = vec![0.0; m * (nc + 1)];
+        let one = |(c, col): (usize, &mut [f64])| {
+            if let Some(&(p, side)) = self.layout.cols.get(c) {
+                signal_response_into(&modal, &prop, tl, &fs.events, p, side, col);
+            } else {
+                predict_into(&modal, &prop, tl, &fs.events, &self.layout.fixed, col);
+                col.iter_mut().zip(&fs.y).for_each(|(v, y)| *v = y - *v);
+            }
+            g.center(col)
         };
-        let cols: Vec<(Vec<f64>, Vec<f64>)> = if self.parallel {
-            self.layout.cols.par_iter().map(one).collect()
+        let mut col_means: Vec<Vec<f64>> = if self.parallel {
+            ay.par_chunks_mut(m.max(1)).enumerate().map(one).collect()
         } else {
-            self.layout.cols.iter().map(one).collect()
+            ay.chunks_mut(m.max(1)).enumerate().map(one).collect()
         };
-        let (cols, col_means): (Vec<Vec<f64>>, Vec<Vec<f64>>) = cols.into_iter().unzip();
-        let fixed = predict(&modal, &prop, tl, &fs.events, &self.layout.fixed);
-        let mut yv: Vec<f64> = fs.y.iter().zip(&fixed).map(|(y, f)| y - f).collect();
-        g.center(&mut yv);
-        let (ls, dropped) = lstsq(&cols, &yv, self.par);
+        col_means.truncate(nc);
+        let (ls, dropped) = lstsq(ay, m, nc, self.parallel);
         let cost = ls.rss;
         Ok(Eval { theta: theta.to_vec(), modal, prop, ls, dropped, col_means, cost })
     }
@@ -221,44 +248,83 @@ impl Problem<'_> {
     }
 
     /// Forward-difference derivatives of the prediction at fixed gains
-    /// with respect to every nonlinear parameter (log units): m x n_theta.
-    pub(crate) fn derivatives(&self, ev: &Eval) -> Result<Mat<f64>, CalibrateError> {
+    /// with respect to every nonlinear parameter (log units), centred per
+    /// interval, and their products with themselves, the gain columns and
+    /// the residual.
+    pub(crate) fn derivatives(&self, ev: &Eval) -> Result<Derivs, CalibrateError> {
+        let n = self.layout.nl.len();
+        if n == 0 {
+            let (dtd, dta) = (Mat::zeros(0, 0), Mat::zeros(0, ev.ls.ncols()));
+            return Ok(Derivs { means: Vec::new(), dtd, dta, dtr: Vec::new() });
+        }
         let fs = &self.data.fit;
+        let g = groups(fs, self.n_out());
+        let tl = &self.data.timeline;
         let gains = gains_with(&self.layout, &ev.ls.coef);
         let y0 = self.predict_at(&ev.modal, &ev.prop, fs, &gains);
-        let n = self.layout.nl.len();
-        let one = |k: usize| -> Result<Vec<f64>, CalibrateError> {
+        let m = y0.len();
+        let mut d = vec![0.0; m * n];
+        let one = |(k, col): (usize, &mut [f64])| -> Result<Vec<f64>, CalibrateError> {
             let hi = bounds(self.layout.nl[k])[1];
             let mut th = ev.theta.clone();
             let h = if th[k] + self.fd_step > hi.ln() { -self.fd_step } else { self.fd_step };
             th[k] += h;
-            let (m, p) = self.modal(&th)?;
-            let y1 = self.predict_at(&m, &p, fs, &gains);
-            Ok(y1.iter().zip(&y0).map(|(a, b)| (a - b) / h).collect())
+            // Used once: the propagators are computed during the run.
+            let (md, p) = self.modal_upto(&th, 0)?;
+            predict_into(&md, &p, tl, &fs.events, &gains, col);
+            col.iter_mut().zip(&y0).for_each(|(a, b)| *a = (*a - b) / h);
+            Ok(g.center(col))
         };
-        let cols: Vec<Result<Vec<f64>, CalibrateError>> =
-            if self.parallel { (0..n).into_par_iter().map(one).collect() } else { (0..n).map(one).collect() };
-        let mut d = Mat::<f64>::zeros(y0.len(), n);
-        for (k, c) in cols.into_iter().enumerate() {
-            d.col_as_slice_mut(k).copy_from_slice(&c?);
-        }
-        Ok(d)
+        let means: Vec<Result<Vec<f64>, CalibrateError>> = if self.parallel {
+            d.par_chunks_mut(m.max(1)).enumerate().map(one).collect()
+        } else {
+            d.chunks_mut(m.max(1)).enumerate().map(one).collect()
+        };
+        let means = means.into_iter().collect::<Result<Vec<_>, _>>()?;
+        let dm = MatRef::from_column_major_slice(&d, m, n);
+        let a = ev.ls.a_scaled();
+        let r = MatRef::from_column_major_slice(&ev.ls.resid, m, 1);
+        let mut p = at_b(dm, &[dm, a, r], self.parallel).into_iter();
+        let (dtd, dta, dtr) = match (p.next(), p.next(), p.next()) {
+            (Some(x), Some(y), Some(z)) => (x, y, z),
+            _ => unreachable!("at_b returns one product per operand"),
+        };
+        let dtr = (0..n).map(|k| dtr[(k, 0)]).collect();
+        Ok(Derivs { means, dtd, dta, dtr })
     }
+}
 
-    /// Kaufman's Jacobian of the projected residual: -P D (centred, with
-    /// the gain columns projected out).
-    pub(crate) fn projected(&self, ev: &Eval, d: &Mat<f64>) -> Mat<f64> {
-        let g = groups(&self.data.fit, self.n_out());
-        let mut j = d.clone();
-        for k in 0..j.ncols() {
-            g.center(j.col_as_slice_mut(k));
+/// J^T J and J^T r of Kaufman's Jacobian of the projected residual,
+/// J = -P D (P removes the gain columns), from the products of [`Derivs`]:
+/// J^T J = D^T D - (A^T D)^T (A^T A)^-1 (A^T D) and, r being orthogonal to
+/// the gain columns, J^T r = -D^T r. Row-major n x n and n.
+fn normal_equations(ls: &LinearSolve, dv: &Derivs) -> (Vec<f64>, Vec<f64>) {
+    let n = dv.dtd.nrows();
+    let nk = ls.ncols();
+    // W = R^-T (A^T D), nk x n: J^T J = D^T D - W^T W.
+    let w: Vec<Vec<f64>> = (0..n)
+        .map(|k| {
+            let col: Vec<f64> = (0..nk).map(|c| dv.dta[(k, c)]).collect();
+            solve_upper_t(ls.r.as_ref(), &col)
+        })
+        .collect();
+    let mut h = vec![0.0; n * n];
+    for a in 0..n {
+        for b in 0..n {
+            let wtw: f64 = w[a].iter().zip(&w[b]).map(|(x, y)| x * y).sum();
+            h[a * n + b] = dv.dtd[(a, b)] - wtw;
         }
-        ev.ls.project_out(&mut j, self.par);
-        for k in 0..j.ncols() {
-            j.col_as_slice_mut(k).iter_mut().for_each(|v| *v = -*v);
-        }
-        j
     }
+    // Symmetric up to rounding.
+    for a in 0..n {
+        for b in 0..a {
+            let v = 0.5 * (h[a * n + b] + h[b * n + a]);
+            h[a * n + b] = v;
+            h[b * n + a] = v;
+        }
+    }
+    let g = dv.dtr.iter().map(|v| -v).collect();
+    (h, g)
 }
 
 /// Why the outer iteration stopped.
@@ -308,22 +374,11 @@ pub(crate) struct LmSettings {
 /// The result of the outer iteration.
 pub(crate) struct LmResult {
     pub eval: Eval,
-    /// Derivatives at the optimum (m x n_theta), raw.
-    pub d: Mat<f64>,
+    /// Derivatives at the optimum.
+    pub d: Derivs,
     pub stop: StopReason,
     pub iterations: usize,
     pub evaluations: usize,
-}
-
-fn gram(j: &Mat<f64>, r: &[f64], par: Par) -> (Vec<f64>, Vec<f64>) {
-    let n = j.ncols();
-    let mut h = Mat::<f64>::zeros(n, n);
-    matmul(h.as_mut(), Accum::Replace, j.transpose(), j.as_ref(), 1.0, par);
-    super::linalg::settle();
-    let g: Vec<f64> =
-        (0..n).map(|k| j.col_as_slice(k).iter().zip(r).map(|(a, b)| a * b).sum::<f64>()).collect();
-    let hv: Vec<f64> = (0..n * n).map(|x| h[(x / n, x % n)]).collect();
-    (hv, g)
 }
 
 /// Consecutive small accepted steps that stop the iteration.
@@ -349,22 +404,21 @@ pub(crate) fn levenberg_marquardt(
     let mut ev = pb.eval(&theta0)?;
     let mut evaluations = 1;
     if n == 0 {
-        let d = Mat::<f64>::zeros(ev.ls.resid.len(), 0);
+        let d = pb.derivatives(&ev)?;
         return Ok(LmResult { eval: ev, d, stop: StopReason::LinearOnly, iterations: 0, evaluations });
     }
     let m = ev.ls.resid.len();
-    let p_total = n + ev.ls.a_scaled.ncols() + pb.data.fit.n_int;
+    let p_total = n + ev.ls.ncols() + pb.data.fit.n_int;
     let dof = (m.saturating_sub(p_total)).max(1) as f64;
     let mut d = pb.derivatives(&ev)?;
     evaluations += n;
-    let mut j = pb.projected(&ev, &d);
     let mut mu = 1e-3;
     let mut nu = 2.0;
     let mut iterations = 0;
     let mut small_steps = 0;
     let stop;
     loop {
-        let (h, g) = gram(&j, &ev.ls.resid, pb.par);
+        let (h, g) = normal_equations(&ev.ls, &d);
         // Gradient test: the cosine between the residual and each column.
         let rn = ev.cost.sqrt();
         let cos = (0..n)
@@ -441,7 +495,6 @@ pub(crate) fn levenberg_marquardt(
         ev = ev_new;
         d = pb.derivatives(&ev)?;
         evaluations += n;
-        j = pb.projected(&ev, &d);
         if small_steps >= COST_TOL_STEPS {
             stop = StopReason::CostTolerance;
             break;
@@ -468,32 +521,25 @@ pub(crate) struct Covariance {
 
 /// The covariance at the optimum from the full Jacobian [D, A, offsets]
 /// (the offsets eliminated by centring: a Schur complement).
-pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Mat<f64>) -> Covariance {
+pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Derivs) -> Covariance {
     let fs = &pb.data.fit;
     let g = Groups { interval: &fs.interval, n_int: fs.n_int, n_out: pb.data.n_out() };
     let m = ev.ls.resid.len();
-    let n_th = d.ncols();
-    let nk = ev.ls.a_scaled.ncols();
+    let n_th = d.dtd.nrows();
+    let nk = ev.ls.ncols();
     let n_cols = pb.layout.cols.len();
     let kept: Vec<usize> = (0..n_cols).filter(|c| !ev.dropped.contains(c)).collect();
-    let mut jc = Mat::<f64>::zeros(m, n_th + nk);
     let mut means = Vec::with_capacity(n_th + n_cols);
-    for k in 0..n_th {
-        let col = jc.col_as_slice_mut(k);
-        col.copy_from_slice(d.col_as_slice(k));
-        means.push(g.center(col));
-    }
-    for c in 0..nk {
-        jc.col_as_slice_mut(n_th + c).copy_from_slice(ev.ls.a_scaled.col_as_slice(c));
-    }
-    let mut nmat = Mat::<f64>::zeros(n_th + nk, n_th + nk);
-    let inv = if n_th + nk > 0 {
-        matmul(nmat.as_mut(), Accum::Replace, jc.transpose(), jc.as_ref(), 1.0, pb.par);
-        super::linalg::settle();
-        spd_inverse(&nmat)
-    } else {
-        nmat
-    };
+    means.extend(d.means.iter().cloned());
+    // [D, A]^T [D, A] from the products already formed.
+    let dim_j = n_th + nk;
+    let nmat = Mat::<f64>::from_fn(dim_j, dim_j, |a, b| match (a < n_th, b < n_th) {
+        (true, true) => d.dtd[(a, b)],
+        (true, false) => d.dta[(a, b - n_th)],
+        (false, true) => d.dta[(b, a - n_th)],
+        (false, false) => ev.ls.gram[(a - n_th, b - n_th)],
+    });
+    let inv = if dim_j > 0 { spd_inverse(&nmat) } else { nmat };
     let n_params = n_th + nk + fs.n_int;
     let s2 = ev.ls.rss / (m.saturating_sub(n_params)).max(1) as f64;
     // Back to the gains' own units, on the full column list.

@@ -2,10 +2,9 @@
 //! the camera offsets, the least-squares solve by Householder QR (faer),
 //! and the few tiny factorizations the outer iteration needs.
 
-use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::matmul::matmul;
-use faer::linalg::qr::no_pivoting::factor::{qr_in_place, qr_in_place_scratch, recommended_block_size};
 use faer::{Accum, Mat, MatRef, Par, Side};
+use rayon::prelude::*;
 
 /// Leaves the vector unit's upper state clean after faer's big kernels.
 ///
@@ -20,6 +19,53 @@ pub(crate) fn settle() {
     let a = Mat::<f64>::zeros(4, 4);
     let mut c = Mat::<f64>::zeros(4, 4);
     matmul(c.as_mut(), Accum::Replace, a.as_ref(), a.as_ref(), 1.0, Par::Seq);
+}
+
+/// Rows per block of [`at_b`]: the blocks of both operands stay in cache
+/// for the product.
+const ROW_CHUNK: usize = 8192;
+
+/// Blocks of rows per rayon task of [`at_b`].
+const CHUNKS_PER_TASK: usize = 8;
+
+/// `a^T b` for tall `a` (m x p) and each `b` (m x q_i): with `parallel`,
+/// in blocks of rows on the caller's rayon pool, summed. (Not faer's own
+/// parallelism: its workers spin while they wait, which on a shared
+/// machine burns the cores the other tasks need.)
+pub(crate) fn at_b(a: MatRef<'_, f64>, bs: &[MatRef<'_, f64>], parallel: bool) -> Vec<Mat<f64>> {
+    let m = a.nrows();
+    let task = |t0: usize| -> Vec<Mat<f64>> {
+        let mut out: Vec<Mat<f64>> = bs.iter().map(|b| Mat::<f64>::zeros(a.ncols(), b.ncols())).collect();
+        let t1 = (t0 + ROW_CHUNK * CHUNKS_PER_TASK).min(m);
+        for r0 in (t0..t1).step_by(ROW_CHUNK) {
+            let rows = (r0 + ROW_CHUNK).min(t1) - r0;
+            let ar = a.subrows(r0, rows).transpose();
+            for (c, b) in out.iter_mut().zip(bs) {
+                if b.ncols() > 0 && a.ncols() > 0 {
+                    matmul(c.as_mut(), Accum::Add, ar, b.subrows(r0, rows), 1.0, Par::Seq);
+                }
+            }
+        }
+        settle();
+        out
+    };
+    let starts: Vec<usize> = (0..m).step_by(ROW_CHUNK * CHUNKS_PER_TASK).collect();
+    let parts: Vec<Vec<Mat<f64>>> = if parallel {
+        starts.par_iter().map(|&t0| task(t0)).collect()
+    } else {
+        starts.iter().map(|&t0| task(t0)).collect()
+    };
+    let mut out: Vec<Mat<f64>> = bs.iter().map(|b| Mat::<f64>::zeros(a.ncols(), b.ncols())).collect();
+    for part in &parts {
+        for (o, c) in out.iter_mut().zip(part) {
+            for j in 0..o.ncols() {
+                for i in 0..o.nrows() {
+                    o[(i, j)] += c[(i, j)];
+                }
+            }
+        }
+    }
+    out
 }
 
 /// Rows of a frame-major vector belong to the FFC interval of their frame.
@@ -67,13 +113,18 @@ impl Groups<'_> {
 /// The least-squares solution of `min ||A c - y||` for centred columns.
 #[derive(Debug, Clone)]
 pub(crate) struct LinearSolve {
-    /// The columns, each scaled to unit norm, m x n.
-    pub a_scaled: Mat<f64>,
-    /// The norm each column was divided by.
+    /// The kept columns, each scaled to unit norm, column-major m x n.
+    a: Vec<f64>,
+    m: usize,
+    n: usize,
+    /// The norm each column was divided by (0 for the dropped ones).
     pub scale: Vec<f64>,
-    /// The triangular factor of `a_scaled`, n x n (upper).
+    /// The Cholesky factor of `a^T a`, n x n (upper): the R of a QR
+    /// factorization of the scaled columns.
     pub r: Mat<f64>,
-    /// The solution, in the columns' own units.
+    /// `a^T a`, n x n.
+    pub gram: Mat<f64>,
+    /// The solution, in the columns' own units (0 for the dropped ones).
     pub coef: Vec<f64>,
     /// Residual y - A c.
     pub resid: Vec<f64>,
@@ -81,91 +132,115 @@ pub(crate) struct LinearSolve {
     pub rss: f64,
 }
 
-/// Solves `min ||A c - y||` with `A` given as columns. Columns whose
-/// distance from the span of the earlier ones is below `1e-10` (relative)
-/// are reported in the second return value and left out (their coefficient
-/// is 0).
-pub(crate) fn lstsq(cols: &[Vec<f64>], y: &[f64], par: Par) -> (LinearSolve, Vec<usize>) {
-    let m = y.len();
-    let mut keep: Vec<usize> = (0..cols.len()).filter(|&j| cols[j].iter().any(|&v| v != 0.0)).collect();
-    let mut dropped: Vec<usize> = (0..cols.len()).filter(|j| !keep.contains(j)).collect();
-    loop {
-        let n = keep.len();
-        let mut a = Mat::<f64>::zeros(m, n + 1);
-        let mut scale = vec![1.0; n];
-        for (c, &j) in keep.iter().enumerate() {
-            let nrm = cols[j].iter().map(|v| v * v).sum::<f64>().sqrt();
-            scale[c] = nrm;
-            a.col_as_slice_mut(c).iter_mut().zip(&cols[j]).for_each(|(d, s)| *d = s / nrm);
+/// A kept column's squared distance from the span of the earlier ones
+/// (relative to its norm) below which it is dropped as collinear. The
+/// normal equations resolve it to about 1e-16.
+const COLLINEAR_TOL2: f64 = 1e-14;
+
+/// Solves `min ||A c - y||` for `A` given as the first `n_cols` columns of
+/// the column-major m x (n_cols + 1) `ay` and `y` as its last column
+/// (consumed: the columns are scaled in place). Columns that are zero or
+/// whose distance from the span of the earlier ones is below `1e-7`
+/// (relative) are reported in the second return value and left out (their
+/// coefficient is 0).
+///
+/// By the normal equations of the unit-norm columns (one matrix product
+/// gives `[A y]^T [A y]`; Cholesky): the gain columns are far from
+/// collinear (condition numbers of tens), so this loses nothing against a
+/// QR factorization at a fraction of its cost on a million rows.
+pub(crate) fn lstsq(mut ay: Vec<f64>, m: usize, n_cols: usize, parallel: bool) -> (LinearSolve, Vec<usize>) {
+    debug_assert_eq!(ay.len(), m * (n_cols + 1));
+    let mut scale_all = vec![0.0; n_cols];
+    let mut keep: Vec<usize> = Vec::with_capacity(n_cols);
+    let mut dropped: Vec<usize> = Vec::new();
+    for j in 0..n_cols {
+        let col = &mut ay[j * m..(j + 1) * m];
+        let nrm = col.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if nrm > 0.0 && nrm.is_finite() {
+            col.iter_mut().for_each(|v| *v /= nrm);
+            scale_all[j] = nrm;
+            keep.push(j);
+        } else {
+            dropped.push(j);
         }
-        a.col_as_slice_mut(n).copy_from_slice(y);
-        let a_scaled = a.as_ref().subcols(0, n).to_owned();
-        let bs = recommended_block_size::<f64>(m, n + 1);
-        let mut q_coeff = Mat::<f64>::zeros(bs, (n + 1).min(m));
-        let mut mem = MemBuffer::new(qr_in_place_scratch::<f64>(m, n + 1, bs, par, Default::default()));
-        qr_in_place(a.as_mut(), q_coeff.as_mut(), par, MemStack::new(&mut mem), Default::default());
-        settle();
-        let mut r = Mat::<f64>::zeros(n, n);
-        for j in 0..n {
-            for i in 0..=j {
-                r[(i, j)] = a[(i, j)];
-            }
-        }
-        let bad: Vec<usize> = (0..n).filter(|&i| r[(i, i)].abs() < 1e-10).collect();
-        if !bad.is_empty() {
-            for &i in bad.iter().rev() {
-                dropped.push(keep.remove(i));
-            }
-            continue;
-        }
-        let z: Vec<f64> = (0..n).map(|i| a[(i, n)]).collect();
-        let cs = solve_upper(r.as_ref(), &z);
-        let mut coef_all = vec![0.0; cols.len()];
-        for (c, &j) in keep.iter().enumerate() {
-            coef_all[j] = cs[c] / scale[c];
-        }
-        let mut resid = y.to_vec();
-        if n > 0 {
-            let mut fit = Mat::<f64>::zeros(m, 1);
-            let csm = MatRef::from_column_major_slice(&cs, n, 1);
-            matmul(fit.as_mut(), Accum::Replace, a_scaled.as_ref(), csm, 1.0, par);
-            settle();
-            resid.iter_mut().zip(fit.col_as_slice(0)).for_each(|(r, f)| *r -= f);
-        }
-        let rss = resid.iter().map(|v| v * v).sum();
-        // Keep the full column set's indexing for the caller: expand scale.
-        let mut scale_all = vec![0.0; cols.len()];
-        for (c, &j) in keep.iter().enumerate() {
-            scale_all[j] = scale[c];
-        }
-        dropped.sort_unstable();
-        let ls = LinearSolve { a_scaled, scale: scale_all, r, coef: coef_all, resid, rss };
-        return (ls, dropped);
     }
+    let nc = n_cols + 1;
+    let g = {
+        let a = MatRef::from_column_major_slice(&ay, m, nc);
+        at_b(a, &[a], parallel).remove(0)
+    };
+    // Cholesky of the kept columns' Gram matrix, dropping any column whose
+    // pivot says it is (nearly) a combination of the earlier ones.
+    let r = loop {
+        let n = keep.len();
+        let mut r = Mat::<f64>::zeros(n, n);
+        let mut bad = None;
+        'col: for j in 0..n {
+            for i in 0..=j {
+                let mut s = g[(keep[i], keep[j])];
+                for k in 0..i {
+                    s -= r[(k, i)] * r[(k, j)];
+                }
+                if i == j {
+                    if s.is_nan() || s <= COLLINEAR_TOL2 {
+                        bad = Some(j);
+                        break 'col;
+                    }
+                    r[(j, j)] = s.sqrt();
+                } else {
+                    r[(i, j)] = s / r[(i, i)];
+                }
+            }
+        }
+        match bad {
+            Some(j) => dropped.push(keep.remove(j)),
+            None => break r,
+        }
+    };
+    dropped.sort_unstable();
+    let n = keep.len();
+    let aty: Vec<f64> = keep.iter().map(|&j| g[(j, n_cols)]).collect();
+    let cs = solve_upper(r.as_ref(), &solve_upper_t(r.as_ref(), &aty));
+    let gram = Mat::<f64>::from_fn(n, n, |a, b| g[(keep[a], keep[b])]);
+    // The kept columns to the front, y after them.
+    for (c, &j) in keep.iter().enumerate() {
+        if c != j {
+            ay.copy_within(j * m..(j + 1) * m, c * m);
+        }
+    }
+    if n != n_cols {
+        ay.copy_within(n_cols * m..(n_cols + 1) * m, n * m);
+    }
+    ay.truncate((n + 1) * m);
+    let mut resid = ay.split_off(n * m);
+    if n > 0 {
+        let a = MatRef::from_column_major_slice(&ay, m, n);
+        let csm = MatRef::from_column_major_slice(&cs, n, 1);
+        let dst = faer::MatMut::from_column_major_slice_mut(&mut resid, m, 1);
+        matmul(dst, Accum::Add, a, csm, -1.0, Par::Seq);
+        settle();
+    }
+    let rss = resid.iter().map(|v| v * v).sum();
+    let mut coef_all = vec![0.0; n_cols];
+    for (c, &j) in keep.iter().enumerate() {
+        coef_all[j] = cs[c] / scale_all[j];
+    }
+    for &j in &dropped {
+        scale_all[j] = 0.0;
+    }
+    let ls = LinearSolve { a: ay, m, n, scale: scale_all, r, gram, coef: coef_all, resid, rss };
+    (ls, dropped)
 }
 
 impl LinearSolve {
-    /// Projects `v` (already centred) onto the orthogonal complement of the
-    /// columns, in place: `v - A (A^T A)^-1 A^T v` (semi-normal equations
-    /// with the QR factor). `vs` is n_vectors columns of length m.
-    pub(crate) fn project_out(&self, vs: &mut Mat<f64>, par: Par) {
-        let n = self.a_scaled.ncols();
-        if n == 0 {
-            return;
-        }
-        let k = vs.ncols();
-        let mut atv = Mat::<f64>::zeros(n, k);
-        matmul(atv.as_mut(), Accum::Replace, self.a_scaled.transpose(), vs.as_ref(), 1.0, par);
-        settle();
-        for c in 0..k {
-            let col: Vec<f64> = (0..n).map(|i| atv[(i, c)]).collect();
-            let w = solve_upper(self.r.as_ref(), &solve_upper_t(self.r.as_ref(), &col));
-            for i in 0..n {
-                atv[(i, c)] = w[i];
-            }
-        }
-        matmul(vs.as_mut(), Accum::Add, self.a_scaled.as_ref(), atv.as_ref(), -1.0, par);
-        settle();
+    /// The kept columns scaled to unit norm, m x n.
+    pub(crate) fn a_scaled(&self) -> MatRef<'_, f64> {
+        MatRef::from_column_major_slice(&self.a, self.m, self.n)
+    }
+
+    /// Number of kept columns.
+    pub(crate) fn ncols(&self) -> usize {
+        self.n
     }
 }
 

@@ -108,22 +108,11 @@ impl Modal {
         super::linalg::settle();
         let (model, _) = built.map_err(model_err(what()))?;
         let r = model.dim();
-        let n = op.n_states();
-        let cap = op.capacity_j_per_k();
-        let project = |v: &[f64]| -> Result<Vec<f64>, super::CalibrateError> {
-            let t: Vec<f64> = v.iter().zip(cap).map(|(v, c)| v / c).collect();
-            Ok(model.init(&t).map_err(model_err(what()))?.coords().to_vec())
-        };
+        // The model's own modal input and output matrices: (VQ)^T B and
+        // L (VQ), the Galerkin projections of the inputs and the outputs.
         let mut b = vec![0.0; r * N_INPUTS];
-        let mut v = vec![0.0; n];
         for k in 0..N_INPUTS {
-            v.fill(0.0);
-            if let Some((rows, vals)) = op.input_column(k) {
-                for (&s, &x) in rows.iter().zip(vals) {
-                    v[s] += x;
-                }
-            }
-            b[k * r..(k + 1) * r].copy_from_slice(&project(&v)?);
+            b[k * r..(k + 1) * r].copy_from_slice(model.modal_input(k));
         }
         // With a lumped sink, the heat a module pumps into the plate comes
         // out of the sink node (the linear actuator model): the gain's
@@ -137,15 +126,8 @@ impl Modal {
         });
         let m = outputs.len();
         let mut l = Mat::<f64>::zeros(m, r);
-        for (o, (f, _)) in outputs.iter().enumerate() {
-            v.fill(0.0);
-            for &(s, w) in f {
-                v[s] += w;
-            }
-            let q = project(&v)?;
-            for i in 0..r {
-                l[(o, i)] = q[i];
-            }
+        for i in 0..r {
+            l.col_as_slice_mut(i).copy_from_slice(model.mode_outputs(i));
         }
         Ok(Modal {
             r,
@@ -162,21 +144,20 @@ impl Modal {
         &self.b[k * self.r..(k + 1) * self.r]
     }
 
-    /// The exact one-interval propagators of `timeline`.
-    pub(crate) fn propagator(&self, timeline: &Timeline) -> Propagator {
+    /// The exact one-interval propagators of the first `n` intervals of
+    /// `timeline` (those the fit frames need: computed once, read by every
+    /// gain column's run); later intervals are computed as a run reaches
+    /// them.
+    pub(crate) fn propagator(&self, timeline: &Timeline, n: usize) -> Propagator {
         let r = self.r;
-        let n = timeline.len().saturating_sub(1);
+        let n = n.min(timeline.len().saturating_sub(1));
         let mut decay = vec![0.0; n * r];
         let mut phi = vec![0.0; n * r];
         for j in 0..n {
             let dt = timeline.t[j + 1] - timeline.t[j];
-            for (i, &lam) in self.lambda.iter().enumerate() {
-                let (d, p) = decay_phi(lam, dt);
-                decay[j * r + i] = d;
-                phi[j * r + i] = p;
-            }
+            decay_phi_into(&self.lambda, dt, &mut decay[j * r..(j + 1) * r], &mut phi[j * r..(j + 1) * r]);
         }
-        Propagator { r, decay, phi }
+        Propagator { r, n, lambda: self.lambda.clone(), decay, phi }
     }
 }
 
@@ -195,34 +176,41 @@ const EXP_SERIES: [f64; 14] = {
     c
 };
 
-/// e^{-x} for x >= 0 (0 beyond 700, NaN for NaN), to about 2 ulp, with
-/// basic arithmetic only.
+/// e^{-x} for x >= 0 (0 beyond 700, NaN for NaN or x < 0), to about 2 ulp,
+/// with basic arithmetic only.
 ///
 /// Not `f64::exp`: on this project's AVX-512 machines, faer's assembly
 /// matrix kernels (private-gemm-x86) return with the upper vector state
 /// dirty, after which glibc's `exp` and `expm1` run ~35 times slower (the
 /// transition penalty of their SSE code), and the propagator calls them a
 /// million times per model (see also [`super::linalg::settle`]).
+#[cfg(test)]
 pub(crate) fn exp_neg(x: f64) -> f64 {
-    if x.is_nan() {
+    if x.is_nan() || x < 0.0 {
         return f64::NAN;
     }
-    if x >= 700.0 {
-        return 0.0;
-    }
-    if x <= 0.0 {
-        return if x == 0.0 { 1.0 } else { f64::NAN };
-    }
-    // x = k ln 2 - r with |r| <= ln 2 / 2: e^{-x} = 2^{-k} e^{r}.
+    exp_neg_finite(x)
+}
+
+/// [`exp_neg`] for finite x >= 0, without branches, so that a loop over it
+/// vectorizes.
+#[inline(always)]
+fn exp_neg_finite(x: f64) -> f64 {
+    // x = k ln 2 - r with |r| <= ln 2 / 2: e^{-x} = 2^{-k} e^{r}. Adding
+    // 1.5 * 2^52 rounds x / ln 2 to the nearest integer k and leaves k in
+    // the low bits of the sum (0 <= k <= 1010 here).
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-    let k = (x * std::f64::consts::LOG2_E + 0.5) as i64;
-    let kf = k as f64;
-    let r = (kf * LN2_HI - x) + kf * LN2_LO;
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    let xc = x.min(700.0);
+    let t = xc * std::f64::consts::LOG2_E + ROUND;
+    let kf = t - ROUND;
+    let k = t.to_bits().wrapping_sub(ROUND.to_bits());
+    let r = (kf * LN2_HI - xc) + kf * LN2_LO;
     // Taylor to degree 13: |r|^14 / 14! < 4e-18 for |r| <= 0.35.
     let p = EXP_SERIES.iter().rev().fold(0.0, |p, &c| p * r + c);
-    let er = p;
-    er * f64::from_bits(((1023 - k) as u64) << 52)
+    let v = p * f64::from_bits(1023u64.wrapping_sub(k) << 52);
+    if x >= 700.0 { 0.0 } else { v }
 }
 
 /// (-1)^n / (n + 1)!, n = 0..16.
@@ -239,105 +227,139 @@ const PHI_SERIES: [f64; 17] = {
 };
 
 /// e^{-lambda dt} and (1 - e^{-lambda dt}) / lambda (= dt at lambda = 0),
-/// accurate to a few ulp for every lambda dt >= 0.
+/// accurate to a few ulp for every finite lambda dt >= 0; branch-free.
+#[inline(always)]
 pub(crate) fn decay_phi(lambda: f64, dt: f64) -> (f64, f64) {
     let x = lambda * dt;
-    let d = exp_neg(x);
-    if x < 0.5 {
-        // (1 - e^{-x}) / x = sum_n (-x)^n / (n + 1)!, to n = 16.
-        let s = PHI_SERIES.iter().rev().fold(0.0, |s, &c| s * x + c);
-        (d, dt * s)
-    } else {
-        (d, (1.0 - d) / lambda)
+    let d = exp_neg_finite(x);
+    // (1 - e^{-x}) / x = sum_n (-x)^n / (n + 1)!, to n = 16, for small x.
+    let s = PHI_SERIES.iter().rev().fold(0.0, |s, &c| s * x + c);
+    let direct = (1.0 - d) / lambda;
+    (d, if x < 0.5 { dt * s } else { direct })
+}
+
+/// [`decay_phi`] of every rate at one dt.
+fn decay_phi_into(lambda: &[f64], dt: f64, decay: &mut [f64], phi: &mut [f64]) {
+    for ((&lam, d), p) in lambda.iter().zip(decay.iter_mut()).zip(phi.iter_mut()) {
+        (*d, *p) = decay_phi(lam, dt);
     }
 }
 
-/// e^{-lambda dt} and (1 - e^{-lambda dt}) / lambda of every interval.
+/// e^{-lambda dt} and (1 - e^{-lambda dt}) / lambda of the first `n`
+/// intervals of a time line.
 #[derive(Debug, Clone)]
 pub(crate) struct Propagator {
     r: usize,
+    n: usize,
+    lambda: Vec<f64>,
     decay: Vec<f64>,
     phi: Vec<f64>,
 }
 
+/// Frames whose modal states are collected before one output product.
+const FRAME_BLOCK: usize = 256;
+
 impl Propagator {
     /// Integrates the modes from rest, with the modal forcing of interval
     /// j written by `forcing(j, f)` (which returns false when it is zero),
-    /// and stores the modal state at each of the `events` (non-decreasing
-    /// event indices) as the columns of `x` (r x events.len(), zeroed).
-    pub(crate) fn run(
+    /// and writes the outputs `l q` at each of the `events` (non-decreasing
+    /// event indices) into `out`, frame-major (`out[f * n_out + o]`), in
+    /// blocks of [`FRAME_BLOCK`] frames.
+    pub(crate) fn run_outputs(
         &self,
-        n_events: usize,
+        timeline: &Timeline,
+        l: MatRef<'_, f64>,
         events: &[usize],
         mut forcing: impl FnMut(usize, &mut [f64]) -> bool,
-        x_out: &mut Mat<f64>,
+        out: &mut [f64],
     ) {
         let r = self.r;
+        let m = l.nrows();
+        let n_events = timeline.len();
         let mut q = vec![0.0; r];
         let mut f = vec![0.0; r];
+        let (mut d_tmp, mut p_tmp) = (vec![0.0; r], vec![0.0; r]);
+        let mut xb = Mat::<f64>::zeros(r, FRAME_BLOCK.min(events.len()).max(1));
+        let (mut f0, mut nb) = (0, 0);
+        let mut flush = |xb: &Mat<f64>, f0: usize, nb: usize| {
+            let dst = MatMut::from_column_major_slice_mut(&mut out[f0 * m..(f0 + nb) * m], m, nb);
+            matmul(dst, Accum::Replace, l, xb.as_ref().subcols(0, nb), 1.0, Par::Seq);
+            super::linalg::settle();
+        };
         let mut active = false;
         let mut col = 0;
         for j in 0..n_events {
             while col < events.len() && events[col] == j {
+                let dst = xb.col_as_slice_mut(nb);
                 if active {
-                    x_out.col_as_slice_mut(col).copy_from_slice(&q);
+                    dst.copy_from_slice(&q);
+                } else {
+                    dst.fill(0.0);
                 }
+                nb += 1;
                 col += 1;
+                if nb == xb.ncols() {
+                    flush(&xb, f0, nb);
+                    f0 += nb;
+                    nb = 0;
+                }
             }
             if col >= events.len() || j + 1 >= n_events {
                 break;
             }
-            let d = &self.decay[j * r..(j + 1) * r];
-            if forcing(j, &mut f) {
+            let forced = forcing(j, &mut f);
+            if !forced && !active {
+                continue;
+            }
+            let (d, p) = if j < self.n {
+                (&self.decay[j * r..(j + 1) * r], &self.phi[j * r..(j + 1) * r])
+            } else {
+                let dt = timeline.t[j + 1] - timeline.t[j];
+                decay_phi_into(&self.lambda, dt, &mut d_tmp, &mut p_tmp);
+                (&d_tmp[..], &p_tmp[..])
+            };
+            if forced {
                 active = true;
-                let p = &self.phi[j * r..(j + 1) * r];
                 for i in 0..r {
                     q[i] = d[i] * q[i] + p[i] * f[i];
                 }
-            } else if active {
+            } else {
                 q.iter_mut().zip(d).for_each(|(q, d)| *q *= d);
             }
+        }
+        if nb > 0 {
+            flush(&xb, f0, nb);
         }
     }
 }
 
-/// `out` (n_out x n_frames, column-major = frame-major flat) = L X.
-pub(crate) fn outputs_into(l: MatRef<'_, f64>, x: MatRef<'_, f64>, out: &mut [f64]) {
-    let (m, nf) = (l.nrows(), x.ncols());
-    let dst = MatMut::from_column_major_slice_mut(out, m, nf);
-    matmul(dst, Accum::Replace, l, x, 1.0, Par::Seq);
-    super::linalg::settle();
-}
-
 /// The response of every output at the `events` to the scalar signal
-/// `drive(u_j)` on input `channel`, with unit gain: frame-major
+/// `drive(u_j)` on input `channel`, with unit gain, into `out`: frame-major
 /// (`[f * n_out + o]`).
-pub(crate) fn signal_response(
+pub(crate) fn signal_response_into(
     modal: &Modal,
     prop: &Propagator,
     timeline: &Timeline,
     events: &[usize],
     channel: usize,
     side: Side,
-) -> Vec<f64> {
-    let bk = modal.b_col(channel).to_vec();
-    let mut x = Mat::<f64>::zeros(modal.r, events.len());
-    prop.run(
-        timeline.len(),
+    out: &mut [f64],
+) {
+    let bk = modal.b_col(channel);
+    prop.run_outputs(
+        timeline,
+        modal.l.as_ref(),
         events,
         |j, f| {
             let s = side.drive(timeline.u[j][channel]);
             if s == 0.0 {
                 return false;
             }
-            f.iter_mut().zip(&bk).for_each(|(f, b)| *f = s * b);
+            f.iter_mut().zip(bk).for_each(|(f, b)| *f = s * b);
             true
         },
-        &mut x,
+        out,
     );
-    let mut out = vec![0.0; modal.l.nrows() * events.len()];
-    outputs_into(modal.l.as_ref(), x.as_ref(), &mut out);
-    out
 }
 
 /// Heating and cooling gain of every channel, W at full duty.
@@ -345,19 +367,19 @@ pub(crate) type Gains = ([f64; N_PATCHES], [f64; N_PATCHES]);
 
 /// The deviation of every output from the rest temperature at the
 /// `events` with all gains given, plus the ambient's own deviation where
-/// the recording has it: frame-major.
-pub(crate) fn predict(
+/// the recording has it, into `out`: frame-major.
+pub(crate) fn predict_into(
     modal: &Modal,
     prop: &Propagator,
     timeline: &Timeline,
     events: &[usize],
     gains: &Gains,
-) -> Vec<f64> {
-    let r = modal.r;
-    let mut x = Mat::<f64>::zeros(r, events.len());
+    out: &mut [f64],
+) {
     let mut w = [0.0; N_INPUTS];
-    prop.run(
-        timeline.len(),
+    prop.run_outputs(
+        timeline,
+        modal.l.as_ref(),
         events,
         |j, f| {
             let u = &timeline.u[j];
@@ -380,11 +402,9 @@ pub(crate) fn predict(
             }
             true
         },
-        &mut x,
+        out,
     );
     let m = modal.l.nrows();
-    let mut out = vec![0.0; m * events.len()];
-    outputs_into(modal.l.as_ref(), x.as_ref(), &mut out);
     if let Some(a) = &timeline.ambient_dev {
         for (f, &e) in events.iter().enumerate() {
             for o in 0..m {
@@ -392,6 +412,18 @@ pub(crate) fn predict(
             }
         }
     }
+}
+
+/// [`predict_into`] into a new vector.
+pub(crate) fn predict(
+    modal: &Modal,
+    prop: &Propagator,
+    timeline: &Timeline,
+    events: &[usize],
+    gains: &Gains,
+) -> Vec<f64> {
+    let mut out = vec![0.0; modal.l.nrows() * events.len()];
+    predict_into(modal, prop, timeline, events, gains, &mut out);
     out
 }
 
