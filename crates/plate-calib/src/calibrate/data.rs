@@ -103,6 +103,72 @@ impl Data {
     }
 }
 
+impl Data {
+    /// Every `stride`-th fit frame (the first and the last always), on a
+    /// time line thinned to the events that still matter: command and
+    /// ambient changes and the frames kept (the zero-order hold makes the
+    /// merged intervals exact). No validation window. A cheap problem whose
+    /// optimum is near the full one's: the start of the full fit.
+    pub(crate) fn thinned(&self, stride: usize) -> Data {
+        let fs = &self.fit;
+        let n = fs.n_frames();
+        let stride = stride.max(1);
+        let mut picked: Vec<usize> = (0..n).step_by(stride).collect();
+        if n > 0 && picked.last() != Some(&(n - 1)) {
+            picked.push(n - 1);
+        }
+        let tl = &self.timeline;
+        let mut keep = vec![false; tl.len()];
+        if let Some(k) = keep.first_mut() {
+            *k = true;
+        }
+        for j in 1..tl.len() {
+            let amb = tl.ambient_dev.as_ref().is_some_and(|a| a[j] != a[j - 1]);
+            keep[j] = tl.u[j] != tl.u[j - 1] || amb;
+        }
+        for &f in &picked {
+            keep[fs.events[f]] = true;
+        }
+        // New index of every kept event.
+        let mut index = vec![0usize; tl.len()];
+        let mut next = 0;
+        for j in 0..tl.len() {
+            index[j] = next;
+            if keep[j] {
+                next += 1;
+            }
+        }
+        let pick = |v: &[f64]| -> Vec<f64> { (0..tl.len()).filter(|&j| keep[j]).map(|j| v[j]).collect() };
+        let timeline = Timeline {
+            t: pick(&tl.t),
+            u: (0..tl.len()).filter(|&j| keep[j]).map(|j| tl.u[j]).collect(),
+            ambient_dev: tl.ambient_dev.as_ref().map(|a| pick(a)),
+        };
+        let n_out = self.n_out();
+        let mut y = Vec::with_capacity(picked.len() * n_out);
+        for &f in &picked {
+            y.extend_from_slice(&fs.y[f * n_out..(f + 1) * n_out]);
+        }
+        // Every interval keeps frames while it holds at least `stride`
+        // of them; renumber in case one lost all.
+        let mut global_interval: Vec<usize> = picked.iter().map(|&f| fs.global_interval[fs.interval[f]]).collect();
+        global_interval.dedup();
+        let interval: Vec<usize> = picked
+            .iter()
+            .map(|&f| global_interval.partition_point(|&g| g < fs.global_interval[fs.interval[f]]))
+            .collect();
+        let fit = FrameSet {
+            window: fs.window,
+            events: picked.iter().map(|&f| index[fs.events[f]]).collect(),
+            interval,
+            n_int: global_interval.len(),
+            global_interval,
+            y,
+        };
+        Data { timeline, fit, validate: None, ..self.clone() }
+    }
+}
+
 /// Each output's cell weights on `grid` and its background fraction: the
 /// mean of its pixels' exact footprints.
 fn functionals_for(

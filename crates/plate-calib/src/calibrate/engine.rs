@@ -384,6 +384,40 @@ pub(crate) struct LmResult {
 /// Consecutive small accepted steps that stop the iteration.
 const COST_TOL_STEPS: usize = 3;
 
+/// Fit frames per frame of the thinned problem that [`fit`] starts on.
+const WARM_STRIDE: usize = 8;
+
+/// Fewest fit frames for which [`fit`] starts on a thinned problem.
+const WARM_MIN_FRAMES: usize = 64 * WARM_STRIDE;
+
+/// [`levenberg_marquardt`], started from the optimum of the same problem on
+/// every [`WARM_STRIDE`]-th frame: that problem costs a fraction of the
+/// full one per iteration (fewer residuals and time steps; the model
+/// builds stay) and its optimum lies within a few standard errors of the
+/// full one's, so that the full iteration needs only one or two steps.
+/// The evaluations of both are counted.
+pub(crate) fn fit(pb: &Problem<'_>, theta0: Vec<f64>, s: &LmSettings) -> Result<LmResult, CalibrateError> {
+    if pb.layout.nl.is_empty() || pb.data.fit.n_frames() < WARM_MIN_FRAMES {
+        return levenberg_marquardt(pb, theta0, s);
+    }
+    let thin = pb.data.thinned(WARM_STRIDE);
+    let pb_thin = Problem {
+        data: &thin,
+        base: pb.base.clone(),
+        grid: pb.grid,
+        reduced: pb.reduced.clone(),
+        layout: pb.layout.clone(),
+        par: pb.par,
+        parallel: pb.parallel,
+        fd_step: pb.fd_step,
+    };
+    let warm = levenberg_marquardt(&pb_thin, theta0.clone(), s)?;
+    let start = if warm.eval.cost.is_finite() { warm.eval.theta.clone() } else { theta0 };
+    let mut lm = levenberg_marquardt(pb, start, s)?;
+    lm.evaluations += warm.evaluations;
+    Ok(lm)
+}
+
 /// Levenberg-Marquardt (Nielsen's damping update, Marquardt's diagonal
 /// scaling) on the projected residual, within the log bounds.
 pub(crate) fn levenberg_marquardt(

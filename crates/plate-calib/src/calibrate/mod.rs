@@ -751,7 +751,7 @@ pub fn calibrate(
         step_tol_chi2: o.step_tol_chi2,
         cost_tol_chi2: o.cost_tol_chi2,
     };
-    let lm = engine::levenberg_marquardt(&pb, theta0, &settings)?;
+    let lm = engine::fit(&pb, theta0, &settings)?;
     let ev = &lm.eval;
     for &c in &ev.dropped {
         warnings.push(format!(
@@ -773,7 +773,7 @@ pub fn calibrate(
             fd_step: o.fd_step,
         };
         let s_c = LmSettings { max_iterations: GRID_ERROR_ITERATIONS, ..settings };
-        let lm_c = engine::levenberg_marquardt(&pb_c, ev.theta.clone(), &s_c)?;
+        let lm_c = engine::fit(&pb_c, ev.theta.clone(), &s_c)?;
         Some(GridError::new(&data.grid, &coarse.grid, ev, &lm_c.eval))
     } else {
         None
