@@ -13,12 +13,16 @@
 //! free offset per FFC interval (which also holds the ambient level and any
 //! camera bias). For fixed theta the gains and offsets follow from a linear
 //! least-squares problem: the offsets by centring every column within each
-//! interval, the gains by a Householder QR of the centred columns. The
-//! outer Levenberg-Marquardt iteration works on the projected residual
-//! with Kaufman's approximation of its Jacobian, `-P (dA/dtheta) c`, whose
-//! derivative of the prediction at fixed gains is taken by forward
-//! differences (one cheap model build and one simulation per parameter, in
-//! parallel on the caller's rayon pool).
+//! interval, the gains by the normal equations of the centred columns
+//! scaled to unit norm (their Gram matrix in one product over all
+//! residuals, then Cholesky). The outer Levenberg-Marquardt iteration works
+//! on the projected residual with Kaufman's approximation of its Jacobian,
+//! `J = -P (dA/dtheta) c`, whose derivative of the prediction at fixed
+//! gains, D, is taken by forward differences (one cheap model build and one
+//! simulation per parameter, in parallel on the caller's rayon pool). J is
+//! never formed: J^T J and J^T r follow from D^T D, D^T A and D^T r (one
+//! pass over D), and the same products give the covariance. Each fit starts
+//! from the optimum of the problem thinned to every 8th frame ([`fit`]).
 
 use faer::{Mat, MatRef, Par};
 use plate_model::{Grid, PerPatch, RigParams, Sink};
@@ -231,7 +235,7 @@ impl Problem<'_> {
             ay.chunks_mut(m.max(1)).enumerate().map(one).collect()
         };
         col_means.truncate(nc);
-        let (ls, dropped) = lstsq(ay, m, nc, self.parallel);
+        let (ls, dropped) = lstsq(ay, m, nc, self.par, self.parallel);
         let cost = ls.rss;
         Ok(Eval { theta: theta.to_vec(), modal, prop, ls, dropped, col_means, cost })
     }
@@ -284,11 +288,7 @@ impl Problem<'_> {
         let dm = MatRef::from_column_major_slice(&d, m, n);
         let a = ev.ls.a_scaled();
         let r = MatRef::from_column_major_slice(&ev.ls.resid, m, 1);
-        let mut p = at_b(dm, &[dm, a, r], self.parallel).into_iter();
-        let (dtd, dta, dtr) = match (p.next(), p.next(), p.next()) {
-            (Some(x), Some(y), Some(z)) => (x, y, z),
-            _ => unreachable!("at_b returns one product per operand"),
-        };
+        let [dtd, dta, dtr] = at_b(dm, [dm, a, r], self.par, self.parallel);
         let dtr = (0..n).map(|k| dtr[(k, 0)]).collect();
         Ok(Derivs { means, dtd, dta, dtr })
     }

@@ -28,21 +28,28 @@ const ROW_CHUNK: usize = 8192;
 /// Blocks of rows per rayon task of [`at_b`].
 const CHUNKS_PER_TASK: usize = 8;
 
-/// `a^T b` for tall `a` (m x p) and each `b` (m x q_i): with `parallel`,
-/// in blocks of rows on the caller's rayon pool, summed. (Not faer's own
-/// parallelism: its workers spin while they wait, which on a shared
-/// machine burns the cores the other tasks need.)
-pub(crate) fn at_b(a: MatRef<'_, f64>, bs: &[MatRef<'_, f64>], parallel: bool) -> Vec<Mat<f64>> {
+/// `a^T b` for tall `a` (m x p) and each `b` (m x q_i), in blocks of rows
+/// (each block product with faer's `par`), with `parallel` on the
+/// caller's rayon pool, summed. (Not faer's own parallelism across the
+/// rows: its workers spin while they wait, which on a shared machine burns
+/// the cores the other tasks need.)
+pub(crate) fn at_b<const K: usize>(
+    a: MatRef<'_, f64>,
+    bs: [MatRef<'_, f64>; K],
+    par: Par,
+    parallel: bool,
+) -> [Mat<f64>; K] {
     let m = a.nrows();
-    let task = |t0: usize| -> Vec<Mat<f64>> {
-        let mut out: Vec<Mat<f64>> = bs.iter().map(|b| Mat::<f64>::zeros(a.ncols(), b.ncols())).collect();
+    let zeros = || std::array::from_fn::<Mat<f64>, K, _>(|i| Mat::<f64>::zeros(a.ncols(), bs[i].ncols()));
+    let task = |t0: usize| -> [Mat<f64>; K] {
+        let mut out = zeros();
         let t1 = (t0 + ROW_CHUNK * CHUNKS_PER_TASK).min(m);
         for r0 in (t0..t1).step_by(ROW_CHUNK) {
             let rows = (r0 + ROW_CHUNK).min(t1) - r0;
             let ar = a.subrows(r0, rows).transpose();
-            for (c, b) in out.iter_mut().zip(bs) {
+            for (c, b) in out.iter_mut().zip(&bs) {
                 if b.ncols() > 0 && a.ncols() > 0 {
-                    matmul(c.as_mut(), Accum::Add, ar, b.subrows(r0, rows), 1.0, Par::Seq);
+                    matmul(c.as_mut(), Accum::Add, ar, b.subrows(r0, rows), 1.0, par);
                 }
             }
         }
@@ -50,12 +57,12 @@ pub(crate) fn at_b(a: MatRef<'_, f64>, bs: &[MatRef<'_, f64>], parallel: bool) -
         out
     };
     let starts: Vec<usize> = (0..m).step_by(ROW_CHUNK * CHUNKS_PER_TASK).collect();
-    let parts: Vec<Vec<Mat<f64>>> = if parallel {
+    let parts: Vec<[Mat<f64>; K]> = if parallel {
         starts.par_iter().map(|&t0| task(t0)).collect()
     } else {
         starts.iter().map(|&t0| task(t0)).collect()
     };
-    let mut out: Vec<Mat<f64>> = bs.iter().map(|b| Mat::<f64>::zeros(a.ncols(), b.ncols())).collect();
+    let mut out = zeros();
     for part in &parts {
         for (o, c) in out.iter_mut().zip(part) {
             for j in 0..o.ncols() {
@@ -148,7 +155,13 @@ const COLLINEAR_TOL2: f64 = 1e-14;
 /// gives `[A y]^T [A y]`; Cholesky): the gain columns are far from
 /// collinear (condition numbers of tens), so this loses nothing against a
 /// QR factorization at a fraction of its cost on a million rows.
-pub(crate) fn lstsq(mut ay: Vec<f64>, m: usize, n_cols: usize, parallel: bool) -> (LinearSolve, Vec<usize>) {
+pub(crate) fn lstsq(
+    mut ay: Vec<f64>,
+    m: usize,
+    n_cols: usize,
+    par: Par,
+    parallel: bool,
+) -> (LinearSolve, Vec<usize>) {
     debug_assert_eq!(ay.len(), m * (n_cols + 1));
     let mut scale_all = vec![0.0; n_cols];
     let mut keep: Vec<usize> = Vec::with_capacity(n_cols);
@@ -167,7 +180,8 @@ pub(crate) fn lstsq(mut ay: Vec<f64>, m: usize, n_cols: usize, parallel: bool) -
     let nc = n_cols + 1;
     let g = {
         let a = MatRef::from_column_major_slice(&ay, m, nc);
-        at_b(a, &[a], parallel).remove(0)
+        let [g] = at_b(a, [a], par, parallel);
+        g
     };
     // Cholesky of the kept columns' Gram matrix, dropping any column whose
     // pivot says it is (nearly) a combination of the earlier ones.
@@ -217,7 +231,7 @@ pub(crate) fn lstsq(mut ay: Vec<f64>, m: usize, n_cols: usize, parallel: bool) -
         let a = MatRef::from_column_major_slice(&ay, m, n);
         let csm = MatRef::from_column_major_slice(&cs, n, 1);
         let dst = faer::MatMut::from_column_major_slice_mut(&mut resid, m, 1);
-        matmul(dst, Accum::Add, a, csm, -1.0, Par::Seq);
+        matmul(dst, Accum::Add, a, csm, -1.0, par);
         settle();
     }
     let rss = resid.iter().map(|v| v * v).sum();

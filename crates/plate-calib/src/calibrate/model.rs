@@ -261,7 +261,8 @@ const FRAME_BLOCK: usize = 256;
 
 impl Propagator {
     /// Integrates the modes from rest, with the modal forcing of interval
-    /// j written by `forcing(j, f)` (which returns false when it is zero),
+    /// j written by `forcing(j, f)` (which returns false when it is zero;
+    /// `f` holds what it last wrote),
     /// and writes the outputs `l q` at each of the `events` (non-decreasing
     /// event indices) into `out`, frame-major (`out[f * n_out + o]`), in
     /// blocks of [`FRAME_BLOCK`] frames.
@@ -346,6 +347,8 @@ pub(crate) fn signal_response_into(
     out: &mut [f64],
 ) {
     let bk = modal.b_col(channel);
+    // `f` keeps the last forcing written: rewrite it only when the drive changes.
+    let mut last = f64::NAN;
     prop.run_outputs(
         timeline,
         modal.l.as_ref(),
@@ -355,7 +358,10 @@ pub(crate) fn signal_response_into(
             if s == 0.0 {
                 return false;
             }
-            f.iter_mut().zip(bk).for_each(|(f, b)| *f = s * b);
+            if s != last {
+                f.iter_mut().zip(bk).for_each(|(f, b)| *f = s * b);
+                last = s;
+            }
             true
         },
         out,
@@ -377,6 +383,8 @@ pub(crate) fn predict_into(
     out: &mut [f64],
 ) {
     let mut w = [0.0; N_INPUTS];
+    // `f` keeps the last forcing written: rebuild it only when w changes.
+    let mut last = [f64::NAN; N_INPUTS];
     prop.run_outputs(
         timeline,
         modal.l.as_ref(),
@@ -394,6 +402,10 @@ pub(crate) fn predict_into(
             if w.iter().all(|&v| v == 0.0) {
                 return false;
             }
+            if w == last {
+                return true;
+            }
+            last = w;
             f.fill(0.0);
             for (k, &wk) in w.iter().enumerate() {
                 if wk != 0.0 {
