@@ -149,9 +149,10 @@ impl Data {
         for &f in &picked {
             y.extend_from_slice(&fs.y[f * n_out..(f + 1) * n_out]);
         }
-        // Every interval keeps frames while it holds at least `stride`
-        // of them; renumber in case one lost all.
-        let mut global_interval: Vec<usize> = picked.iter().map(|&f| fs.global_interval[fs.interval[f]]).collect();
+        // An interval with fewer than `stride` frames may lose all: renumber.
+        let mut global_interval: Vec<usize> =
+            picked.iter().map(|&f| fs.global_interval[fs.interval[f]]).collect();
+        global_interval.sort_unstable();
         global_interval.dedup();
         let interval: Vec<usize> = picked
             .iter()

@@ -39,7 +39,7 @@
 //!
 //! Separable least squares (variable projection): for given conductivity
 //! k, sink conductances g_p and loss h the prediction is linear in the
-//! gains and the offsets, which a QR least-squares solve eliminates; an
+//! gains and the offsets, which a linear least-squares solve eliminates; an
 //! outer Levenberg-Marquardt iteration on ln k, ln g_p, ln h and the sink
 //! node's ln C, ln G (within k 50..400 W/(m K), g 0..2000 and h 0..100
 //! W/(m^2 K), C 1..1e6 J/K, G 0..1000 W/K) minimizes the
@@ -224,7 +224,7 @@ pub struct CalibrateOptions {
     pub reduced: ReducedParams,
     /// Run the independent model evaluations (the finite-difference
     /// columns, the gain columns' responses) in parallel on the caller's
-    /// rayon pool. The dense algebra is sequential. Default true.
+    /// rayon pool, and the products over all residuals in blocks of rows. Default true.
     pub parallel: bool,
     /// Estimate the discretization error of the fit grid and include it in
     /// every standard uncertainty and interval: the fit is repeated on a

@@ -257,7 +257,7 @@ pub(crate) struct Propagator {
 }
 
 /// Frames whose modal states are collected before one output product.
-const FRAME_BLOCK: usize = 256;
+const FRAME_BLOCK: usize = 1024;
 
 impl Propagator {
     /// Integrates the modes from rest, with the modal forcing of interval
