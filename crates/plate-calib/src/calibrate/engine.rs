@@ -657,3 +657,101 @@ pub(crate) fn excited(data: &Data, wanted: &[Column]) -> (Vec<Column>, Vec<Colum
     let tl = &data.timeline;
     wanted.iter().partition(|&&(p, side)| (0..last.min(tl.len())).any(|j| side.drive(tl.u[j][p]) != 0.0))
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use std::ops::ControlFlow;
+
+    use plate_io::{RecordingMeta, RecordingWriter};
+    use plate_model::{InputSpec, Method, N_PATCHES, Scenario};
+    use plate_sim::camera::Frame;
+    use plate_sim::{Recorder, RecorderError, Simulation};
+
+    use super::*;
+    use crate::calibrate::{CalibrateOptions, base_rig, load};
+
+    struct H5(RecordingWriter);
+
+    impl Recorder for H5 {
+        fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
+            Ok(self.0.push_frame(f.time_s, f.frame_id, f.flags, &f.pixels)?)
+        }
+        fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
+            Ok(self.0.push_command(t_s, counts)?)
+        }
+        fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
+            ControlFlow::Continue(())
+        }
+    }
+
+    /// The warm start's thinned problem drops only time-line events where
+    /// nothing changes (exact under the zero-order hold), so at the frames
+    /// it keeps it predicts what the full problem does, and keeps their
+    /// measurements and FFC intervals.
+    #[test]
+    fn the_thinned_problem_predicts_the_full_one_at_its_frames() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("thin.h5");
+        let mut s = Scenario::default();
+        s.grid.nx = 16;
+        s.grid.ny = 16;
+        s.solver.method = Method::Reduced;
+        s.camera.noise_std_k = 0.05;
+        s.camera.ffc_interval_s = 20.0;
+        s.camera.frame_jitter_s = 0.004;
+        s.run.duration_s = 90.0;
+        s.inputs = vec![InputSpec::Prbs {
+            channels: None,
+            amplitude_counts: 4000.0,
+            offset_counts: 0.0,
+            bit_period_s: 2.0,
+            t_start_s: 1.0,
+            t_end_s: f64::INFINITY,
+            seed: 5,
+        }];
+        let meta = RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "thin test", "2026-01-01T00:00:00Z");
+        let mut rec = H5(RecordingWriter::create(&path, &meta).unwrap());
+        Simulation::new(&s, None).unwrap().run(&mut rec).unwrap();
+        rec.0.finish().unwrap();
+
+        let o = CalibrateOptions { grid: [16, 16], ..CalibrateOptions::default() };
+        let data = load(&path, &o).unwrap();
+        let thin = data.thinned(WARM_STRIDE);
+        let n = data.fit.n_frames();
+        let picked: Vec<usize> = (0..n).step_by(WARM_STRIDE).chain([n - 1]).collect();
+        assert_eq!(thin.fit.n_frames(), picked.len());
+        assert!(thin.timeline.len() < data.timeline.len() / 2, "{} events kept", thin.timeline.len());
+
+        let base = base_rig(&o, &data);
+        let gains = (base.patches.heating_gains_w(), base.patches.cooling_gains_w());
+        let problem = |d| Problem {
+            data: d,
+            base: base.clone(),
+            grid: data.grid,
+            reduced: o.reduced.clone(),
+            layout: Layout { nl: Vec::new(), cols: Vec::new(), fixed: gains },
+            par: Par::Seq,
+            parallel: false,
+            fd_step: o.fd_step,
+        };
+        let predict = |pb: &Problem<'_>| {
+            let (modal, prop) = pb.modal(&[]).unwrap();
+            pb.predict_at(&modal, &prop, &pb.data.fit, &gains)
+        };
+        let (full, thinned) = (predict(&problem(&data)), predict(&problem(&thin)));
+        let n_out = data.n_out();
+        let swing = full.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(swing > 0.1, "the commands move the plate ({swing} K)");
+        for (i, &f) in picked.iter().enumerate() {
+            for out in 0..n_out {
+                let (a, b) = (thinned[i * n_out + out], full[f * n_out + out]);
+                assert!((a - b).abs() < 1e-9 * swing, "frame {f}, output {out}: {a} vs {b}");
+                assert_eq!(thin.fit.y[i * n_out + out], data.fit.y[f * n_out + out]);
+            }
+            let global = |d: &Data, k: usize| d.fit.global_interval[d.fit.interval[k]];
+            assert_eq!(global(&thin, i), global(&data, f), "frame {f}'s FFC interval");
+        }
+        assert!(data.fit.n_int >= 4 && thin.fit.n_int == data.fit.n_int);
+    }
+}
