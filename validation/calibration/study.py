@@ -162,6 +162,7 @@ def main():
             err = None if v is None else 100.0 * (v - tv) / tv
             cov = None if ci is None else ci[0] <= tv <= ci[1]
             d["params"].append({"family": fam, "index": p, "truth": tv, "value": v, "ci95": ci,
+                                "std": e.get("std"), "grid_error": e.get("grid_error"),
                                 "err_pct": err, "covers": cov})
             rows.append((fam, err, cov))
         datasets.append(d)

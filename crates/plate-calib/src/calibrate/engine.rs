@@ -468,6 +468,18 @@ pub(crate) struct Covariance {
 
 /// The covariance at the optimum from the full Jacobian [D, A, offsets]
 /// (the offsets eliminated by centring: a Schur complement).
+///
+/// Outputs that average different numbers of pixels (the single-pixel
+/// points and the blocks of `pixels_all`) have different noise variances
+/// but equal weights in the fit, so one pooled s^2 misstates the spread of
+/// the estimates (on a recording of the fit's own model, the gains'
+/// standard errors come out about 20 % larger with the sandwich: the
+/// points carry part of their information, with bin^2 times the blocks'
+/// noise variance). The covariance is then the sandwich
+/// N^-1 (J^T S J) N^-1, N = J^T J, with S the residual variance of each
+/// output's class (outputs of as many pixels), each estimated from its own
+/// residuals with the same degrees-of-freedom factor n / (n - p). With one
+/// class this is s^2 N^-1.
 pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Mat<f64>) -> Covariance {
     let fs = &pb.data.fit;
     let g = Groups { interval: &fs.interval, n_int: fs.n_int, n_out: pb.data.n_out() };
@@ -495,7 +507,45 @@ pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Mat<f64>) -> Covarianc
         nmat
     };
     let n_params = n_th + nk + fs.n_int;
-    let s2 = ev.ls.rss / (m.saturating_sub(n_params)).max(1) as f64;
+    let dof = (m.saturating_sub(n_params)).max(1) as f64;
+    let s2 = ev.ls.rss / dof;
+    // Residual variance per output class (outputs of as many pixels).
+    let n_out = pb.data.n_out();
+    let class_of: Vec<usize> = pb.data.outputs.iter().map(Vec::len).collect();
+    let mut classes: Vec<usize> = class_of.clone();
+    classes.sort_unstable();
+    classes.dedup();
+    let (inv, scaled) = if classes.len() > 1 && n_th + nk > 0 {
+        let mut rss = vec![0.0f64; classes.len()];
+        let mut rows = vec![0.0f64; classes.len()];
+        let cls: Vec<usize> = class_of.iter().map(|c| classes.partition_point(|x| x < c)).collect();
+        for (i, r) in ev.ls.resid.iter().enumerate() {
+            rss[cls[i % n_out]] += r * r;
+            rows[cls[i % n_out]] += 1.0;
+        }
+        let sd: Vec<f64> =
+            rss.iter().zip(&rows).map(|(s, n)| (s / n.max(1.0) * m as f64 / dof).sqrt()).collect();
+        // J^T S J from the rows scaled by their class's standard deviation
+        // (in place: J is not needed after N).
+        for k in 0..jc.ncols() {
+            for (i, v) in jc.col_as_slice_mut(k).iter_mut().enumerate() {
+                *v *= sd[cls[i % n_out]];
+            }
+        }
+        let mut meat = Mat::<f64>::zeros(n_th + nk, n_th + nk);
+        matmul(meat.as_mut(), Accum::Replace, jc.transpose(), jc.as_ref(), 1.0, pb.par);
+        super::linalg::settle();
+        let mut tmp = Mat::<f64>::zeros(n_th + nk, n_th + nk);
+        matmul(tmp.as_mut(), Accum::Replace, inv.as_ref(), meat.as_ref(), 1.0, pb.par);
+        let mut sandwich = Mat::<f64>::zeros(n_th + nk, n_th + nk);
+        matmul(sandwich.as_mut(), Accum::Replace, tmp.as_ref(), inv.as_ref(), 1.0, pb.par);
+        super::linalg::settle();
+        (sandwich, true)
+    } else {
+        (inv, false)
+    };
+    // The sandwich carries the noise variances; s^2 N^-1 otherwise.
+    let noise = if scaled { 1.0 } else { s2 };
     // Back to the gains' own units, on the full column list.
     let dim = n_th + n_cols;
     let mut cov = Mat::<f64>::zeros(dim, dim);
@@ -510,7 +560,7 @@ pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Mat<f64>) -> Covarianc
     for a in 0..dim {
         for b in 0..dim {
             cov[(a, b)] = match (idx(a), idx(b)) {
-                (Some((ia, sa)), Some((ib, sb))) => s2 * inv[(ia, ib)] * sa * sb,
+                (Some((ia, sa)), Some((ib, sb))) => noise * inv[(ia, ib)] * sa * sb,
                 _ if a == b => f64::INFINITY,
                 _ => 0.0,
             };

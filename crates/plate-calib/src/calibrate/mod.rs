@@ -51,8 +51,9 @@
 //! ([`CalibrateOptions::grid_error`]) and combined into every standard
 //! uncertainty and interval. With `pixels_all` the single-pixel points and
 //! the block averages (of bin^2 pixels, so less noisy) are weighted
-//! equally and share one s^2: inefficient for the points, conservative
-//! for what the blocks determine.
+//! equally (inefficient for the points); the covariance is then the
+//! sandwich form with each class's own residual variance, since one
+//! pooled s^2 would understate what the noisier points contribute.
 //!
 //! # What the data determine
 //!
