@@ -232,7 +232,8 @@ pub struct CalibrateOptions {
     /// grid of half the resolution, started from the optimum, and with the
     /// model's second-order convergence (errors ~ dx^2 + dy^2) the error of
     /// the fit grid's optimum is estimated as the difference of the two
-    /// optima divided by (h_coarse^2 / h_fit^2 - 1) = 3. With the whole
+    /// optima divided by (h_coarse^2 / h_fit^2 - 1) = 3, for each of the 16
+    /// g_p and gains at least their family's root-mean-square. With the whole
     /// plate in the fit (`pixels_all`) the statistical errors are so small
     /// that this term dominates them; without it the intervals would cover
     /// the truth of a finer-grid recording far less than 95 % of the time.
@@ -497,23 +498,54 @@ impl GridError {
     /// From the optima on the fit grid and on the coarse one: errors
     /// ~ dx^2 + dy^2, so the fit grid's is their difference over
     /// (h_coarse^2 / h_fit^2 - 1).
+    ///
+    /// Within a family of 16 (the g_p, the heating gains, the cooling
+    /// gains) each member's estimate is then raised to at least the
+    /// family's root-mean-square (relative, for the gains): the magnitude
+    /// over the family is steady, the split between members is not. (On a
+    /// dynamic-sink recording, against the 40 x 40 fit's true error, that
+    /// of the 80 x 80 fit to the same data: the cooling gains' errors were
+    /// all +0.02..+0.11 %, their estimates 0.002..0.21 %, rms 0.092 %
+    /// against the true 0.065 %, and 9 of 16 below the true error.)
     fn new(
         fine: &plate_model::Grid,
         coarse: &plate_model::Grid,
+        layout: &Layout,
         ev: &engine::Eval,
         ev_c: &engine::Eval,
     ) -> Self {
         let h2 = |g: &plate_model::Grid| g.dx_m * g.dx_m + g.dy_m * g.dy_m;
         let denom = h2(coarse) / h2(fine) - 1.0;
-        let theta = ev.theta.iter().zip(&ev_c.theta).map(|(a, b)| (a - b) / denom).collect();
-        let coef = (0..ev.ls.coef.len())
+        let mut theta: Vec<f64> = ev.theta.iter().zip(&ev_c.theta).map(|(a, b)| (a - b) / denom).collect();
+        let mut coef: Vec<Option<f64>> = (0..ev.ls.coef.len())
             .map(|c| {
                 (!ev.dropped.contains(&c) && !ev_c.dropped.contains(&c))
                     .then(|| (ev.ls.coef[c] - ev_c.ls.coef[c]) / denom)
             })
             .collect();
+        let floor = |v: f64, rms: f64| v.signum() * v.abs().max(rms);
+        let sinks: Vec<usize> = (0..theta.len()).filter(|&i| matches!(layout.nl[i], Nl::Sink(_))).collect();
+        let rms_sink = rms(sinks.iter().map(|&i| theta[i]));
+        for &i in &sinks {
+            theta[i] = floor(theta[i], rms_sink);
+        }
+        for side in [Side::Both, Side::Heating, Side::Cooling] {
+            let members: Vec<usize> = (0..coef.len())
+                .filter(|&c| layout.cols[c].1 == side && coef[c].is_some() && ev.ls.coef[c] != 0.0)
+                .collect();
+            let rel = rms(members.iter().filter_map(|&c| coef[c].map(|b| b / ev.ls.coef[c])));
+            for &c in &members {
+                coef[c] = coef[c].map(|b| floor(b, rel * ev.ls.coef[c].abs()));
+            }
+        }
         GridError { theta, coef }
     }
+}
+
+/// Root-mean-square of `v` (0 when empty).
+fn rms(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
+    if n == 0 { 0.0 } else { (s / n as f64).sqrt() }
 }
 
 fn check_options(o: &CalibrateOptions) -> Result<(), CalibrateError> {
@@ -775,7 +807,7 @@ pub fn calibrate(
         };
         let s_c = LmSettings { max_iterations: GRID_ERROR_ITERATIONS, ..settings };
         let lm_c = engine::levenberg_marquardt(&pb_c, ev.theta.clone(), &s_c)?;
-        Some(GridError::new(&data.grid, &coarse.grid, ev, &lm_c.eval))
+        Some(GridError::new(&data.grid, &coarse.grid, &pb.layout, ev, &lm_c.eval))
     } else {
         None
     };
