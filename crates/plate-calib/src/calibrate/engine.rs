@@ -182,6 +182,66 @@ pub(crate) struct Derivs {
     pub dta: Mat<f64>,
     /// D^T r with r the residual.
     pub dtr: Vec<f64>,
+    /// [D, A]^T [D, A] over the rows of each output class but the largest
+    /// ([`minor_class_grams`]): empty with one class.
+    pub class_grams: Vec<(usize, Mat<f64>)>,
+}
+
+/// Outputs that average as many pixels form a class (the single-pixel
+/// points, the blocks of `pixels_all`): the classes' member counts in
+/// increasing order, and each output's class.
+pub(crate) fn output_classes(data: &Data) -> (Vec<usize>, Vec<usize>) {
+    let members: Vec<usize> = data.outputs.iter().map(Vec::len).collect();
+    let mut classes = members.clone();
+    classes.sort_unstable();
+    classes.dedup();
+    let of = members.iter().map(|c| classes.partition_point(|x| x < c)).collect();
+    (classes, of)
+}
+
+/// [D, A]^T [D, A] over the rows of each output class except the one with
+/// the most outputs (its Gram is the whole one minus these): what the
+/// covariance's sandwich needs, at the cost of a pass over the minor
+/// classes' rows only (the 16 points against the blocks of `pixels_all`).
+fn minor_class_grams(data: &Data, d: MatRef<'_, f64>, a: MatRef<'_, f64>) -> Vec<(usize, Mat<f64>)> {
+    let (classes, of) = output_classes(data);
+    if classes.len() < 2 {
+        return Vec::new();
+    }
+    let n_out = data.n_out();
+    let count = |c: usize| of.iter().filter(|&&k| k == c).count();
+    let major = (0..classes.len()).max_by_key(|&c| count(c)).unwrap_or(0);
+    let (nd, na) = (d.ncols(), a.ncols());
+    let dim = nd + na;
+    let frames = a.nrows().max(d.nrows()) / n_out.max(1);
+    let mut out = Vec::new();
+    let mut v = vec![0.0; dim];
+    for c in (0..classes.len()).filter(|&c| c != major) {
+        let mut g = Mat::<f64>::zeros(dim, dim);
+        for f in 0..frames {
+            for o in (0..n_out).filter(|&o| of[o] == c) {
+                let i = f * n_out + o;
+                for k in 0..nd {
+                    v[k] = d[(i, k)];
+                }
+                for k in 0..na {
+                    v[nd + k] = a[(i, k)];
+                }
+                for p in 0..dim {
+                    for q in p..dim {
+                        g[(p, q)] += v[p] * v[q];
+                    }
+                }
+            }
+        }
+        for p in 0..dim {
+            for q in 0..p {
+                g[(p, q)] = g[(q, p)];
+            }
+        }
+        out.push((c, g));
+    }
+    out
 }
 
 fn groups(fs: &FrameSet, n_out: usize) -> Groups<'_> {
@@ -259,7 +319,10 @@ impl Problem<'_> {
         let n = self.layout.nl.len();
         if n == 0 {
             let (dtd, dta) = (Mat::zeros(0, 0), Mat::zeros(0, ev.ls.ncols()));
-            return Ok(Derivs { means: Vec::new(), dtd, dta, dtr: Vec::new() });
+            let a = ev.ls.a_scaled();
+            let class_grams =
+                minor_class_grams(self.data, MatRef::from_column_major_slice(&[], a.nrows(), 0), a);
+            return Ok(Derivs { means: Vec::new(), dtd, dta, dtr: Vec::new(), class_grams });
         }
         let fs = &self.data.fit;
         let g = groups(fs, self.n_out());
@@ -290,7 +353,8 @@ impl Problem<'_> {
         let r = MatRef::from_column_major_slice(&ev.ls.resid, m, 1);
         let [dtd, dta, dtr] = at_b(dm, [dm, a, r], self.par, self.parallel);
         let dtr = (0..n).map(|k| dtr[(k, 0)]).collect();
-        Ok(Derivs { means, dtd, dta, dtr })
+        let class_grams = minor_class_grams(self.data, dm, a);
+        Ok(Derivs { means, dtd, dta, dtr, class_grams })
     }
 }
 
@@ -555,6 +619,18 @@ pub(crate) struct Covariance {
 
 /// The covariance at the optimum from the full Jacobian [D, A, offsets]
 /// (the offsets eliminated by centring: a Schur complement).
+///
+/// Outputs that average different numbers of pixels (the single-pixel
+/// points and the blocks of `pixels_all`) have different noise variances
+/// but equal weights in the fit, so one pooled s^2 misstates the spread of
+/// the estimates (on a recording of the fit's own model, the gains'
+/// standard errors come out about 20 % larger with the sandwich: the
+/// points carry part of their information, with bin^2 times the blocks'
+/// noise variance). The covariance is then the sandwich
+/// N^-1 (J^T S J) N^-1, N = J^T J, with S the residual variance of each
+/// output's class (outputs of as many pixels), each estimated from its own
+/// residuals with the same degrees-of-freedom factor n / (n - p). With one
+/// class this is s^2 N^-1.
 pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Derivs) -> Covariance {
     let fs = &pb.data.fit;
     let g = Groups { interval: &fs.interval, n_int: fs.n_int, n_out: pb.data.n_out() };
@@ -573,9 +649,34 @@ pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Derivs) -> Covariance 
         (false, true) => d.dta[(b, a - n_th)],
         (false, false) => ev.ls.gram[(a - n_th, b - n_th)],
     });
-    let inv = if dim_j > 0 { spd_inverse(&nmat) } else { nmat };
+    let inv = if dim_j > 0 { spd_inverse(&nmat) } else { nmat.clone() };
     let n_params = n_th + nk + fs.n_int;
-    let s2 = ev.ls.rss / (m.saturating_sub(n_params)).max(1) as f64;
+    let dof = (m.saturating_sub(n_params)).max(1) as f64;
+    let s2 = ev.ls.rss / dof;
+    // Residual variance per output class (outputs of as many pixels).
+    let (inv, scaled) = if !d.class_grams.is_empty() && dim_j > 0 {
+        let n_out = pb.data.n_out();
+        let (classes, of) = output_classes(pb.data);
+        let (mut rss, mut rows) = (vec![0.0f64; classes.len()], vec![0.0f64; classes.len()]);
+        for (i, r) in ev.ls.resid.iter().enumerate() {
+            rss[of[i % n_out]] += r * r;
+            rows[of[i % n_out]] += 1.0;
+        }
+        let var: Vec<f64> = rss.iter().zip(&rows).map(|(s, n)| s / n.max(1.0) * m as f64 / dof).collect();
+        let major = (0..classes.len()).find(|c| d.class_grams.iter().all(|g| g.0 != *c)).unwrap_or(0);
+        // J^T S J = var_major N + sum over the minor classes (var_c - var_major) G_c.
+        let mut meat = Mat::<f64>::from_fn(dim_j, dim_j, |a, b| var[major] * nmat[(a, b)]);
+        for (c, gc) in &d.class_grams {
+            let w = var[*c] - var[major];
+            meat = Mat::<f64>::from_fn(dim_j, dim_j, |a, b| meat[(a, b)] + w * gc[(a, b)]);
+        }
+        let sandwich = &inv * &meat * &inv;
+        (sandwich, true)
+    } else {
+        (inv, false)
+    };
+    // The sandwich carries the noise variances; s^2 N^-1 otherwise.
+    let noise = if scaled { 1.0 } else { s2 };
     // Back to the gains' own units, on the full column list.
     let dim = n_th + n_cols;
     let mut cov = Mat::<f64>::zeros(dim, dim);
@@ -590,7 +691,7 @@ pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Derivs) -> Covariance 
     for a in 0..dim {
         for b in 0..dim {
             cov[(a, b)] = match (idx(a), idx(b)) {
-                (Some((ia, sa)), Some((ib, sb))) => s2 * inv[(ia, ib)] * sa * sb,
+                (Some((ia, sa)), Some((ib, sb))) => noise * inv[(ia, ib)] * sa * sb,
                 _ if a == b => f64::INFINITY,
                 _ => 0.0,
             };
