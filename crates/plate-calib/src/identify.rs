@@ -695,7 +695,12 @@ pub fn identify_recording(
     let valid: Vec<bool> = rec.frame_flags().iter().map(|f| f & FLAG_FFC_IN_PROGRESS == 0).collect();
     let usable = valid.iter().filter(|v| **v).count();
     if usable < 16 {
-        return Err(CalibError::TooFewFrames { path: path.to_owned(), found: usable, needed: 16 });
+        return Err(CalibError::TooFewFrames {
+            path: path.to_owned(),
+            what: "the recording (frames flagged FFC in progress left out)".into(),
+            found: usable,
+            needed: 16,
+        });
     }
     let temps: Vec<Vec<f64>> =
         (0..N_PATCHES).map(|j| (0..times.len()).map(|k| series[[k, j]]).collect()).collect();

@@ -13,8 +13,8 @@ use std::ops::ControlFlow;
 use std::path::Path;
 
 use plate_calib::calibrate::{
-    CalibrateError, CalibrateOptions, CalibrationReport, Estimate, EstimateStatus, FitParam, calibrate,
-    evaluate, fitted_series,
+    CalibError, CalibrateOptions, CalibrationReport, Estimate, EstimateStatus, FitParam, calibrate, evaluate,
+    fitted_series,
 };
 use plate_io::recording::rfc3339_utc;
 use plate_io::{RecordingMeta, RecordingWriter};
@@ -289,7 +289,7 @@ fn bad_input_gets_an_error_naming_the_file_or_the_option() {
     let path = short(dir.path(), "ok.h5", |_| {});
 
     let e = FitParam::parse_list("conductivity,gian").unwrap_err();
-    assert!(matches!(e, CalibrateError::UnknownParameter { .. }), "{e}");
+    assert!(matches!(e, CalibError::UnknownParameter { .. }), "{e}");
     assert!(e.to_string().contains("`gian`") && e.to_string().contains("gain_cooling"), "{e}");
 
     for (window, validate, option) in
@@ -297,26 +297,23 @@ fn bad_input_gets_an_error_naming_the_file_or_the_option() {
     {
         let o = CalibrateOptions { window_s: window, validate_s: validate, ..quick() };
         let e = calibrate(&path, &o).unwrap_err();
-        assert!(matches!(e, CalibrateError::WindowOutsideData { .. }), "{e}");
+        assert!(matches!(e, CalibError::WindowOutsideData { .. }), "{e}");
         let msg = e.to_string();
         assert!(msg.contains(&format!("`{option}`")) && msg.contains("ok.h5"), "{msg}");
     }
 
     let o = CalibrateOptions { grid: [0, 20], ..quick() };
-    assert!(matches!(
-        calibrate(&path, &o).unwrap_err(),
-        CalibrateError::InvalidOption { option: "grid", .. }
-    ));
+    assert!(matches!(calibrate(&path, &o).unwrap_err(), CalibError::InvalidOption { option: "grid", .. }));
 
     let quiet = short(dir.path(), "quiet.h5", |s| s.inputs.clear());
     let e = calibrate(&quiet, &quick()).unwrap_err();
-    assert!(matches!(e, CalibrateError::NoCommands { .. }), "{e}");
+    assert!(matches!(e, CalibError::NoCommands { .. }), "{e}");
     assert!(e.to_string().contains("quiet.h5"), "{e}");
 
     let text = dir.path().join("notes.h5");
     std::fs::write(&text, "not a recording").unwrap();
     let e = calibrate(&text, &quick()).unwrap_err();
-    assert!(matches!(e, CalibrateError::Recording(_)) && e.to_string().contains("notes.h5"), "{e}");
+    assert!(matches!(e, CalibError::Recording(_)) && e.to_string().contains("notes.h5"), "{e}");
 }
 
 #[test]

@@ -10,7 +10,7 @@ use plate_io::recording::{FLAG_FFC_FINISHED, FLAG_FFC_IN_PROGRESS};
 use plate_model::{CameraMapping, Grid, N_PATCHES, PixelFootprints, PlateGeometry};
 use plate_solver::Functional;
 
-use super::CalibrateError;
+use super::CalibError;
 use super::model::Timeline;
 
 /// Fewest usable frames a window must hold.
@@ -202,10 +202,10 @@ fn window_of(
     option: &'static str,
     w: Option<[f64; 2]>,
     span: [f64; 2],
-) -> Result<Option<[f64; 2]>, CalibrateError> {
+) -> Result<Option<[f64; 2]>, CalibError> {
     let Some([a, b]) = w else { return Ok(None) };
     if !(a.is_finite() && b.is_finite() && a < b && a <= span[1] && b >= span[0]) {
-        return Err(CalibrateError::WindowOutsideData {
+        return Err(CalibError::WindowOutsideData {
             path: path.to_owned(),
             option,
             start_s: a,
@@ -231,7 +231,7 @@ fn plate_pixels(fp: &PixelFootprints, grid: &Grid) -> Vec<(usize, usize)> {
     out
 }
 
-pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibrateError> {
+pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibError> {
     let rec = RecordingReader::open(path)?;
     let meta = rec.meta();
     let plate = PlateGeometry {
@@ -276,7 +276,7 @@ pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibrateError>
         }
     }
     if usable.len() < MIN_FRAMES {
-        return Err(CalibrateError::TooFewFrames {
+        return Err(CalibError::TooFewFrames {
             path: path.to_owned(),
             what: "the recording (frames flagged FFC in progress left out)".into(),
             found: usable.len(),
@@ -302,7 +302,7 @@ pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibrateError>
         if let Some(f) = frames
             && f.len() < MIN_FRAMES
         {
-            return Err(CalibrateError::TooFewFrames {
+            return Err(CalibError::TooFewFrames {
                 path: path.to_owned(),
                 what: format!("option `{option}` [{}, {}] s", w[0], w[1]),
                 found: f.len(),
@@ -315,7 +315,7 @@ pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibrateError>
     // Commands.
     let schedule = rec.command_schedule();
     if schedule.is_empty() {
-        return Err(CalibrateError::NoCommands {
+        return Err(CalibError::NoCommands {
             path: path.to_owned(),
             what: "/actuators/command has no rows".into(),
         });
@@ -326,7 +326,7 @@ pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibrateError>
         .zip(schedule.rows())
         .any(|(&t, row)| t <= t_end && row.iter().any(|&u| u != 0));
     if !driven {
-        return Err(CalibrateError::NoCommands {
+        return Err(CalibError::NoCommands {
             path: path.to_owned(),
             what: format!("every command is 0 up to t = {t_end} s"),
         });
@@ -406,7 +406,7 @@ pub(crate) fn load(path: &Path, spec: &LoadSpec) -> Result<Data, CalibrateError>
             y[o] = members.iter().map(|&i| row[i]).sum::<f64>() / members.len() as f64;
         }
     };
-    let read = |frames: &[(usize, f64, usize)], w: [f64; 2]| -> Result<FrameSet, CalibrateError> {
+    let read = |frames: &[(usize, f64, usize)], w: [f64; 2]| -> Result<FrameSet, CalibError> {
         let mut y = vec![0.0; frames.len() * n_out];
         let mut i = 0;
         while i < frames.len() {

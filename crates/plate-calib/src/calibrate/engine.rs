@@ -29,7 +29,7 @@ use plate_model::{Grid, PerPatch, RigParams, Sink};
 use plate_solver::ReducedParams;
 use rayon::prelude::*;
 
-use super::CalibrateError;
+use super::CalibError;
 use super::data::{Data, FrameSet};
 use super::linalg::{Groups, LinearSolve, at_b, lstsq, solve_spd, solve_upper_t, spd_inverse};
 use super::model::{Gains, Modal, Propagator, Side, predict, predict_into, signal_response_into};
@@ -254,14 +254,14 @@ impl Problem<'_> {
     }
 
     /// The model at theta, with the propagators of the fit frames' intervals.
-    pub(crate) fn modal(&self, theta: &[f64]) -> Result<(Modal, Propagator), CalibrateError> {
+    pub(crate) fn modal(&self, theta: &[f64]) -> Result<(Modal, Propagator), CalibError> {
         let last = self.data.fit.events.last().copied().unwrap_or(0);
         self.modal_upto(theta, last)
     }
 
     /// The model at theta, with the propagators of the first `n` intervals
     /// stored (the rest are computed as a run reaches them).
-    fn modal_upto(&self, theta: &[f64], n: usize) -> Result<(Modal, Propagator), CalibrateError> {
+    fn modal_upto(&self, theta: &[f64], n: usize) -> Result<(Modal, Propagator), CalibError> {
         let rig = rig_for(&self.base, &self.layout.nl, theta);
         let modal = Modal::build(&rig, &self.grid, &self.data.functionals, &self.reduced)?;
         let prop = modal.propagator(&self.data.timeline, n);
@@ -270,7 +270,7 @@ impl Problem<'_> {
 
     /// The full evaluation: unit responses of every fitted column, the
     /// linear solve and the projected residual.
-    pub(crate) fn eval(&self, theta: &[f64]) -> Result<Eval, CalibrateError> {
+    pub(crate) fn eval(&self, theta: &[f64]) -> Result<Eval, CalibError> {
         let (modal, prop) = self.modal(theta)?;
         let fs = &self.data.fit;
         let g = groups(fs, self.n_out());
@@ -315,7 +315,7 @@ impl Problem<'_> {
     /// with respect to every nonlinear parameter (log units), centred per
     /// interval, and their products with themselves, the gain columns and
     /// the residual.
-    pub(crate) fn derivatives(&self, ev: &Eval) -> Result<Derivs, CalibrateError> {
+    pub(crate) fn derivatives(&self, ev: &Eval) -> Result<Derivs, CalibError> {
         let n = self.layout.nl.len();
         if n == 0 {
             let (dtd, dta) = (Mat::zeros(0, 0), Mat::zeros(0, ev.ls.ncols()));
@@ -331,7 +331,7 @@ impl Problem<'_> {
         let y0 = self.predict_at(&ev.modal, &ev.prop, fs, &gains);
         let m = y0.len();
         let mut d = vec![0.0; m * n];
-        let one = |(k, col): (usize, &mut [f64])| -> Result<Vec<f64>, CalibrateError> {
+        let one = |(k, col): (usize, &mut [f64])| -> Result<Vec<f64>, CalibError> {
             let hi = bounds(self.layout.nl[k])[1];
             let mut th = ev.theta.clone();
             let h = if th[k] + self.fd_step > hi.ln() { -self.fd_step } else { self.fd_step };
@@ -342,7 +342,7 @@ impl Problem<'_> {
             col.iter_mut().zip(&y0).for_each(|(a, b)| *a = (*a - b) / h);
             Ok(g.center(col))
         };
-        let means: Vec<Result<Vec<f64>, CalibrateError>> = if self.parallel {
+        let means: Vec<Result<Vec<f64>, CalibError>> = if self.parallel {
             d.par_chunks_mut(m.max(1)).enumerate().map(one).collect()
         } else {
             d.chunks_mut(m.max(1)).enumerate().map(one).collect()
@@ -460,7 +460,7 @@ const WARM_MIN_FRAMES: usize = 64 * WARM_STRIDE;
 /// builds stay) and its optimum lies within a few standard errors of the
 /// full one's, so that the full iteration needs only one or two steps.
 /// The evaluations of both are counted.
-pub(crate) fn fit(pb: &Problem<'_>, theta0: Vec<f64>, s: &LmSettings) -> Result<LmResult, CalibrateError> {
+pub(crate) fn fit(pb: &Problem<'_>, theta0: Vec<f64>, s: &LmSettings) -> Result<LmResult, CalibError> {
     if pb.layout.nl.is_empty() || pb.data.fit.n_frames() < WARM_MIN_FRAMES {
         return levenberg_marquardt(pb, theta0, s);
     }
@@ -488,7 +488,7 @@ pub(crate) fn levenberg_marquardt(
     pb: &Problem<'_>,
     theta0: Vec<f64>,
     s: &LmSettings,
-) -> Result<LmResult, CalibrateError> {
+) -> Result<LmResult, CalibError> {
     let n = theta0.len();
     let (lo, hi): (Vec<f64>, Vec<f64>) = pb
         .layout

@@ -87,7 +87,6 @@
 
 mod data;
 mod engine;
-mod error;
 mod linalg;
 mod model;
 mod series;
@@ -102,8 +101,8 @@ use plate_model::{ActuatorModel, N_PATCHES, PerPatch, RigParams, Sink};
 use plate_solver::ReducedParams;
 use serde::{Deserialize, Serialize};
 
+pub use crate::error::CalibError;
 pub use engine::StopReason;
-pub use error::CalibrateError;
 pub use series::{FittedSeries, ResidualMap, WindowSeries, fitted_series};
 
 use data::{Data, FrameSet, LoadSpec};
@@ -136,7 +135,7 @@ pub const FIT_PARAM_NAMES: &str =
     "conductivity, gain, gain_cooling, sink_conductance, loss, sink_dynamics, camera_bias";
 
 impl FromStr for FitParam {
-    type Err = CalibrateError;
+    type Err = CalibError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         Ok(match s.trim() {
@@ -148,7 +147,7 @@ impl FromStr for FitParam {
             "sink_dynamics" => FitParam::SinkDynamics,
             "camera_bias" => FitParam::CameraBias,
             other => {
-                return Err(CalibrateError::UnknownParameter {
+                return Err(CalibError::UnknownParameter {
                     name: other.to_string(),
                     allowed: FIT_PARAM_NAMES,
                 });
@@ -159,7 +158,7 @@ impl FromStr for FitParam {
 
 impl FitParam {
     /// Parses a comma-separated list such as `"conductivity,gain,loss"`.
-    pub fn parse_list(s: &str) -> Result<Vec<FitParam>, CalibrateError> {
+    pub fn parse_list(s: &str) -> Result<Vec<FitParam>, CalibError> {
         let mut out: Vec<FitParam> = Vec::new();
         for name in s.split(',').filter(|x| !x.trim().is_empty()) {
             let p: FitParam = name.parse()?;
@@ -550,8 +549,8 @@ fn rms(v: impl Iterator<Item = f64>) -> f64 {
     if n == 0 { 0.0 } else { (s / n as f64).sqrt() }
 }
 
-fn check_options(o: &CalibrateOptions) -> Result<(), CalibrateError> {
-    let bad = |option, found: String, allowed: &str| CalibrateError::InvalidOption {
+fn check_options(o: &CalibrateOptions) -> Result<(), CalibError> {
+    let bad = |option, found: String, allowed: &str| CalibError::InvalidOption {
         option,
         found,
         allowed: allowed.to_string(),
@@ -610,7 +609,7 @@ const DEFAULT_SINK_CAPACITY_J_PER_K: f64 = 900.0;
 /// Starting sink conductance to ambient: a finned block on a fan, W/K.
 const DEFAULT_SINK_TO_AMBIENT_W_PER_K: f64 = 3.0;
 
-fn load(path: &Path, o: &CalibrateOptions) -> Result<Data, CalibrateError> {
+fn load(path: &Path, o: &CalibrateOptions) -> Result<Data, CalibError> {
     check_options(o)?;
     let spec = LoadSpec {
         window: o.window_s,
@@ -624,7 +623,7 @@ fn load(path: &Path, o: &CalibrateOptions) -> Result<Data, CalibrateError> {
     let rows = data.fit.n_frames() * data.n_out();
     let bytes = rows as f64 * 8.0 * 2.0 * (N_PATCHES * 3 + 8) as f64;
     if bytes > 8e9 {
-        return Err(CalibrateError::InvalidOption {
+        return Err(CalibError::InvalidOption {
             option: if o.pixels_all { "pixels_all" } else { "window" },
             found: format!("{} frames x {} outputs = {rows} residuals", data.fit.n_frames(), data.n_out()),
             allowed: "at most about 2e7 residuals (raise `frame_stride`)".into(),
@@ -661,7 +660,7 @@ pub fn evaluate(
     path: impl AsRef<Path>,
     params: &RigParams,
     options: &CalibrateOptions,
-) -> Result<Evaluation, CalibrateError> {
+) -> Result<Evaluation, CalibError> {
     series::evaluate_given(path.as_ref(), params, options)
 }
 
@@ -676,7 +675,7 @@ pub fn evaluate(
 pub fn calibrate(
     path: impl AsRef<Path>,
     options: &CalibrateOptions,
-) -> Result<CalibrationReport, CalibrateError> {
+) -> Result<CalibrationReport, CalibError> {
     let start = Instant::now();
     let path = path.as_ref();
     let o = options;

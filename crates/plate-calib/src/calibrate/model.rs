@@ -82,9 +82,9 @@ pub(crate) struct Modal {
     pub joule_w: Option<[f64; N_PATCHES]>,
 }
 
-fn model_err(what: impl Into<String>) -> impl FnOnce(SolverError) -> super::CalibrateError {
+fn model_err(what: impl Into<String>) -> impl FnOnce(SolverError) -> super::CalibError {
     let what = what.into();
-    move |source| super::CalibrateError::Model { what, source }
+    move |source| super::CalibError::Model { what, source }
 }
 
 impl Modal {
@@ -95,7 +95,7 @@ impl Modal {
         grid: &Grid,
         outputs: &[(Functional, f64)],
         reduced: &ReducedParams,
-    ) -> Result<Self, super::CalibrateError> {
+    ) -> Result<Self, super::CalibError> {
         let what = || {
             format!(
                 "k = {} W/(m K), h = {} W/(m^2 K) on a {} x {} grid",

@@ -9,7 +9,7 @@ use plate_model::{N_PATCHES, RigParams};
 
 use super::data::{Data, FrameSet};
 use super::engine::{Layout, Problem, predict_with_offsets};
-use super::{CalibrateError, CalibrateOptions, FitParam, base_rig, load};
+use super::{CalibError, CalibrateOptions, FitParam, base_rig, load};
 
 /// Measured and predicted temperatures at the 16 measurement points on one
 /// window, the camera offset of each FFC interval fitted as in the
@@ -66,7 +66,7 @@ fn with_given<R>(
     params: &RigParams,
     o: &CalibrateOptions,
     f: impl FnOnce(&Problem<'_>, &dyn Fn(&FrameSet) -> (Vec<f64>, Vec<f64>)) -> R,
-) -> Result<R, CalibrateError> {
+) -> Result<R, CalibError> {
     let mut o = o.clone();
     // A lumped sink comes from `params` itself, never from the fit list.
     o.fit.retain(|p| *p != FitParam::SinkDynamics);
@@ -94,7 +94,7 @@ pub(super) fn evaluate_given(
     path: &Path,
     params: &RigParams,
     o: &CalibrateOptions,
-) -> Result<super::Evaluation, CalibrateError> {
+) -> Result<super::Evaluation, CalibError> {
     with_given(path, params, o, |pb, predict| {
         let one = |fs: &FrameSet| {
             let (yhat, off) = predict(fs);
@@ -134,7 +134,7 @@ pub fn fitted_series(
     params: &RigParams,
     options: &CalibrateOptions,
     map_frames: usize,
-) -> Result<FittedSeries, CalibrateError> {
+) -> Result<FittedSeries, CalibError> {
     let path = path.as_ref();
     let mut o = options.clone();
     o.pixels_all = false;
