@@ -475,6 +475,33 @@ fn fitted_series_match_evaluate_and_map_the_residual_over_the_plate() {
     assert!(bad_rms > mean_rms + 0.01, "k 40 % off: mean RMS {bad_rms} vs {mean_rms}");
 }
 
+/// A value whose 95 % interval spans more than a factor 2 either way is
+/// named in a warning, and only such values: on a 150 s recording with 16
+/// points, some of the losses are, k is not.
+#[test]
+fn poorly_determined_values_are_named_in_warnings() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = short(dir.path(), "poor.h5", |_| {});
+    let r = calibrate(&path, &quick()).unwrap();
+    let p = &r.parameters;
+    let mut named = vec![("loss_w_per_m2_k".to_string(), &p.loss_w_per_m2_k)];
+    named.push(("conductivity_w_per_m_k".to_string(), &p.conductivity_w_per_m_k));
+    for (i, e) in p.sink_conductance_w_per_m2_k.iter().enumerate() {
+        named.push((format!("sink_conductance_w_per_m2_k[{i}]"), e));
+    }
+    let mut poor = 0;
+    for (name, e) in named {
+        let [_, hi] = e.ci95.unwrap();
+        let wide = hi / e.value.unwrap() > (1.96f64 * 0.35).exp();
+        let warned =
+            r.warnings.iter().any(|w| w.starts_with(&format!("{name} =")) && w.contains("poorly determined"));
+        assert_eq!(wide, warned, "{name}: interval {:?}, warnings {:?}", e.ci95, r.warnings);
+        poor += usize::from(wide);
+    }
+    assert!(poor > 0, "a 150 s recording determines every loss: {:?}", r.warnings);
+    assert!(!r.warnings.iter().any(|w| w.starts_with("conductivity_w_per_m_k")));
+}
+
 /// Parameters drawn as the issue asks (k 120..200, gains 0.5..1.5 W, g_p
 /// 100..400 W/(m^2 K), h 5..20 W/(m^2 K)) from `seed` (a xorshift: no
 /// dependency for a handful of numbers).

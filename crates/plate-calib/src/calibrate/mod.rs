@@ -474,6 +474,10 @@ pub struct Evaluation {
     pub validation: Option<FitStats>,
 }
 
+/// Standard error of ln v above which a fitted value is reported as
+/// poorly determined (its 95 % interval spans more than a factor 2 either way).
+const POORLY_DETERMINED_STD_LOG: f64 = 0.35;
+
 /// LM iterations of the half-resolution fit of [`CalibrateOptions::grid_error`]
 /// (it starts next to its optimum).
 const GRID_ERROR_ITERATIONS: usize = 3;
@@ -911,6 +915,28 @@ pub fn calibrate(
     });
     for (p, v) in bound_hits {
         warnings.push(format!("{} = {v} is at its bound: its interval is not meaningful", p.name()));
+    }
+    // A log-parametrized value the data pin down only to a factor of 2 or
+    // worse: it is reported, but the user should not read it as measured.
+    for (i, &p) in nl.iter().enumerate() {
+        // As in the reported interval: the grid error included.
+        let s_log = (var(i) + ge.as_ref().map_or(0.0, |g| g.theta[i] * g.theta[i])).sqrt();
+        if s_log.is_finite() && s_log > POORLY_DETERMINED_STD_LOG {
+            let v = theta[i].exp();
+            let hint = match p {
+                Nl::Loss | Nl::Sink(_) if !o.pixels_all => {
+                    " (with the 16 points the face loss and the sink conductances trade off: try --pixels all)"
+                }
+                _ => "",
+            };
+            warnings.push(format!(
+                "{} = {v:.4}: poorly determined by this recording, 95 % interval {:.3} .. {:.3} (a factor {:.1} either way){hint}",
+                p.name(),
+                v * (-1.96 * s_log).exp(),
+                v * (1.96 * s_log).exp(),
+                (1.96 * s_log).exp()
+            ));
+        }
     }
 
     // Derived losses: linear combinations of g_p and h, with the covariance
