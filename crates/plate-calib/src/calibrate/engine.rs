@@ -475,11 +475,44 @@ pub(crate) fn fit(pb: &Problem<'_>, theta0: Vec<f64>, s: &LmSettings) -> Result<
         parallel: pb.parallel,
         fd_step: pb.fd_step,
     };
-    let warm = levenberg_marquardt(&pb_thin, theta0.clone(), s)?;
-    let start = if warm.eval.cost.is_finite() { warm.eval.theta.clone() } else { theta0 };
+    // The thinned problem from each start; the lowest cost wins.
+    let mut best: Option<LmResult> = None;
+    let mut evaluations = 0;
+    for t0 in sink_starts(&pb.layout.nl, &theta0) {
+        let warm = levenberg_marquardt(&pb_thin, t0, s)?;
+        evaluations += warm.evaluations;
+        if warm.eval.cost.is_finite() && best.as_ref().is_none_or(|b| warm.eval.cost < b.eval.cost) {
+            best = Some(warm);
+        }
+    }
+    let start = best.map_or(theta0, |b| b.eval.theta);
     let mut lm = levenberg_marquardt(pb, start, s)?;
-    lm.evaluations += warm.evaluations;
+    lm.evaluations += evaluations;
     Ok(lm)
+}
+
+/// Time constants C / G of the sink node that [`fit`] starts from, s: a
+/// start far from the truth can send the capacity to its bound (a sink so
+/// heavy it stays at ambient: a plateau where the capacity's gradient
+/// vanishes; seen in 6 of 20 dynamic datasets with the 16 points).
+const SINK_START_TAUS_S: [f64; 4] = [30.0, 100.0, 300.0, 1000.0];
+
+/// `theta0`, and with the sink node fitted, `theta0` with its capacity
+/// set for each of [`SINK_START_TAUS_S`] at the start's conductance.
+fn sink_starts(nl: &[Nl], theta0: &[f64]) -> Vec<Vec<f64>> {
+    let ic = nl.iter().position(|&p| p == Nl::SinkCapacity);
+    let ig = nl.iter().position(|&p| p == Nl::SinkToAmbient);
+    let (Some(ic), Some(ig)) = (ic, ig) else { return vec![theta0.to_vec()] };
+    let [lo, hi] = bounds(Nl::SinkCapacity);
+    let mut out = vec![theta0.to_vec()];
+    for tau in SINK_START_TAUS_S {
+        let mut t = theta0.to_vec();
+        t[ic] = (tau * theta0[ig].exp()).clamp(lo, hi).ln();
+        if (t[ic] - theta0[ic]).abs() > 0.1 {
+            out.push(t);
+        }
+    }
+    out
 }
 
 /// Levenberg-Marquardt (Nielsen's damping update, Marquardt's diagonal
@@ -784,6 +817,24 @@ mod tests {
         fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
             ControlFlow::Continue(())
         }
+    }
+
+    /// With the sink node fitted the warm start also tries each time
+    /// constant at the start's conductance; without it, the start alone.
+    #[test]
+    fn sink_starts_span_the_time_constants() {
+        let nl = [Nl::Conductivity, Nl::SinkCapacity, Nl::SinkToAmbient];
+        let theta0 = [150f64.ln(), 900f64.ln(), 3f64.ln()];
+        let starts = sink_starts(&nl, &theta0);
+        assert_eq!(starts[0], theta0.to_vec());
+        // tau 300 s at G = 3 W/K is the start's own capacity: not repeated.
+        let taus: Vec<f64> = starts[1..].iter().map(|t| (t[1] - t[2]).exp()).collect();
+        assert_eq!(taus.len(), 3);
+        for (tau, want) in taus.iter().zip([30.0, 100.0, 1000.0]) {
+            assert!((tau - want).abs() < 1e-9 * want, "{taus:?}");
+        }
+        assert!(starts.iter().all(|t| t[0] == theta0[0] && t[2] == theta0[2]));
+        assert_eq!(sink_starts(&nl[..1], &theta0[..1]), vec![theta0[..1].to_vec()]);
     }
 
     /// The warm start's thinned problem drops only time-line events where
