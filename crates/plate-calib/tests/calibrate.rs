@@ -476,7 +476,8 @@ fn fitted_series_match_evaluate_and_map_the_residual_over_the_plate() {
 }
 
 /// A value whose 95 % interval spans more than a factor 2 either way is
-/// named in a warning, and only such values: on a 150 s recording with 16
+/// named in a warning (or in the one of a value at its bound), and only
+/// such values: on a 150 s recording with 16
 /// points, some of the losses are, k is not.
 #[test]
 fn poorly_determined_values_are_named_in_warnings() {
@@ -493,8 +494,10 @@ fn poorly_determined_values_are_named_in_warnings() {
     for (name, e) in named {
         let [_, hi] = e.ci95.unwrap();
         let wide = hi / e.value.unwrap() > (1.96f64 * 0.35).exp();
-        let warned =
-            r.warnings.iter().any(|w| w.starts_with(&format!("{name} =")) && w.contains("poorly determined"));
+        let warned = r.warnings.iter().any(|w| {
+            w.starts_with(&format!("{name} ="))
+                && (w.contains("poorly determined") || w.contains("at its bound"))
+        });
         assert_eq!(wide, warned, "{name}: interval {:?}, warnings {:?}", e.ci95, r.warnings);
         poor += usize::from(wide);
     }

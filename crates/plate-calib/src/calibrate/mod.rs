@@ -913,7 +913,7 @@ pub fn calibrate(
             }
         },
     });
-    for (p, v) in bound_hits {
+    for &(p, v) in &bound_hits {
         warnings.push(format!("{} = {v} is at its bound: its interval is not meaningful", p.name()));
     }
     // A log-parametrized value the data pin down only to a factor of 2 or
@@ -921,7 +921,8 @@ pub fn calibrate(
     for (i, &p) in nl.iter().enumerate() {
         // As in the reported interval: the grid error included.
         let s_log = (var(i) + ge.as_ref().map_or(0.0, |g| g.theta[i] * g.theta[i])).sqrt();
-        if s_log.is_finite() && s_log > POORLY_DETERMINED_STD_LOG {
+        // A value at its bound has its own warning.
+        if s_log.is_finite() && s_log > POORLY_DETERMINED_STD_LOG && !bound_hits.iter().any(|b| b.0 == p) {
             let v = theta[i].exp();
             let hint = match p {
                 Nl::Loss | Nl::Sink(_) if !o.pixels_all => {
