@@ -13,8 +13,8 @@ use std::ops::ControlFlow;
 use std::path::Path;
 
 use plate_calib::calibrate::{
-    CalibError, CalibrateOptions, CalibrationReport, Estimate, EstimateStatus, FitParam, calibrate, evaluate,
-    fitted_series,
+    CalibError, CalibrateOptions, CalibrationReport, Estimate, EstimateStatus, Evaluation, FitParam,
+    calibrate, evaluate, fitted_series,
 };
 use plate_io::recording::rfc3339_utc;
 use plate_io::{RecordingMeta, RecordingWriter};
@@ -115,6 +115,26 @@ fn scenario(rig: &RigParams, n: usize, duration_s: f64, seed: u64) -> Scenario {
         });
     }
     s
+}
+
+/// The FIT criterion: on every point, in the fit and the
+/// validation window, the calibration scores within 1 point of what the
+/// true parameters score on the same data (`ceiling`).
+fn assert_fit_within_a_point_of_the_ceiling(r: &CalibrationReport, ceiling: &Evaluation) {
+    let windows = [
+        ("fit", &r.fit, &ceiling.fit),
+        ("validation", r.validation.as_ref().unwrap(), ceiling.validation.as_ref().unwrap()),
+    ];
+    for (window, a, b) in windows {
+        for i in 0..N_PATCHES {
+            assert!(
+                a.fit_percent[i] > b.fit_percent[i] - 1.0,
+                "{window} window, point {i}: FIT {} vs {}",
+                a.fit_percent[i],
+                b.fit_percent[i]
+            );
+        }
+    }
 }
 
 /// The truth's per-patch loss g_p A_p + h A / 16, W/K.
@@ -227,16 +247,7 @@ fn recovers_a_finer_grid_truth_from_a_20_minute_prbs_recording() {
     }
     let total: f64 = (0..N_PATCHES).map(|i| patch_loss(&t, i)).sum();
     assert!(err_pct(&r.derived.total_loss_w_per_k, total).abs() < 2.0);
-    for (a, b) in [(&r.fit, &ceiling.fit), (val, val_ceiling)] {
-        for i in 0..N_PATCHES {
-            assert!(
-                a.fit_percent[i] > b.fit_percent[i] - 1.0,
-                "point {i}: FIT {} vs {}",
-                a.fit_percent[i],
-                b.fit_percent[i]
-            );
-        }
-    }
+    assert_fit_within_a_point_of_the_ceiling(&r, &ceiling);
     let n = compare(&r, &t).len();
     assert!(covered * 10 >= n * 7, "the 95 % intervals cover the truth for {covered} of {n}");
 }
@@ -554,17 +565,7 @@ fn every_plate_pixel_separates_h_from_the_sink_conductances() {
             assert!(e.grid_error.is_some(), "{name}: the grid error is estimated by default");
         }
         let ceiling = evaluate(&path, &t, &o).unwrap();
-        let (val, val_ceiling) = (r.validation.as_ref().unwrap(), ceiling.validation.as_ref().unwrap());
-        for (a, b) in [(&r.fit, &ceiling.fit), (val, val_ceiling)] {
-            for i in 0..N_PATCHES {
-                assert!(
-                    a.fit_percent[i] > b.fit_percent[i] - 1.0,
-                    "point {i}: FIT {} vs {}",
-                    a.fit_percent[i],
-                    b.fit_percent[i]
-                );
-            }
-        }
+        assert_fit_within_a_point_of_the_ceiling(&r, &ceiling);
     }
     assert!(covered * 10 >= total * 9, "the 95 % intervals cover the truth for {covered} of {total}");
 }
