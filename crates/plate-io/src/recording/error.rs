@@ -115,6 +115,36 @@ pub enum RecordingError {
         /// What was wrong.
         what: String,
     },
+    /// The file system (or the process's file-size limit) left too little
+    /// room for the next write: the writer stopped and closed the file,
+    /// which stays readable and holds the rows named in `kept`.
+    #[error(
+        "`{}`: recording stopped while {context}: {available_bytes} bytes left {limit}, and the write with the closing of the file needs {needed_bytes}; {kept}",
+        path.display()
+    )]
+    DiskFull {
+        /// The file.
+        path: PathBuf,
+        /// What was being written, e.g. "writing frames from 1280 to /camera".
+        context: String,
+        /// Bytes the file could still grow by.
+        available_bytes: u64,
+        /// What limits them, e.g. "free on its file system".
+        limit: String,
+        /// Bytes the write, the unflushed data and the close reserve need.
+        needed_bytes: u64,
+        /// What the file holds now, e.g. "the file was closed with 1280 frames and 12 command rows".
+        kept: String,
+    },
+    /// The writer stopped after an earlier error (reported then) and
+    /// writes nothing more.
+    #[error("`{}`: the recording was stopped by an earlier error and takes no more rows: {first}", path.display())]
+    Stopped {
+        /// The file.
+        path: PathBuf,
+        /// The first error's message.
+        first: String,
+    },
     /// The HDF5 library failed while reading or writing.
     #[error("`{}`: HDF5 error while {context} (truncated or corrupt file, or full disk?): {source}", path.display())]
     Hdf5 {
@@ -141,6 +171,8 @@ impl RecordingError {
             | RecordingError::Invalid { path, .. }
             | RecordingError::UnknownLabelKind { path, .. }
             | RecordingError::Usage { path, .. }
+            | RecordingError::DiskFull { path, .. }
+            | RecordingError::Stopped { path, .. }
             | RecordingError::Hdf5 { path, .. } => path,
         }
     }

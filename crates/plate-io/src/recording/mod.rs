@@ -32,6 +32,8 @@ mod h5util;
 mod meta;
 mod reader;
 mod schedule;
+mod space;
+mod tables;
 mod writer;
 
 pub use error::RecordingError;

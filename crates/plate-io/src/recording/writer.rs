@@ -3,12 +3,16 @@
 use std::path::{Path, PathBuf};
 
 use hdf5::types::VarLenUnicode;
-use hdf5::{Dataset, Extent, Group, H5Type, Hyperslab, Location, SliceOrIndex};
+use hdf5::{Group, Location};
 use ndarray::{ArrayViewD, IxDyn};
 use plate_model::{Fault, N_PATCHES};
 
 use super::error::RecordingError;
 use super::meta::{ParamValue, RecordingMeta, check_label, check_meta};
+use super::space::{self, CLOSE_RESERVE_BYTES};
+use super::tables::{
+    AmbientTable, Column, CommandTable, ExtraTable, FieldTable, FrameTable, Inner, Rows, Which,
+};
 use super::{COMMAND_LIMIT_COUNTS, FORMAT_NAME, FORMAT_VERSION, is_rfc3339};
 
 /// Frames kept in memory before they are written as one batch, at most:
@@ -22,255 +26,17 @@ const FRAME_BATCH_BYTES: usize = 1 << 20;
 const SMALL_BATCH_ROWS: usize = 64;
 /// Field snapshots kept before a batch write.
 const FIELD_BATCH_ROWS: usize = 4;
-/// No batch holds rows spanning more than this, s (of the rows' own
-/// time), for producers that flush rarely.
-const MAX_BATCH_SPAN_S: f64 = 8.0;
 /// Chunk length of the 1-D time-like datasets.
 const CHUNK_ROWS_1D: usize = 1024;
 /// Chunk rows of `/actuators/command`.
 const CHUNK_ROWS_COMMAND: usize = 256;
 
+/// Room counted for new groups and datasets, bytes (their object
+/// headers, a B-tree and heaps: a few KiB each).
+const CREATE_BYTES: u64 = 64 << 10;
+
 /// Group names of the spec, reserved for this writer.
 const SPEC_GROUPS: [&str; 6] = ["camera", "actuators", "ambient", "labels", "field", "params"];
-
-/// One growable dataset along its first axis, with the rows not yet written.
-struct Column<T> {
-    ds: Dataset,
-    inner: Vec<usize>,
-    row_len: usize,
-    buf: Vec<T>,
-}
-
-impl<T: H5Type + Copy> Column<T> {
-    fn create(
-        g: &Group,
-        name: &str,
-        inner: &[usize],
-        chunk_rows: usize,
-        deflate: Option<u8>,
-    ) -> hdf5::Result<Self> {
-        let mut extents: Vec<Extent> = vec![Extent::resizable(0)];
-        extents.extend(inner.iter().map(|&d| Extent::fixed(d)));
-        let mut chunk = vec![chunk_rows];
-        chunk.extend_from_slice(inner);
-        let mut builder = g.new_dataset::<T>().chunk(chunk);
-        if let Some(level) = deflate {
-            builder = builder.deflate(level);
-        }
-        let ds = builder.shape(extents).create(name)?;
-        Ok(Column { ds, inner: inner.to_vec(), row_len: inner.iter().product(), buf: Vec::new() })
-    }
-
-    fn push(&mut self, row: &[T]) {
-        debug_assert_eq!(row.len(), self.row_len);
-        self.buf.extend_from_slice(row);
-    }
-
-    /// Grows the dataset to `start + pending rows` and writes the pending
-    /// rows there. Idempotent, so a failed batch can be retried.
-    fn write_pending(&self, start: usize) -> hdf5::Result<()> {
-        let rows = self.buf.len() / self.row_len.max(1);
-        if rows == 0 {
-            return Ok(());
-        }
-        let mut shape = vec![start + rows];
-        shape.extend_from_slice(&self.inner);
-        self.ds.resize(shape.as_slice())?;
-        shape[0] = rows;
-        let view = ArrayViewD::from_shape(IxDyn(&shape), &self.buf)?;
-        let mut sel = vec![SliceOrIndex::from(start..start + rows)];
-        sel.extend(self.inner.iter().map(|_| SliceOrIndex::from(..)));
-        self.ds.write_slice(&view, Hyperslab::from(sel))
-    }
-}
-
-struct Inner {
-    file: hdf5::File,
-    width: usize,
-    height: usize,
-    frames: FrameTable,
-    commands: CommandTable,
-    ambient: Option<AmbientTable>,
-    field: Option<FieldTable>,
-    extras: Vec<ExtraTable>,
-    labels_written: bool,
-}
-
-struct FrameTable {
-    pixels: Column<u16>,
-    time: Column<f64>,
-    id: Column<u32>,
-    flags: Column<u16>,
-    rows: Rows,
-}
-
-struct CommandTable {
-    command: Column<i16>,
-    time: Column<f64>,
-    rows: Rows,
-    last_t: f64,
-}
-
-struct AmbientTable {
-    time: Column<f64>,
-    temp: Column<f64>,
-    rows: Rows,
-}
-
-/// A producer's own time series (e.g. `/twin`): a `time` column and
-/// fixed-width f64 columns, streamed like the spec's tables.
-struct ExtraTable {
-    time: Column<f64>,
-    columns: Vec<Column<f64>>,
-    rows: Rows,
-}
-
-impl ExtraTable {
-    fn write_pending(&mut self) -> hdf5::Result<()> {
-        if self.rows.pending == 0 {
-            return Ok(());
-        }
-        let at = self.rows.written;
-        // Values first, times last, as for the frames.
-        for c in &self.columns {
-            c.write_pending(at)?;
-        }
-        self.time.write_pending(at)?;
-        for c in &mut self.columns {
-            c.buf.clear();
-        }
-        self.time.buf.clear();
-        self.rows.done();
-        Ok(())
-    }
-}
-
-struct FieldTable {
-    data: Column<f32>,
-    time: Column<f64>,
-    nx: usize,
-    ny: usize,
-    rows: Rows,
-}
-
-/// Row bookkeeping of a table: rows on file, rows pending, batch policy.
-struct Rows {
-    written: usize,
-    pending: usize,
-    first_pending_t: f64,
-    batch_rows: usize,
-}
-
-impl Rows {
-    fn new(batch_rows: usize) -> Self {
-        Rows { written: 0, pending: 0, first_pending_t: 0.0, batch_rows }
-    }
-
-    /// Notes a pushed row at `t_s`; true if the batch should be written now.
-    fn pushed(&mut self, t_s: f64) -> bool {
-        if self.pending == 0 {
-            self.first_pending_t = t_s;
-        }
-        self.pending += 1;
-        self.pending >= self.batch_rows || (t_s - self.first_pending_t).abs() >= MAX_BATCH_SPAN_S
-    }
-
-    fn done(&mut self) {
-        self.written += self.pending;
-        self.pending = 0;
-    }
-}
-
-impl FrameTable {
-    fn write_pending(&mut self) -> hdf5::Result<()> {
-        if self.rows.pending == 0 {
-            return Ok(());
-        }
-        let at = self.rows.written;
-        // Pixels first, times last: whatever a reader sees, it has pixels
-        // for every time stamp.
-        self.pixels.write_pending(at)?;
-        self.id.write_pending(at)?;
-        self.flags.write_pending(at)?;
-        self.time.write_pending(at)?;
-        self.pixels.buf.clear();
-        self.id.buf.clear();
-        self.flags.buf.clear();
-        self.time.buf.clear();
-        self.rows.done();
-        Ok(())
-    }
-}
-
-impl CommandTable {
-    fn write_pending(&mut self) -> hdf5::Result<()> {
-        if self.rows.pending == 0 {
-            return Ok(());
-        }
-        let at = self.rows.written;
-        self.command.write_pending(at)?;
-        self.time.write_pending(at)?;
-        self.command.buf.clear();
-        self.time.buf.clear();
-        self.rows.done();
-        Ok(())
-    }
-}
-
-impl AmbientTable {
-    fn write_pending(&mut self) -> hdf5::Result<()> {
-        if self.rows.pending == 0 {
-            return Ok(());
-        }
-        let at = self.rows.written;
-        self.temp.write_pending(at)?;
-        self.time.write_pending(at)?;
-        self.temp.buf.clear();
-        self.time.buf.clear();
-        self.rows.done();
-        Ok(())
-    }
-}
-
-impl FieldTable {
-    fn write_pending(&mut self) -> hdf5::Result<()> {
-        if self.rows.pending == 0 {
-            return Ok(());
-        }
-        let at = self.rows.written;
-        self.data.write_pending(at)?;
-        self.time.write_pending(at)?;
-        self.data.buf.clear();
-        self.time.buf.clear();
-        self.rows.done();
-        Ok(())
-    }
-}
-
-impl Inner {
-    fn write_all_pending(&mut self) -> hdf5::Result<()> {
-        hdf5::sync::sync(|| self.write_all_pending_locked())
-    }
-
-    /// The library's lock is taken once per batch, creation, flush and
-    /// close (`hdf5::sync::sync`; the calls inside re-enter it without
-    /// waiting) instead of once per call, each a chance to queue behind
-    /// another thread's writer.
-    fn write_all_pending_locked(&mut self) -> hdf5::Result<()> {
-        self.frames.write_pending()?;
-        self.commands.write_pending()?;
-        if let Some(a) = &mut self.ambient {
-            a.write_pending()?;
-        }
-        if let Some(f) = &mut self.field {
-            f.write_pending()?;
-        }
-        for e in &mut self.extras {
-            e.write_pending()?;
-        }
-        Ok(())
-    }
-}
 
 /// Writes a recording as it happens, with memory independent of its length.
 ///
@@ -303,6 +69,8 @@ impl Inner {
 pub struct RecordingWriter {
     path: PathBuf,
     inner: Option<Inner>,
+    /// The message of the error that stopped the writer.
+    failed: Option<String>,
 }
 
 impl std::fmt::Debug for RecordingWriter {
@@ -310,6 +78,7 @@ impl std::fmt::Debug for RecordingWriter {
         f.debug_struct("RecordingWriter")
             .field("path", &self.path)
             .field("open", &self.inner.is_some())
+            .field("failed", &self.failed)
             .finish()
     }
 }
@@ -377,9 +146,13 @@ impl RecordingWriter {
         }
         // The library lock once for the whole layout (see FRAME_BATCH_ROWS).
         let inner = hdf5::sync::sync(|| Self::create_inner(&path, meta, options)).map_err(|source| {
-            RecordingError::Hdf5 { path: path.clone(), context: "creating the file".into(), source }
+            // A file that could not be laid out holds nothing: none is left.
+            let _ = std::fs::remove_file(&path);
+            RecordingError::Hdf5 { path: path.clone(), context: "creating the file (removed)".into(), source }
         })?;
-        Ok(RecordingWriter { path, inner: Some(inner) })
+        let mut w = RecordingWriter { path, inner: Some(inner), failed: None };
+        w.check_room(0, "creating the file")?;
+        Ok(w)
     }
 
     fn create_inner(path: &Path, meta: &RecordingMeta, options: &WriterOptions) -> hdf5::Result<Inner> {
@@ -440,6 +213,7 @@ impl RecordingWriter {
             field: None,
             extras: Vec::new(),
             labels_written: false,
+            flushed_rows: (0, 0),
         })
     }
 
@@ -448,12 +222,98 @@ impl RecordingWriter {
     }
 
     fn inner(&mut self) -> Result<&mut Inner, RecordingError> {
-        match self.inner.as_mut() {
-            Some(i) => Ok(i),
-            None => {
+        match (self.inner.as_mut(), &self.failed) {
+            (Some(i), _) => Ok(i),
+            (None, Some(first)) => {
+                Err(RecordingError::Stopped { path: self.path.clone(), first: first.clone() })
+            }
+            (None, None) => {
                 Err(RecordingError::Usage { path: self.path.clone(), what: "the writer is closed".into() })
             }
         }
+    }
+
+    /// Checks that `new_bytes` more, what the library has not yet put on
+    /// disk and [`CLOSE_RESERVE_BYTES`] fit in the room left (`space.rs`).
+    /// If not, stops the writer: drops the pending frames and field
+    /// snapshots and closes the file cleanly when that still fits, else
+    /// seals it as of its last flush; returns [`RecordingError::DiskFull`].
+    fn check_room(&mut self, new_bytes: u64, context: &str) -> Result<(), RecordingError> {
+        let path = self.path.clone();
+        let inner = self.inner()?;
+        let eof = std::fs::metadata(&path).map_or(0, |m| m.len());
+        let end = hdf5::sync::sync(|| inner.file.size()).max(eof);
+        let Some((room, limit)) = space::room(&path, eof) else { return Ok(()) };
+        // Allocated by the library but not yet on disk, and written rows
+        // it may still hold: both land on disk at the next flush.
+        let owed = (end - eof) + inner.unflushed_bytes() + CLOSE_RESERVE_BYTES;
+        if room >= owed + new_bytes {
+            return Ok(());
+        }
+        let Some(mut inner) = self.inner.take() else { return Err(self.usage("the writer is closed")) };
+        inner.drop_bulky_pending();
+        let kept = if room >= owed + inner.pending_bytes() {
+            match close_cleanly(inner) {
+                Ok((f, c)) => format!("the file was closed with {f} frames and {c} command rows"),
+                Err(e) => format!("closing the file failed too ({e}); it may not open"),
+            }
+        } else {
+            let (f, c) = inner.flushed_rows;
+            let sealed = seal_and_drop(&self.path, inner);
+            format!(
+                "no room to close it cleanly: {sealed} as of its last flush ({f} frames, {c} command rows)"
+            )
+        };
+        let err = RecordingError::DiskFull {
+            path: self.path.clone(),
+            context: context.to_string(),
+            available_bytes: room,
+            limit: limit.to_string(),
+            needed_bytes: owed + new_bytes,
+            kept,
+        };
+        self.failed = Some(err.to_string());
+        Err(err)
+    }
+
+    /// After an HDF5 error: seals the file as of its last flush, stops the
+    /// writer and returns the error.
+    fn abandon(&mut self, context: String, source: hdf5::Error) -> RecordingError {
+        let kept = match self.inner.take() {
+            Some(inner) => {
+                let (f, c) = inner.flushed_rows;
+                let sealed = seal_and_drop(&self.path, inner);
+                format!("; {sealed} as of its last flush ({f} frames, {c} command rows)")
+            }
+            None => String::new(),
+        };
+        let err =
+            RecordingError::Hdf5 { path: self.path.clone(), context: format!("{context}{kept}"), source };
+        self.failed = Some(err.to_string());
+        err
+    }
+
+    /// Writes the pending rows of one table, after checking the room.
+    fn write_batch(&mut self, which: Which, context: String) -> Result<(), RecordingError> {
+        let need = self.inner()?.table(which).map_or(0, |t| t.pending_bytes());
+        self.check_room(need, &context)?;
+        let inner = self.inner()?;
+        let res = hdf5::sync::sync(|| inner.table(which).map_or(Ok(()), |t| t.write_pending()));
+        res.map_err(|source| self.abandon(context, source))
+    }
+
+    /// Runs `make` on the open file after checking room for `bytes` more
+    /// (new groups, datasets, attributes); an HDF5 error stops the writer.
+    fn create_objects<R>(
+        &mut self,
+        bytes: u64,
+        context: &str,
+        make: impl FnOnce(&mut Inner) -> hdf5::Result<R>,
+    ) -> Result<R, RecordingError> {
+        self.check_room(bytes + CREATE_BYTES, context)?;
+        let inner = self.inner()?;
+        let res = hdf5::sync::sync(|| make(inner));
+        res.map_err(|source| self.abandon(context.to_string(), source))
     }
 
     fn h5(&self, context: impl Into<String>) -> impl FnOnce(hdf5::Error) -> RecordingError + '_ {
@@ -497,8 +357,7 @@ impl RecordingWriter {
         t.flags.push(&[flags]);
         if t.rows.pushed(time_s) {
             let n = t.rows.written;
-            let res = hdf5::sync::sync(|| t.write_pending());
-            res.map_err(self.h5(format!("writing frames from {n} to /camera")))?;
+            self.write_batch(Which::Frames, format!("writing frames from {n} to /camera"))?;
         }
         Ok(())
     }
@@ -528,8 +387,7 @@ impl RecordingWriter {
         t.time.push(&[time_s]);
         if t.rows.pushed(time_s) {
             let n = t.rows.written;
-            let res = hdf5::sync::sync(|| t.write_pending());
-            res.map_err(self.h5(format!("writing commands from row {n} to /actuators")))?;
+            self.write_batch(Which::Commands, format!("writing commands from row {n} to /actuators"))?;
         }
         Ok(())
     }
@@ -540,30 +398,22 @@ impl RecordingWriter {
         if !time_s.is_finite() {
             return Err(self.usage(format!("ambient time {time_s} is not finite")));
         }
-        let path = self.path.clone();
-        let inner = self.inner()?;
-        if inner.ambient.is_none() {
-            let make = || -> hdf5::Result<AmbientTable> {
+        if self.inner()?.ambient.is_none() {
+            let table = self.create_objects(0, "creating /ambient", |inner| {
                 let g = inner.file.create_group("ambient")?;
                 Ok(AmbientTable {
                     time: Column::create(&g, "time", &[], CHUNK_ROWS_1D, None)?,
                     temp: Column::create(&g, "temperature_c", &[], CHUNK_ROWS_1D, None)?,
                     rows: Rows::new(SMALL_BATCH_ROWS),
                 })
-            };
-            let table = make().map_err(|source| RecordingError::Hdf5 {
-                path,
-                context: "creating /ambient".into(),
-                source,
             })?;
-            inner.ambient = Some(table);
+            self.inner()?.ambient = Some(table);
         }
         let Some(t) = self.inner()?.ambient.as_mut() else { return Err(self.usage("no /ambient")) };
         t.time.push(&[time_s]);
         t.temp.push(&[temp_c]);
         if t.rows.pushed(time_s) {
-            let res = hdf5::sync::sync(|| t.write_pending());
-            res.map_err(self.h5("writing /ambient"))?;
+            self.write_batch(Which::Ambient, "writing /ambient".into())?;
         }
         Ok(())
     }
@@ -574,12 +424,10 @@ impl RecordingWriter {
         if nx == 0 || ny == 0 || nx > u32::MAX as usize || ny > u32::MAX as usize {
             return Err(self.usage(format!("field grid {nx} x {ny}; allowed: 1..=2^32-1 cells per axis")));
         }
-        let path = self.path.clone();
-        let inner = self.inner()?;
-        if inner.field.is_some() {
-            return Err(RecordingError::Usage { path, what: "enable_field was already called".into() });
+        if self.inner()?.field.is_some() {
+            return Err(self.usage("enable_field was already called"));
         }
-        let make = || -> hdf5::Result<FieldTable> {
+        let table = self.create_objects(0, "creating /field", |inner| {
             let g = inner.file.create_group("field")?;
             g.new_attr::<i64>().create("nx")?.write_scalar(&(nx as i64))?;
             g.new_attr::<i64>().create("ny")?.write_scalar(&(ny as i64))?;
@@ -590,13 +438,8 @@ impl RecordingWriter {
                 ny,
                 rows: Rows::new(FIELD_BATCH_ROWS),
             })
-        };
-        let table = make().map_err(|source| RecordingError::Hdf5 {
-            path,
-            context: "creating /field".into(),
-            source,
         })?;
-        inner.field = Some(table);
+        self.inner()?.field = Some(table);
         Ok(())
     }
 
@@ -620,8 +463,7 @@ impl RecordingWriter {
         t.data.push(temperature_c);
         t.time.push(&[time_s]);
         if t.rows.pushed(time_s) {
-            let res = hdf5::sync::sync(|| t.write_pending());
-            res.map_err(self.h5("writing /field"))?;
+            self.write_batch(Which::Field, "writing /field".into())?;
         }
         Ok(())
     }
@@ -632,12 +474,12 @@ impl RecordingWriter {
         for (i, f) in labels.iter().enumerate() {
             check_label(i, f).map_err(|v| v.at(&self.path))?;
         }
-        let path = self.path.clone();
-        let inner = self.inner()?;
-        if inner.labels_written {
-            return Err(RecordingError::Usage { path, what: "write_labels was already called".into() });
+        if self.inner()?.labels_written {
+            return Err(self.usage("write_labels was already called"));
         }
-        let write = || -> hdf5::Result<()> {
+        // A label is 36 bytes of numbers and a short string.
+        let bytes = 64 * labels.len() as u64;
+        self.create_objects(bytes, "writing /labels", |inner| {
             let g = inner.file.create_group("labels")?;
             let kinds = labels
                 .iter()
@@ -651,11 +493,9 @@ impl RecordingWriter {
             g.new_dataset_builder().with_data(&col(|f| f.t_start_s)).create("t_start")?;
             g.new_dataset_builder().with_data(&col(|f| f.t_end_s)).create("t_end")?;
             g.new_dataset_builder().with_data(&col(|f| f.magnitude)).create("magnitude")?;
+            inner.labels_written = true;
             Ok(())
-        };
-        write().map_err(|source| RecordingError::Hdf5 { path, context: "writing /labels".into(), source })?;
-        inner.labels_written = true;
-        Ok(())
+        })
     }
 
     /// Creates a streamed table of a producer's own in `group_path` (not a
@@ -676,9 +516,8 @@ impl RecordingWriter {
                 )));
             }
         }
-        let path = self.path.clone();
-        let inner = self.inner()?;
-        let make = || -> hdf5::Result<ExtraTable> {
+        let context = format!("creating {group_path}");
+        let table = self.create_objects(0, &context, |inner| {
             let mut g: Group = inner.file.group("/")?;
             for p in &parts {
                 g = if g.link_exists(p) { g.group(p)? } else { g.create_group(p)? };
@@ -692,12 +531,8 @@ impl RecordingWriter {
                 columns: cols,
                 rows: Rows::new(CHUNK_ROWS_COMMAND),
             })
-        };
-        let table = make().map_err(|source| RecordingError::Hdf5 {
-            path,
-            context: format!("creating {group_path}"),
-            source,
         })?;
+        let inner = self.inner()?;
         inner.extras.push(table);
         Ok(inner.extras.len() - 1)
     }
@@ -727,8 +562,7 @@ impl RecordingWriter {
         }
         t.time.push(&[time_s]);
         if t.rows.pushed(time_s) {
-            let res = hdf5::sync::sync(|| t.write_pending());
-            res.map_err(self.h5("writing an extra table"))?;
+            self.write_batch(Which::Extra(handle), "writing an extra table".into())?;
         }
         Ok(())
     }
@@ -773,9 +607,8 @@ impl RecordingWriter {
         if shape.iter().product::<usize>() != data.len() {
             return Err(self.usage(format!("{} values do not fill shape {shape:?}", data.len())));
         }
-        let path = self.path.clone();
-        let inner = self.inner()?;
-        let write = || -> hdf5::Result<()> {
+        let context = format!("writing {group_path}/{name}");
+        self.create_objects(8 * data.len() as u64, &context, |inner| {
             let mut g: Group = inner.file.group("/")?;
             for p in &parts {
                 g = if g.link_exists(p) { g.group(p)? } else { g.create_group(p)? };
@@ -783,46 +616,77 @@ impl RecordingWriter {
             let view = ArrayViewD::from_shape(IxDyn(shape), data)?;
             g.new_dataset_builder().with_data(&view).create(name)?;
             Ok(())
-        };
-        write().map_err(|source| RecordingError::Hdf5 {
-            path,
-            context: format!("writing {group_path}/{name}"),
-            source,
         })
     }
 
     /// Writes every pending row and flushes the file (H5Fflush). After it
     /// returns, a crash or `kill -9` leaves a readable file with everything
     /// pushed so far and consistent dataset lengths. Call about once a second.
+    ///
+    /// Like every write, it first checks the room left on the disk (see
+    /// [`RecordingWriter`]); an error stops the writer.
     pub fn flush(&mut self) -> Result<(), RecordingError> {
-        let inner = self.inner()?;
-        let res = hdf5::sync::sync(|| inner.write_all_pending().and_then(|()| inner.file.flush()));
-        res.map_err(self.h5("flushing"))
+        let need = self.inner()?.pending_bytes();
+        self.check_room(need, "flushing")?;
+        let res = self.inner()?.write_all_and_flush();
+        res.map_err(|source| self.abandon("flushing".into(), source))
     }
 
-    /// Writes every pending row, flushes and closes the file.
+    /// Writes every pending row, flushes and closes the file. After an
+    /// error that stopped the writer it returns
+    /// [`RecordingError::Stopped`], which repeats that first error.
     pub fn finish(mut self) -> Result<(), RecordingError> {
-        let Some(mut inner) = self.inner.take() else { return Ok(()) };
+        if self.inner.is_none() && self.failed.is_none() {
+            return Ok(());
+        }
+        self.flush()?;
+        let Some(inner) = self.inner.take() else { return Ok(()) };
         let res = hdf5::sync::sync(|| {
-            let res = inner.write_all_pending().and_then(|()| inner.file.flush());
             let file = inner.file.clone();
             drop(inner);
-            res.and_then(|()| file.close())
+            file.close()
         });
         res.map_err(self.h5("closing"))
     }
 }
 
+/// Writes what is pending, flushes and closes: the rows on file then.
+fn close_cleanly(mut inner: Inner) -> hdf5::Result<(usize, usize)> {
+    hdf5::sync::sync(|| {
+        inner.write_all_and_flush()?;
+        let rows = inner.flushed_rows;
+        let file = inner.file.clone();
+        drop(inner);
+        file.close()?;
+        Ok(rows)
+    })
+}
+
+/// Seals the file (`space::seal`) and lets the library close it: nothing
+/// it still holds reaches the disk. Says what was done, for messages.
+fn seal_and_drop(path: &Path, inner: Inner) -> String {
+    hdf5::sync::sync(|| {
+        let sealed = space::seal(path);
+        // The close's own flush fails on the read-only descriptor: ignored.
+        drop(inner);
+        match sealed {
+            Ok(n) if n > 0 => "the file was sealed".to_string(),
+            Ok(_) => "the file was left (no descriptor found to seal)".to_string(),
+            Err(e) => format!("the file was left (sealing failed: {e})"),
+        }
+    })
+}
+
 impl Drop for RecordingWriter {
-    /// Best effort: writes what is pending and flushes; errors are dropped
+    /// Best effort: writes what is pending and flushes, as
+    /// [`RecordingWriter::flush`] does, room checked; errors are dropped
     /// (use [`RecordingWriter::finish`] to see them).
     fn drop(&mut self) {
-        if let Some(mut inner) = self.inner.take() {
-            hdf5::sync::sync(|| {
-                let _ = inner.write_all_pending();
-                let _ = inner.file.flush();
-                drop(inner);
-            });
+        if self.inner.is_some() {
+            let _ = self.flush();
+        }
+        if let Some(inner) = self.inner.take() {
+            hdf5::sync::sync(|| drop(inner));
         }
     }
 }
