@@ -178,3 +178,36 @@ fn a_disk_filled_by_another_process_leaves_the_last_flush() {
     assert_eq!((n, m), (flushed, flushed / 9));
     eprintln!("{msg}");
 }
+
+#[test]
+fn an_hdf5_write_error_seals_the_file_as_of_its_last_flush() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(fs) = Tmpfs::mount("4m") else { return };
+    let path = fs.path().join("session.h5");
+    let mut w = RecordingWriter::create(&path, &sample_meta()).unwrap();
+    let flushed = 90;
+    for k in 0..flushed {
+        w.push_frame(k as f64 / 9.0, k as u32, (k % 16) as u16, &frame(k)).unwrap();
+        if k % 9 == 0 {
+            w.push_command(k as f64 / 9.0, &command_row(k / 9)).unwrap();
+        }
+    }
+    w.flush().unwrap();
+    // Renamed away, the writer's path shows no file system to measure: the
+    // free-space guard is blind, and the disk fills under the library.
+    let moved = fs.path().join("moved.h5");
+    std::fs::rename(&path, &moved).unwrap();
+    let mut filler = std::fs::File::create(fs.path().join("filler")).unwrap();
+    let block = vec![0u8; 4096];
+    while filler.write_all(&block).is_ok() {}
+    drop(filler);
+    let (err, _, _) = write_until_error(&mut w, flushed, 1_000_000, 10_000);
+    let msg = err.to_string();
+    assert!(matches!(err, RecordingError::Hdf5 { .. }), "{err:?}");
+    assert!(msg.contains("the file was sealed as of its last flush (90 frames, 10 command rows)"), "{msg}");
+    // Dropping the writer closes the library's file: nothing reaches the disk.
+    drop(w);
+    std::fs::remove_file(fs.path().join("filler")).unwrap();
+    assert_eq!(check_rows(&moved), (flushed, flushed / 9));
+    eprintln!("{msg}");
+}

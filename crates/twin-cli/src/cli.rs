@@ -293,8 +293,12 @@ pub struct LiveArgs {
     #[arg(long, default_value = "-", value_name = "PATH")]
     pub alarms: String,
     /// Record the session (frames, commands, the twin's prediction and residuals under /twin).
+    /// An existing file is refused unless --force is given.
     #[arg(long, value_name = "PATH")]
     pub record: Option<PathBuf>,
+    /// Replace an existing --record file (a session recording is never overwritten without it).
+    #[arg(long, requires = "record")]
+    pub force: bool,
     /// A status line on stderr every this many wall seconds.
     #[arg(long, value_name = "SECONDS")]
     pub status_every: Option<f64>,

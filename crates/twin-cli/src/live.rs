@@ -65,7 +65,7 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
                 // The frames are the replayed file's: keep its image size.
                 meta.camera.width = rec.meta().camera.width;
                 meta.camera.height = rec.meta().camera.height;
-                Some(create_recorder(out, &meta, false)?)
+                Some(create_recorder(out, &meta, false, args.force)?)
             }
             None => None,
         };
@@ -104,7 +104,7 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
             Some(out) => {
                 let created = rfc3339_utc(SystemTime::now());
                 let meta = plate_live::session_meta(&rig, &mapping, "rig", &created, mode, (nx, ny));
-                Some(create_recorder(out, &meta, true)?)
+                Some(create_recorder(out, &meta, true, args.force)?)
             }
             None => None,
         };
@@ -132,8 +132,24 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
     };
     let status = pipe.status();
     let ft = pipe.frame_times().clone();
-    let counters = pipe.finish()?;
-    let outcome = outcome?;
+    // The run's own error first: closing a recording that a full disk
+    // stopped fails too, and would hide why.
+    let closed = pipe.finish();
+    let outcome = match outcome {
+        Ok(o) => o,
+        Err(e) => {
+            // A writer stopped by that error repeats it on close: not twice.
+            let repeat = matches!(
+                closed,
+                Err(plate_live::LiveError::Recording(plate_io::RecordingError::Stopped { .. }))
+            );
+            if let (Err(c), false) = (closed, repeat) {
+                eprintln!("error: {c}");
+            }
+            return Err(e.into());
+        }
+    };
+    let counters = closed?;
     eprintln!(
         "{}: {} frames, {} commands, {} alarm lines, {} frames dropped, {} reconnects; last {status}",
         describe(&outcome),
@@ -183,13 +199,29 @@ fn created(original: &str) -> String {
     }
 }
 
+/// Creates the session recording; an existing file only with `force`
+/// (a session cannot be recorded again: `twin run -o`, reproducible,
+/// overwrites).
 fn create_recorder(
     path: &Path,
     meta: &plate_io::RecordingMeta,
     receive_times: bool,
+    force: bool,
 ) -> anyhow::Result<SessionRecorder> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    if !force {
+        // create_new: refused atomically, even if the file appears meanwhile.
+        match std::fs::OpenOptions::new().write(true).create_new(true).open(path) {
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => bail!(
+                "--record {}: the file exists; a session recording is never overwritten: \
+                 give a new name, or --force to replace it",
+                path.display()
+            ),
+            Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
+        }
     }
     SessionRecorder::create(path, meta, receive_times).with_context(|| format!("creating {}", path.display()))
 }

@@ -68,28 +68,51 @@ pub(crate) fn room(path: &Path, end_bytes: u64) -> Option<(u64, Limit)> {
     }
 }
 
-/// Replaces every descriptor of this process open on the file at `path`
-/// (the HDF5 library's) by a read-only descriptor of the same file, so
-/// that no later write, flush or close of the library reaches the disk.
+/// The identity of a file (device, inode), which survives renames.
+pub(crate) type FileId = (u64, u64);
+
+/// The identity of the file at `path`.
+#[cfg(unix)]
+pub(crate) fn file_id(path: &Path) -> std::io::Result<FileId> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path).map(|m| (m.dev(), m.ino()))
+}
+
+/// Without Unix file identities nothing can be sealed.
+#[cfg(not(unix))]
+pub(crate) fn file_id(_path: &Path) -> std::io::Result<FileId> {
+    Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "no file identity on this platform"))
+}
+
+/// Replaces every descriptor of this process open on the file `id` (the
+/// HDF5 library's) by a read-only descriptor of the same file, so that no
+/// later write, flush or close of the library reaches the disk. The file
+/// is found by identity, so a rename or unlink meanwhile does not matter.
 /// Call it under the library's lock (no other thread opens or closes an
 /// HDF5 file meanwhile). Returns how many descriptors were sealed.
 #[cfg(target_os = "linux")]
-pub(crate) fn seal(path: &Path) -> std::io::Result<usize> {
+pub(crate) fn seal(id: FileId) -> std::io::Result<usize> {
     use std::os::fd::AsRawFd;
     use std::os::unix::fs::MetadataExt;
-    let target = std::fs::metadata(path)?;
-    let ro = std::fs::File::open(path)?;
+    let mut ro: Option<std::fs::File> = None;
     let mut sealed = 0;
     for entry in std::fs::read_dir("/proc/self/fd")? {
         let entry = entry?;
         let Some(fd) = entry.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else { continue };
-        if fd == ro.as_raw_fd() {
+        if ro.as_ref().is_some_and(|f| f.as_raw_fd() == fd) {
             continue;
         }
         // The descriptor's file (following the /proc link), by identity.
         let Ok(m) = std::fs::metadata(entry.path()) else { continue };
-        if m.dev() == target.dev() && m.ino() == target.ino() {
-            nix::unistd::dup2(ro.as_raw_fd(), fd).map_err(std::io::Error::from)?;
+        if (m.dev(), m.ino()) != id {
+            continue;
+        }
+        if ro.is_none() {
+            // Opening the /proc link reopens the very file, whatever its name now.
+            ro = Some(std::fs::File::open(entry.path())?);
+        }
+        if let Some(f) = &ro {
+            nix::unistd::dup2(f.as_raw_fd(), fd).map_err(std::io::Error::from)?;
             sealed += 1;
         }
     }
@@ -98,6 +121,6 @@ pub(crate) fn seal(path: &Path) -> std::io::Result<usize> {
 
 /// Without `/proc/self/fd` the descriptors cannot be found.
 #[cfg(not(target_os = "linux"))]
-pub(crate) fn seal(_path: &Path) -> std::io::Result<usize> {
+pub(crate) fn seal(_id: FileId) -> std::io::Result<usize> {
     Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "sealing needs Linux's /proc/self/fd"))
 }

@@ -270,6 +270,8 @@ pub(super) struct Inner {
     pub(super) labels_written: bool,
     /// Frames and command rows on disk as of the last successful flush.
     pub(super) flushed_rows: (usize, usize),
+    /// The file's identity, to seal it even if it was renamed.
+    pub(super) file_id: Option<super::space::FileId>,
 }
 
 /// Which table a batch belongs to.

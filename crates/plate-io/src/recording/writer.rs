@@ -49,6 +49,16 @@ const SPEC_GROUPS: [&str; 6] = ["camera", "actuators", "ambient", "labels", "fie
 /// the file and reports errors; dropping the writer does the same on a
 /// best-effort basis, silently.
 ///
+/// A full disk does not cost the rows on it (`space.rs`): before every
+/// write the room left (free space, the file-size limit) is checked, and
+/// when the write, what the library still holds and a 256 KiB close
+/// reserve do not fit, the writer drops the pending frames and field
+/// snapshots, closes the file cleanly and returns
+/// [`RecordingError::DiskFull`]. After an HDF5 error, or with no room to
+/// close, the file is sealed as of its last flush. Either way the writer
+/// is stopped: later calls, [`RecordingWriter::finish`] included, return
+/// [`RecordingError::Stopped`] with the first error.
+///
 /// Writers on several threads of one process (a sweep) share the HDF5
 /// library, which hdf5-metno guards with one global lock: each batch,
 /// flush, creation and close takes that lock once for all its calls, and
@@ -214,6 +224,7 @@ impl RecordingWriter {
             extras: Vec::new(),
             labels_written: false,
             flushed_rows: (0, 0),
+            file_id: space::file_id(path).ok(),
         })
     }
 
@@ -259,7 +270,7 @@ impl RecordingWriter {
             }
         } else {
             let (f, c) = inner.flushed_rows;
-            let sealed = seal_and_drop(&self.path, inner);
+            let sealed = seal_and_drop(inner);
             format!(
                 "no room to close it cleanly: {sealed} as of its last flush ({f} frames, {c} command rows)"
             )
@@ -282,7 +293,7 @@ impl RecordingWriter {
         let kept = match self.inner.take() {
             Some(inner) => {
                 let (f, c) = inner.flushed_rows;
-                let sealed = seal_and_drop(&self.path, inner);
+                let sealed = seal_and_drop(inner);
                 format!("; {sealed} as of its last flush ({f} frames, {c} command rows)")
             }
             None => String::new(),
@@ -664,9 +675,12 @@ fn close_cleanly(mut inner: Inner) -> hdf5::Result<(usize, usize)> {
 
 /// Seals the file (`space::seal`) and lets the library close it: nothing
 /// it still holds reaches the disk. Says what was done, for messages.
-fn seal_and_drop(path: &Path, inner: Inner) -> String {
+fn seal_and_drop(inner: Inner) -> String {
     hdf5::sync::sync(|| {
-        let sealed = space::seal(path);
+        let sealed = match inner.file_id {
+            Some(id) => space::seal(id),
+            None => Err(std::io::Error::other("its identity was not known")),
+        };
         // The close's own flush fails on the read-only descriptor: ignored.
         drop(inner);
         match sealed {
