@@ -58,9 +58,8 @@ use crate::alarm::{Alarm, AlarmEvent};
 use crate::isolate::{ActiveFault, Family, Sample, describe, diagnose};
 use crate::shadow::ShadowModel;
 
-/// Frame flag bits (spec/recording.md, rig-protocol.md).
-const FLAG_FFC_IN_PROGRESS: u16 = 2;
-const FLAG_FFC_FINISHED: u16 = 4;
+// Frame flag bits (spec/recording.md, rig-protocol.md).
+use plate_model::frame_flags::{FFC_FINISHED as FLAG_FFC_FINISHED, FFC_IN_PROGRESS as FLAG_FFC_IN_PROGRESS};
 
 /// The detector's tuning, with documented defaults.
 #[derive(Debug, Clone, PartialEq)]

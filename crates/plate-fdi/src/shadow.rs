@@ -2,9 +2,11 @@
 //! whose 16 outputs are the camera's measurement pixels, driven by the
 //! applied commands through the healthy (linear) actuator model.
 
-use plate_model::{ActuatorModel, CameraMapping, Grid, N_PATCHES, PixelFootprints, Rect, RigParams, Sink};
-use plate_sim::actuators::module_heat;
-use plate_solver::{N_INPUTS, Operator, ReducedModel, ReducedParams, ReducedState, SolverError};
+use plate_model::{
+    ActuatorModel, CameraMapping, Grid, N_INPUTS, N_PATCHES, PixelFootprints, RigParams,
+    disturbance_footprint, module_heat,
+};
+use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError};
 
 /// Why a shadow model could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -22,9 +24,8 @@ pub enum ShadowError {
 pub struct ShadowModel {
     rig: RigParams,
     model: ReducedModel,
-    /// Per patch, the modal input of the disturbance footprint (a square
-    /// twice the patch size around its centre, as the simulator applies
-    /// it), per W/(m^2 K) of extra loss and per K above ambient; negative
+    /// Per patch, the modal input of the disturbance footprint
+    /// ([`disturbance_footprint`], as the simulator applies it), per W/(m^2 K) of extra loss and per K above ambient; negative
     /// (it removes heat).
     disturbance_modal: Vec<Vec<f64>>,
     /// Background fraction of each measurement pixel.
@@ -67,10 +68,9 @@ impl ShadowModel {
         let (model, _info) = ReducedModel::build(&op, &outputs, &ReducedParams::default())?;
         let mut disturbance_modal = Vec::with_capacity(N_PATCHES);
         let mut source = vec![0.0; op.n_states()];
-        for c in &centres {
+        for p in 0..N_PATCHES as i32 {
             source.fill(0.0);
-            let sq = Rect::centred(*c, [2.0 * rig.patches.size_m[0], 2.0 * rig.patches.size_m[1]]);
-            for (i, area_m2) in grid.overlap_cells(&sq) {
+            for (i, area_m2) in grid.overlap_cells(&disturbance_footprint(rig, p)) {
                 source[i] = -area_m2;
             }
             disturbance_modal.push(model.project_source(&source)?);
@@ -107,15 +107,7 @@ impl ShadowModel {
     /// The solver's 18 inputs under `counts` for healthy modules.
     pub fn inputs(&self, counts: &[i16; N_PATCHES]) -> [f64; N_INPUTS] {
         let u = counts.map(|c| c as f64);
-        let heat = module_heat(&self.rig, &u, &[1.0; N_PATCHES], &[0.0; N_PATCHES], 0.0);
-        let mut w = [0.0; N_INPUTS];
-        w[..N_PATCHES].copy_from_slice(&heat.plate_w);
-        w[N_PATCHES] = self.rig.losses.ambient_c;
-        w[N_PATCHES + 1] = match self.rig.sink {
-            Sink::Constant { temperature_c } => temperature_c,
-            Sink::Lumped { .. } => heat.sink_w.iter().sum(),
-        };
-        w
+        module_heat(&self.rig, &u, &[1.0; N_PATCHES], &[0.0; N_PATCHES], 0.0).inputs(&self.rig)
     }
 
     /// A state with every cell (and a lumped sink) at `temp_c`.

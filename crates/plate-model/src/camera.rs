@@ -1,11 +1,27 @@
 //! How the camera sees the plate: the plate-to-pixel mapping, pixel
 //! footprints on the grid, the measurement points, and the camera's noise
-//! and flat-field parameters. The random parts are drawn by the simulator.
+//! and flat-field parameters, and the bits of a frame's flags. The random
+//! parts are drawn by the simulator.
 
 use crate::N_PATCHES;
 use crate::geometry::{Grid, PlateGeometry, axis_overlaps};
 use crate::rig::default_patch_centres;
 use serde::{Deserialize, Serialize};
+
+/// Bits of a camera frame's flags: `/camera/flags` of spec/recording.md
+/// and the camera stream of spec/rig-protocol.md (rig-link keeps its own
+/// copy, checked against this one by rig-emulator's tests).
+pub mod frame_flags {
+    /// Bit 0: a flat-field correction is imminent (about 2 s before the shutter closes).
+    pub const FFC_IMMINENT: u16 = 1 << 0;
+    /// Bit 1: FFC in progress; the pixels repeat the last image before the shutter closed.
+    pub const FFC_IN_PROGRESS: u16 = 1 << 1;
+    /// Bit 2: an FFC finished since the previous frame.
+    pub const FFC_FINISHED: u16 = 1 << 2;
+    /// Bit 3: the FFC bits and the FPA temperature come from the camera's
+    /// telemetry. Readers must not require it.
+    pub const TELEMETRY_VALID: u16 = 1 << 3;
+}
 
 /// The mapping between plate and image, as the `/camera` attributes store it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

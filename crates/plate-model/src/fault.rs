@@ -1,5 +1,6 @@
 //! Fault and event kinds: the label vocabulary of spec/recording.md.
 
+use crate::{N_PATCHES, Rect, RigParams};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -130,6 +131,21 @@ impl Fault {
     }
 }
 
+/// Where a [`FaultKind::Disturbance`] on `channel` acts: a square twice
+/// the patch size around patch `channel`'s centre, or the whole plate for
+/// channel -1 (or any channel that is no patch).
+pub fn disturbance_footprint(rig: &RigParams, channel: i32) -> Rect {
+    match usize::try_from(channel) {
+        Ok(p) if p < N_PATCHES => {
+            let c = rig.patches.centres(&rig.plate)[p];
+            Rect::centred(c, [2.0 * rig.patches.size_m[0], 2.0 * rig.patches.size_m[1]])
+        }
+        _ => {
+            Rect { x_min_m: 0.0, x_max_m: rig.plate.length_x_m, y_min_m: 0.0, y_max_m: rig.plate.length_y_m }
+        }
+    }
+}
+
 fn minus_one() -> i32 {
     -1
 }
@@ -138,4 +154,27 @@ fn infinity() -> f64 {
 }
 fn nan() -> f64 {
     f64::NAN
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_patch_disturbance_covers_twice_the_patch_around_its_centre_and_minus_one_the_plate() {
+        let rig = RigParams::default();
+        let c = rig.patches.centres(&rig.plate)[5];
+        let [sx, sy] = rig.patches.size_m;
+        let r = disturbance_footprint(&rig, 5);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(r.x_max_m - r.x_min_m, 2.0 * sx) && close(r.y_max_m - r.y_min_m, 2.0 * sy), "{r:?}");
+        assert!(
+            close(0.5 * (r.x_min_m + r.x_max_m), c[0]) && close(0.5 * (r.y_min_m + r.y_max_m), c[1]),
+            "{r:?}"
+        );
+        let whole = disturbance_footprint(&rig, -1);
+        assert_eq!((whole.x_min_m, whole.x_max_m), (0.0, rig.plate.length_x_m));
+        assert_eq!((whole.y_min_m, whole.y_max_m), (0.0, rig.plate.length_y_m));
+        assert_eq!(disturbance_footprint(&rig, 16), whole);
+    }
 }

@@ -1,8 +1,10 @@
 //! The plate twin's model: geometry, grid, patch layout and overlap,
-//! material and loss parameters, the camera model, input schedules, the
-//! PI controller and scenarios. No I/O and no solver here: plain data,
+//! material and loss parameters, the actuator model (faults included) and
+//! the solver's input vector, the camera model and frame flags, input
+//! schedules, the PI controller and scenarios. No I/O and no solver here: plain data,
 //! pure functions, validation.
 
+pub mod actuators;
 pub mod camera;
 pub mod control;
 pub mod fault;
@@ -11,9 +13,12 @@ pub mod inputs;
 pub mod rig;
 pub mod scenario;
 
-pub use camera::{CameraMapping, CameraParams, PixelFootprints};
+pub use actuators::{
+    INPUT_AMBIENT, INPUT_SINK, ModuleOutput, N_INPUTS, effective_commands, input_vector, module_heat,
+};
+pub use camera::{CameraMapping, CameraParams, PixelFootprints, frame_flags};
 pub use control::{PiController, PiParams, Setpoint};
-pub use fault::{Fault, FaultKind, UnknownFaultKind};
+pub use fault::{Fault, FaultKind, UnknownFaultKind, disturbance_footprint};
 pub use geometry::{Grid, PlateGeometry, Rect};
 pub use inputs::{InputSpec, TableRow};
 pub use rig::{

@@ -2,23 +2,12 @@
 //! corrections (FFC), bias and dropout faults. Every random draw comes from
 //! the run's seed, so the same seed gives the same frames.
 
+use plate_model::frame_flags as flags;
 use plate_model::{CameraParams, Fault, FaultKind, Grid, KELVIN_OFFSET, PixelFootprints, PlateGeometry};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
-
-/// Flag bits of `/camera/flags` and of the wire protocol.
-pub mod flags {
-    /// FFC imminent (about 2 s before the shutter closes).
-    pub const FFC_IMMINENT: u16 = 1 << 0;
-    /// FFC in progress: the pixels repeat the last image before the shutter closed.
-    pub const FFC_IN_PROGRESS: u16 = 1 << 1;
-    /// FFC finished since the previous frame.
-    pub const FFC_FINISHED: u16 = 1 << 2;
-    /// The FFC bits and FPA temperature come from telemetry.
-    pub const TELEMETRY_VALID: u16 = 1 << 3;
-}
 
 /// One flat-field correction.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,7 +27,7 @@ pub struct Frame {
     pub time_s: f64,
     /// Camera frame counter.
     pub frame_id: u32,
-    /// Flag bits ([`flags`]).
+    /// Flag bits ([`plate_model::frame_flags`]).
     pub flags: u16,
     /// Pixels, TLinear centikelvin, row-major H x W.
     pub pixels: Vec<u16>,

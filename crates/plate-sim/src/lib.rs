@@ -1,6 +1,7 @@
 //! Runs a scenario: the plate solver stepped from event to event, the
-//! actuators with their faults, the camera, the controller, and a
-//! [`Recorder`] that receives frames, commands and field snapshots.
+//! actuators with their faults (`plate_model::actuators`), the camera, the
+//! controller, and a [`Recorder`] that receives frames, commands and field
+//! snapshots.
 //!
 //! The simulator knows nothing of files or terminals: the recorder decides
 //! what to do with the data (write HDF5, draw a progress bar, check a
@@ -14,17 +15,15 @@
 //! println!("{:?}", summary.final_points_c);
 //! ```
 
-pub mod actuators;
 pub mod camera;
 
-use actuators::{effective_commands, module_heat};
 use camera::{CameraSim, Frame};
 use plate_model::inputs::to_pwm_counts;
 use plate_model::{
-    ActuatorModel, Fault, FaultKind, Grid, Method, N_PATCHES, PerPatch, PiController, Rect, RigParams,
-    Scenario, Sink,
+    ActuatorModel, Fault, FaultKind, Grid, Method, N_INPUTS, N_PATCHES, PerPatch, PiController, RigParams,
+    Scenario, Sink, disturbance_footprint, effective_commands, module_heat,
 };
-use plate_solver::{N_INPUTS, Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper};
+use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper};
 use std::ops::ControlFlow;
 
 /// An error a recorder returns; the run stops and hands it back.
@@ -592,13 +591,7 @@ impl Simulation {
                     Sink::Constant { temperature_c } => temperature_c,
                     Sink::Lumped { .. } => self.state[self.state.len() - 1],
                 };
-                let heat = module_heat(&self.rig, &u, &factor, &patch_c, sink_c);
-                w[..N_PATCHES].copy_from_slice(&heat.plate_w);
-                w[N_PATCHES] = ambient;
-                w[N_PATCHES + 1] = match self.rig.sink {
-                    Sink::Constant { temperature_c } => temperature_c,
-                    Sink::Lumped { .. } => heat.sink_w.iter().sum(),
-                };
+                w = module_heat(&self.rig, &u, &factor, &patch_c, sink_c).inputs(&self.rig);
             }
             self.summary.pumped_heat_j += w[..N_PATCHES].iter().map(|q| q.abs()).sum::<f64>() * h;
             match &mut self.integ {
@@ -637,19 +630,9 @@ fn operator_rig(rig: &RigParams) -> RigParams {
     r
 }
 
-/// The cells a disturbance acts on, with their areas: a square twice the
-/// patch size around the patch centre, or the whole plate for channel -1.
+/// The cells a disturbance acts on, with their areas.
 fn disturbance_cells(rig: &RigParams, grid: &Grid, channel: i32) -> Vec<(usize, f64)> {
-    let rect = match usize::try_from(channel) {
-        Ok(p) if p < N_PATCHES => {
-            let c = rig.patches.centres(&rig.plate)[p];
-            Rect::centred(c, [2.0 * rig.patches.size_m[0], 2.0 * rig.patches.size_m[1]])
-        }
-        _ => {
-            Rect { x_min_m: 0.0, x_max_m: rig.plate.length_x_m, y_min_m: 0.0, y_max_m: rig.plate.length_y_m }
-        }
-    };
-    grid.overlap_cells(&rect)
+    grid.overlap_cells(&disturbance_footprint(rig, channel))
 }
 
 fn sort_dedup(v: &mut Vec<f64>, end: f64) {

@@ -4,8 +4,9 @@
 
 #![allow(clippy::field_reassign_with_default)] // tests tweak defaults one field at a time
 
+use plate_model::frame_flags as flags;
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
-use plate_sim::camera::{Frame, flags};
+use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
 use std::path::Path;
 

@@ -5,7 +5,8 @@
 //! `C dT/dt = -K T + B w` assembled by [`Operator`] from the rig's
 //! parameters on a grid; the input vector `w` has [`N_INPUTS`] entries:
 //! the 16 patch powers (W), the ambient temperature (deg C) and the sink
-//! input (sink temperature, or heat into a lumped sink node).
+//! input (sink temperature, or heat into a lumped sink node); its layout
+//! and builder are plate-model's (`plate_model::actuators`).
 //!
 //! - [`Stepper`]s ([`BackwardEuler`], [`CrankNicolson`], [`Bdf2`],
 //!   [`ExplicitEuler`], or any of them through [`make_stepper`]) advance a

@@ -16,13 +16,8 @@ use plate_model::{ActuatorModel, Grid, N_PATCHES, Rect, RigParams, Sink};
 
 use crate::error::{SolverError, check_len, finite, non_negative, positive};
 
-/// Number of inputs of the linear model: 16 patch powers, ambient, sink.
-pub const N_INPUTS: usize = N_PATCHES + 2;
-/// Index of the ambient temperature (deg C) in the input vector.
-pub const INPUT_AMBIENT: usize = N_PATCHES;
-/// Index of the sink input in the input vector: the sink temperature (deg C)
-/// with a constant sink, the heat into the sink node (W) with a lumped one.
-pub const INPUT_SINK: usize = N_PATCHES + 1;
+// The input vector's layout is the model's (plate-model, beside its builder).
+pub use plate_model::{INPUT_AMBIENT, INPUT_SINK, N_INPUTS};
 
 /// A linear functional of the state, `sum_k weight_k * state[index_k]`, as
 /// (state index, weight) pairs: a point probe, a patch mean, a camera pixel.

@@ -695,10 +695,13 @@ impl Recorder for Tee<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use plate_sim::camera::flags;
+    use plate_model::frame_flags as flags;
 
+    /// rig-link keeps its own copy of the bits (it depends on no workspace
+    /// crate): it must be plate-model's, which the simulator, the recording
+    /// format and the detector use.
     #[test]
-    fn the_simulators_flag_bits_are_the_protocols() {
+    fn the_models_flag_bits_are_the_protocols() {
         use rig_link::camera_wire::flags as wire;
         assert_eq!(
             [flags::FFC_IMMINENT, flags::FFC_IN_PROGRESS, flags::FFC_FINISHED, flags::TELEMETRY_VALID],

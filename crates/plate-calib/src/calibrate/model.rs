@@ -15,10 +15,8 @@
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
-use plate_model::{Grid, N_PATCHES, PWM_FULL_COUNTS, RigParams};
-use plate_solver::{
-    Functional, INPUT_AMBIENT, INPUT_SINK, N_INPUTS, Operator, ReducedModel, ReducedParams, SolverError,
-};
+use plate_model::{Grid, N_PATCHES, PWM_FULL_COUNTS, RigParams, input_vector};
+use plate_solver::{Functional, INPUT_SINK, N_INPUTS, Operator, ReducedModel, ReducedParams, SolverError};
 
 /// Which part of a command drives a gain column.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -391,14 +389,18 @@ pub(crate) fn predict_into(
         events,
         |j, f| {
             let u = &timeline.u[j];
-            for p in 0..N_PATCHES {
-                w[p] = gains.0[p] * Side::Heating.drive(u[p]) + gains.1[p] * Side::Cooling.drive(u[p]);
-            }
-            w[INPUT_AMBIENT] = timeline.ambient_dev.as_ref().map_or(0.0, |a| a[j]);
-            if let Some(joule) = &modal.joule_w {
+            let patch_w: [f64; N_PATCHES] = std::array::from_fn(|p| {
+                gains.0[p] * Side::Heating.drive(u[p]) + gains.1[p] * Side::Cooling.drive(u[p])
+            });
+            // Deviations from rest: the ambient's own where recorded; a
+            // constant sink stays at rest, a lumped one takes the Joule heat
+            // (the pumped heat is in the gain's input column).
+            let ambient_dev = timeline.ambient_dev.as_ref().map_or(0.0, |a| a[j]);
+            let sink = modal.joule_w.as_ref().map_or(0.0, |joule| {
                 let full = f64::from(PWM_FULL_COUNTS);
-                w[INPUT_SINK] = (0..N_PATCHES).map(|p| joule[p] * (f64::from(u[p]) / full).powi(2)).sum();
-            }
+                (0..N_PATCHES).map(|p| joule[p] * (f64::from(u[p]) / full).powi(2)).sum()
+            });
+            w = input_vector(&patch_w, ambient_dev, sink);
             if w.iter().all(|&v| v == 0.0) {
                 return false;
             }

@@ -40,7 +40,7 @@ pub use reader::{ExtraArray, FieldSeries, RecordingReader};
 pub use schedule::{CommandSchedule, ScheduleError};
 pub use writer::{RecordingWriter, WriterOptions};
 
-use plate_model::KELVIN_OFFSET;
+use plate_model::{KELVIN_OFFSET, frame_flags};
 
 /// Value of the root attribute `format`.
 pub const FORMAT_NAME: &str = "plate-twin-recording";
@@ -49,15 +49,17 @@ pub const FORMAT_VERSION: i64 = 1;
 /// Largest magnitude of a PWM command, counts (100 % duty).
 pub const COMMAND_LIMIT_COUNTS: i16 = 4000;
 
+// The bits are defined once, in plate-model (the simulator and the
+// detector use them too); these are the names this crate's users know.
 /// `/camera/flags` bit 0: a flat-field correction is imminent (~2 s before).
-pub const FLAG_FFC_IMMINENT: u16 = 1 << 0;
+pub const FLAG_FFC_IMMINENT: u16 = frame_flags::FFC_IMMINENT;
 /// `/camera/flags` bit 1: FFC in progress; the pixels repeat the last image.
-pub const FLAG_FFC_IN_PROGRESS: u16 = 1 << 1;
+pub const FLAG_FFC_IN_PROGRESS: u16 = frame_flags::FFC_IN_PROGRESS;
 /// `/camera/flags` bit 2: an FFC finished since the previous frame.
-pub const FLAG_FFC_FINISHED: u16 = 1 << 2;
+pub const FLAG_FFC_FINISHED: u16 = frame_flags::FFC_FINISHED;
 /// `/camera/flags` bit 3: the FFC bits come from the camera's telemetry.
 /// Readers must not require it.
-pub const FLAG_TELEMETRY_VALID: u16 = 1 << 3;
+pub const FLAG_TELEMETRY_VALID: u16 = frame_flags::TELEMETRY_VALID;
 
 /// Converts camera counts (TLinear centikelvin) to degrees Celsius:
 /// `deg C = v / 100 - 273.15` (spec, `/camera/frames`).

@@ -1,7 +1,28 @@
-//! From host commands to heat: the actuator faults of the label table and
-//! the linear or thermoelectric module model.
+//! From host commands to the solver's inputs: the actuator faults of the
+//! label table, the linear or thermoelectric module model, and the input
+//! vector `w` of the plate model C dT/dt = -K T + B w (16 patch powers,
+//! ambient, sink) that the simulator, the shadow model and calibration
+//! all build here.
 
-use plate_model::{ActuatorModel, Fault, FaultKind, KELVIN_OFFSET, N_PATCHES, PWM_FULL_COUNTS, RigParams};
+use crate::{ActuatorModel, Fault, FaultKind, KELVIN_OFFSET, N_PATCHES, PWM_FULL_COUNTS, RigParams, Sink};
+
+/// Number of inputs of the linear plate model: 16 patch powers, ambient, sink.
+pub const N_INPUTS: usize = N_PATCHES + 2;
+/// Index of the ambient temperature (deg C) in the input vector.
+pub const INPUT_AMBIENT: usize = N_PATCHES;
+/// Index of the sink input in the input vector: the sink temperature (deg C)
+/// with a constant sink, the heat into the sink node (W) with a lumped one.
+pub const INPUT_SINK: usize = N_PATCHES + 1;
+
+/// The input vector from its parts: the heat into the plate under each
+/// patch, W; the ambient, deg C; the sink input ([`INPUT_SINK`]).
+pub fn input_vector(patch_w: &[f64; N_PATCHES], ambient_c: f64, sink: f64) -> [f64; N_INPUTS] {
+    let mut w = [0.0; N_INPUTS];
+    w[..N_PATCHES].copy_from_slice(patch_w);
+    w[INPUT_AMBIENT] = ambient_c;
+    w[INPUT_SINK] = sink;
+    w
+}
 
 /// What the modules do at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -11,6 +32,20 @@ pub struct ModuleOutput {
     /// Heat each module puts into the heat sink (pumped heat taken from it,
     /// negative when heating the plate, plus Joule heat), W.
     pub sink_w: [f64; N_PATCHES],
+}
+
+impl ModuleOutput {
+    /// The input vector of `rig` under this module heat: the patch powers,
+    /// the rig's ambient, and as sink input the sink's temperature (a
+    /// constant sink) or the total heat the modules put into the sink node
+    /// (a lumped sink).
+    pub fn inputs(&self, rig: &RigParams) -> [f64; N_INPUTS] {
+        let sink = match rig.sink {
+            Sink::Constant { temperature_c } => temperature_c,
+            Sink::Lumped { .. } => self.sink_w.iter().sum(),
+        };
+        input_vector(&self.plate_w, rig.losses.ambient_c, sink)
+    }
 }
 
 /// The commands the modules really act on, after the faults active at `t_s`,
@@ -76,6 +111,7 @@ pub fn module_heat(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::PerPatch;
 
     fn fault(kind: FaultKind, channel: i32, magnitude: f64) -> Fault {
         Fault { kind, channel, t_start_s: 10.0, t_end_s: 20.0, magnitude }
@@ -101,13 +137,35 @@ mod tests {
     #[test]
     fn linear_model_uses_heating_and_cooling_gains_and_conserves_pumped_heat() {
         let mut rig = RigParams::default();
-        rig.patches.gain_w = plate_model::PerPatch::All(2.0);
-        rig.patches.gain_cooling_w = Some(plate_model::PerPatch::All(1.0));
+        rig.patches.gain_w = PerPatch::All(2.0);
+        rig.patches.gain_cooling_w = Some(PerPatch::All(1.0));
         let mut u = [0.0; N_PATCHES];
         u[0] = 4000.0;
         u[1] = -2000.0;
         let out = module_heat(&rig, &u, &[1.0; N_PATCHES], &[25.0; N_PATCHES], 25.0);
         assert_eq!((out.plate_w[0], out.plate_w[1]), (2.0, -0.5));
         assert_eq!((out.sink_w[0], out.sink_w[1]), (-2.0, 0.5));
+    }
+
+    #[test]
+    fn the_input_vector_puts_patches_ambient_and_sink_in_their_places() {
+        let patch_w: [f64; N_PATCHES] = std::array::from_fn(|p| p as f64 + 0.5);
+        let w = input_vector(&patch_w, 21.0, -3.0);
+        assert_eq!(w[..N_PATCHES], patch_w);
+        assert_eq!((w[INPUT_AMBIENT], w[INPUT_SINK], w.len()), (21.0, -3.0, 18));
+    }
+
+    #[test]
+    fn the_sink_input_is_the_temperature_of_a_constant_sink_and_the_heat_into_a_lumped_one() {
+        let out = ModuleOutput { plate_w: [1.0; N_PATCHES], sink_w: std::array::from_fn(|p| p as f64) };
+        let mut rig = RigParams::default();
+        rig.losses.ambient_c = 22.0;
+        rig.sink = Sink::Constant { temperature_c: 18.0 };
+        let w = out.inputs(&rig);
+        assert_eq!((w[0], w[INPUT_AMBIENT], w[INPUT_SINK]), (1.0, 22.0, 18.0));
+        rig.sink =
+            Sink::Lumped { capacity_j_per_k: 500.0, conductance_to_ambient_w_per_k: 2.0, initial_c: None };
+        // 0 + 1 + ... + 15 W into the sink node.
+        assert_eq!(out.inputs(&rig)[INPUT_SINK], 120.0);
     }
 }
