@@ -26,6 +26,7 @@
 
 use crate::error::CalibError;
 use crate::fractional::{FoModel, StepTable};
+use crate::lm::{Damping, LeastSquaresProblem, LevenbergMarquardt, StopReason};
 
 /// Which model family to fit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -405,137 +406,117 @@ fn initial_guess(pb: &Problem, t_max: f64) -> Params {
     p
 }
 
-/// Levenberg-Marquardt on the projected residual with bounds (parameters at
-/// a bound whose step points outward are held for that iteration). Returns
-/// the parameters, the iterations and whether the convergence test was met.
-fn levenberg_marquardt(pb: &Problem, start: Params, max_iter: usize) -> (Params, usize, bool) {
-    let mut p = start;
-    let (_, mut cost) = pb.cost(&p);
-    let mut lambda = 1e-3;
-    let y: Vec<f64> = pb.y().collect();
-    for iter in 1..=max_iter {
-        let e = pb.evaluate(&p, true);
-        let (k, _) = pb.project(&e.m);
-        if !k.is_finite() {
-            return (p, iter, false);
-        }
-        let mm: f64 = e.m.iter().map(|v| v * v).sum();
-        // Kaufman: d(y_model)/dp ~ K (I - m m^T / m^T m) dm/dp.
-        let mut d: Vec<Vec<f64>> = Vec::new();
-        let mut idx = Vec::new();
-        for j in 0..3 {
-            if !pb.free[j] {
-                continue;
-            }
-            let dj = &e.dm[j];
-            let proj: f64 = dj.iter().zip(&e.m).map(|(a, b)| a * b).sum::<f64>() / mm;
-            d.push(dj.iter().zip(&e.m).map(|(a, b)| k * (a - proj * b)).collect());
-            idx.push(j);
-        }
-        let r: Vec<f64> = y.iter().zip(&e.m).map(|(yi, mi)| yi - k * mi).collect();
-        let nf = idx.len();
-        let mut a = [[0.0; 3]; 3];
-        let mut g = [0.0; 3];
-        for i in 0..nf {
-            g[i] = d[i].iter().zip(&r).map(|(u, v)| u * v).sum();
-            for j in 0..=i {
-                a[i][j] = d[i].iter().zip(&d[j]).map(|(u, v)| u * v).sum();
-                a[j][i] = a[i][j];
-            }
-        }
-        // Try steps with growing damping until the cost drops.
-        let mut accepted = false;
-        for _ in 0..30 {
-            let mut active = [true; 3];
-            let mut step = [0.0; 3];
-            for _ in 0..3 {
-                step = solve_damped(&a, &g, nf, lambda, &active);
-                let mut changed = false;
-                for i in 0..nf {
-                    let j = idx[i];
-                    let at_lo = p[j] <= pb.lo[j] && step[i] < 0.0;
-                    let at_hi = p[j] >= pb.hi[j] && step[i] > 0.0;
-                    if active[i] && (at_lo || at_hi) {
-                        active[i] = false;
-                        changed = true;
-                    }
-                }
-                if !changed {
-                    break;
-                }
-            }
-            let mut trial = p;
-            for i in 0..nf {
-                trial[idx[i]] += step[i];
-            }
-            pb.clamp(&mut trial);
-            let (_, c_new) = pb.cost(&trial);
-            if c_new.is_finite() && c_new < cost {
-                let rel = (cost - c_new) / cost.max(f64::MIN_POSITIVE);
-                let small_step = (0..3).all(|j| (trial[j] - p[j]).abs() < 1e-7 * (1.0 + p[j].abs()));
-                p = trial;
-                cost = c_new;
-                lambda = (lambda * 0.3).max(1e-12);
-                accepted = true;
-                if rel < 1e-10 && small_step {
-                    return (p, iter, true);
-                }
-                break;
-            }
-            // No decrease: if the step is already negligible we are at the minimum.
-            let negligible = (0..nf).all(|i| step[i].abs() < 1e-9 * (1.0 + p[idx[i]].abs()));
-            if negligible {
-                return (p, iter, true);
-            }
-            lambda *= 10.0;
-        }
-        if !accepted {
-            return (p, iter, lambda > 1e6);
-        }
-    }
-    (p, max_iter, false)
+/// The fit as a [`LeastSquaresProblem`] in its free parameters (the
+/// others stay at `fixed`).
+struct Free<'a, 'b> {
+    pb: &'a Problem<'b>,
+    idx: Vec<usize>,
+    fixed: Params,
 }
 
-/// Solves `(A + lambda diag(A)) x = g` on the active parameters (others 0)
-/// by Gaussian elimination with partial pivoting (at most 3 x 3).
-fn solve_damped(a: &[[f64; 3]; 3], g: &[f64; 3], n: usize, lambda: f64, active: &[bool; 3]) -> [f64; 3] {
-    let act: Vec<usize> = (0..n).filter(|&i| active[i]).collect();
-    let m = act.len();
-    let mut mat = [[0.0; 4]; 3];
-    for (r, &i) in act.iter().enumerate() {
-        for (c, &j) in act.iter().enumerate() {
-            mat[r][c] = a[i][j];
+/// A point of [`Free`]: its free parameters, all three, and the cost.
+struct FreePoint {
+    x: Vec<f64>,
+    p: Params,
+    cost: f64,
+}
+
+impl Free<'_, '_> {
+    fn params(&self, x: &[f64]) -> Params {
+        let mut p = self.fixed;
+        for (&j, &v) in self.idx.iter().zip(x) {
+            p[j] = v;
         }
-        mat[r][r] += lambda * a[i][i].max(1e-300);
-        mat[r][3] = g[i];
+        p
     }
-    for col in 0..m {
-        let piv = (col..m).max_by(|&x, &y| mat[x][col].abs().total_cmp(&mat[y][col].abs())).unwrap_or(col);
-        mat.swap(col, piv);
-        let d = mat[col][col];
-        if d == 0.0 || !d.is_finite() {
-            return [0.0; 3];
+}
+
+impl LeastSquaresProblem for Free<'_, '_> {
+    type Point = FreePoint;
+    type Error = std::convert::Infallible;
+
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.idx.iter().map(|&j| self.pb.lo[j]).collect(), self.idx.iter().map(|&j| self.pb.hi[j]).collect())
+    }
+
+    fn evaluate(&self, x: &[f64]) -> Result<FreePoint, Self::Error> {
+        let p = self.params(x);
+        let (_, cost) = self.pb.cost(&p);
+        Ok(FreePoint { x: x.to_vec(), p, cost })
+    }
+
+    fn x<'p>(&self, point: &'p FreePoint) -> &'p [f64] {
+        &point.x
+    }
+
+    fn cost(&self, point: &FreePoint) -> f64 {
+        point.cost
+    }
+
+    /// Kaufman: d(y_model)/dp ~ K (I - m m^T / m^T m) dm/dp; the gradient
+    /// of the residual r = y - K m is its negative.
+    fn normal_equations(&self, point: &mut FreePoint) -> Result<Option<(Vec<f64>, Vec<f64>)>, Self::Error> {
+        let pb = self.pb;
+        let e = pb.evaluate(&point.p, true);
+        let (k, _) = pb.project(&e.m);
+        if !k.is_finite() {
+            return Ok(None);
         }
-        for r in col + 1..m {
-            let f = mat[r][col] / d;
-            for c in col..4 {
-                mat[r][c] -= f * mat[col][c];
+        let mm: f64 = e.m.iter().map(|v| v * v).sum();
+        let d: Vec<Vec<f64>> = self
+            .idx
+            .iter()
+            .map(|&j| {
+                let dj = &e.dm[j];
+                let proj: f64 = dj.iter().zip(&e.m).map(|(a, b)| a * b).sum::<f64>() / mm;
+                dj.iter().zip(&e.m).map(|(a, b)| k * (a - proj * b)).collect()
+            })
+            .collect();
+        let r: Vec<f64> = pb.y().zip(&e.m).map(|(yi, mi)| yi - k * mi).collect();
+        let nf = d.len();
+        let mut a = vec![0.0; nf * nf];
+        let mut g = vec![0.0; nf];
+        for i in 0..nf {
+            g[i] = -d[i].iter().zip(&r).map(|(u, v)| u * v).sum::<f64>();
+            for j in 0..=i {
+                a[i * nf + j] = d[i].iter().zip(&d[j]).map(|(u, v)| u * v).sum();
+                a[j * nf + i] = a[i * nf + j];
             }
         }
+        Ok(Some((a, g)))
     }
-    let mut x = [0.0; 3];
-    for r in (0..m).rev() {
-        let mut s = mat[r][3];
-        for c in r + 1..m {
-            s -= mat[r][c] * x[c];
-        }
-        x[r] = s / mat[r][r];
-    }
-    let mut out = [0.0; 3];
-    for (r, &i) in act.iter().enumerate() {
-        out[i] = x[r];
-    }
-    out
+}
+
+/// Levenberg-Marquardt ([`crate::lm`]) on the projected residual with
+/// bounds (parameters at a bound whose step points outward are held for
+/// that iteration). Returns the parameters, the iterations and whether a
+/// convergence test was met (relative cost decrease below 1e-10 and a
+/// step below 1e-7 (1 + |p|), or a rejected step already below 1e-9).
+fn levenberg_marquardt(pb: &Problem, start: Params, max_iter: usize) -> (Params, usize, bool) {
+    let idx: Vec<usize> = (0..3).filter(|&j| pb.free[j]).collect();
+    let free = Free { pb, idx, fixed: start };
+    let x0: Vec<f64> = free.idx.iter().map(|&j| start[j]).collect();
+    let solver = LevenbergMarquardt {
+        max_iterations: max_iter,
+        damping: Damping::Factor { initial: 1e-3, down: 0.3, up: 10.0, floor: 1e-12 },
+        max_trials: 30,
+        diagonal_floor: 0.0,
+        hold_at_bounds: true,
+        gradient_tol: None,
+        gradient_step_tol: None,
+        small_decrease: None,
+        relative_tol: Some((1e-10, 1e-7)),
+        zero_step: 0.0,
+        negligible_step: Some(1e-9),
+    };
+    let Ok(rep) = solver.minimize(&free, &x0);
+    // Every way but the iteration limit and a degenerate model ends at a
+    // minimum: after 30 rejected trials the damping is beyond 1e6, where
+    // the step is negligible.
+    let degenerate = rep.stop == StopReason::Degenerate;
+    let converged = !degenerate && rep.stop != StopReason::MaxIterations;
+    // A degenerate model ends the iteration it was found in.
+    (rep.point.p, rep.iterations + usize::from(degenerate), converged)
 }
 
 #[cfg(test)]

@@ -1,6 +1,11 @@
-//! Identification of fractional-order transfer functions from plate-twin
-//! recordings, and PI tuning on the identified models.
+//! From plate-twin recordings to models: calibration of the plate model's
+//! physical parameters, identification of fractional-order transfer
+//! functions, and PI tuning on the identified models.
 //!
+//! - [`calibrate`]: the plate model's conductivity, module gains, sink
+//!   conductances, face loss and lumped sink fitted to a recording's camera
+//!   pixels, with uncertainties, and the parameter file `twin run` reads
+//!   (the core of `twin calibrate`).
 //! - [`special`]: the gamma and Mittag-Leffler functions; the exact step
 //!   response of `K / (T s^alpha + 1)` is `K [1 - E_alpha(-t^alpha / T)]`.
 //! - [`fractional`]: Grünwald-Letnikov simulation of `K e^(-L s) / (T s^alpha + 1)`
@@ -9,6 +14,8 @@
 //!   uses.
 //! - [`fit`]: separable least squares (K eliminated, Levenberg-Marquardt on
 //!   `T`, `alpha`, `L`) on segments of step data, with FIT %.
+//! - [`lm`]: the one Levenberg-Marquardt solver that [`fit`] and
+//!   [`calibrate`] use, behind a residual-problem trait.
 //! - [`identify`]: from a recording of the one-channel-at-a-time protocol to
 //!   a report of `G_ij` (JSON via serde) and a table like the PHELP paper's
 //!   Table 2.
@@ -23,6 +30,7 @@ pub mod error;
 pub mod fit;
 pub mod fractional;
 pub mod identify;
+pub mod lm;
 pub mod special;
 pub mod tune;
 

@@ -31,7 +31,7 @@ use rayon::prelude::*;
 
 use super::CalibError;
 use super::data::{Data, FrameSet};
-use super::linalg::{Groups, LinearSolve, at_b, lstsq, solve_spd, solve_upper_t, spd_inverse};
+use super::linalg::{Groups, LinearSolve, at_b, lstsq, solve_upper_t};
 use super::model::{Gains, Modal, Propagator, Side, predict, predict_into, signal_response_into};
 
 /// A nonlinear parameter.
@@ -131,18 +131,18 @@ pub(crate) fn rig_for(base: &RigParams, nl: &[Nl], theta: &[f64]) -> RigParams {
 
 /// The fixed gains plus the fitted columns' values.
 pub(crate) fn gains_with(layout: &Layout, coef: &[f64]) -> Gains {
-    let (mut heat, mut cool) = layout.fixed;
+    let mut g = layout.fixed;
     for (&(p, side), &c) in layout.cols.iter().zip(coef) {
         match side {
             Side::Both => {
-                heat[p] = c;
-                cool[p] = c;
+                g.heating_w[p] = c;
+                g.cooling_w[p] = c;
             }
-            Side::Heating => heat[p] = c,
-            Side::Cooling => cool[p] = c,
+            Side::Heating => g.heating_w[p] = c,
+            Side::Cooling => g.cooling_w[p] = c,
         }
     }
-    (heat, cool)
+    g
 }
 
 /// The problem: data, fixed parameters, grid and layout.
@@ -362,7 +362,7 @@ impl Problem<'_> {
 /// J = -P D (P removes the gain columns), from the products of [`Derivs`]:
 /// J^T J = D^T D - (A^T D)^T (A^T A)^-1 (A^T D) and, r being orthogonal to
 /// the gain columns, J^T r = -D^T r. Row-major n x n and n.
-fn normal_equations(ls: &LinearSolve, dv: &Derivs) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn normal_equations(ls: &LinearSolve, dv: &Derivs) -> (Vec<f64>, Vec<f64>) {
     let n = dv.dtd.nrows();
     let nk = ls.ncols();
     // W = R^-T (A^T D), nk x n: J^T J = D^T D - W^T W.
@@ -389,351 +389,6 @@ fn normal_equations(ls: &LinearSolve, dv: &Derivs) -> (Vec<f64>, Vec<f64>) {
     }
     let g = dv.dtr.iter().map(|v| -v).collect();
     (h, g)
-}
-
-/// Why the outer iteration stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StopReason {
-    /// The gradient is orthogonal to the residual to within the tolerance.
-    GradientTolerance,
-    /// The Gauss-Newton step would lower the cost by less than the
-    /// tolerance times the noise variance: the parameters are within a
-    /// fraction of a standard error of the minimum.
-    StepTolerance,
-    /// Three accepted steps in a row lowered the cost by less than the
-    /// tolerance times the noise variance: statistically, nothing is left
-    /// to gain.
-    CostTolerance,
-    /// The iteration limit was reached.
-    MaxIterations,
-    /// No step along the damped direction reduced the cost.
-    NoDecrease,
-    /// Nothing nonlinear to fit: the linear solve is the answer.
-    LinearOnly,
-}
-
-impl StopReason {
-    /// True for the reasons that mean a minimum was found.
-    pub fn converged(self) -> bool {
-        matches!(
-            self,
-            StopReason::GradientTolerance
-                | StopReason::StepTolerance
-                | StopReason::CostTolerance
-                | StopReason::LinearOnly
-        )
-    }
-}
-
-/// Settings of the outer iteration.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct LmSettings {
-    pub max_iterations: usize,
-    pub gradient_tol: f64,
-    pub step_tol_chi2: f64,
-    pub cost_tol_chi2: f64,
-}
-
-/// The result of the outer iteration.
-pub(crate) struct LmResult {
-    pub eval: Eval,
-    /// Derivatives at the optimum.
-    pub d: Derivs,
-    pub stop: StopReason,
-    pub iterations: usize,
-    pub evaluations: usize,
-}
-
-/// Consecutive small accepted steps that stop the iteration.
-const COST_TOL_STEPS: usize = 3;
-
-/// Fit frames per frame of the thinned problem that [`fit`] starts on.
-const WARM_STRIDE: usize = 8;
-
-/// Fewest fit frames for which [`fit`] starts on a thinned problem.
-const WARM_MIN_FRAMES: usize = 64 * WARM_STRIDE;
-
-/// [`levenberg_marquardt`], started from the optimum of the same problem on
-/// every [`WARM_STRIDE`]-th frame: that problem costs a fraction of the
-/// full one per iteration (fewer residuals and time steps; the model
-/// builds stay) and its optimum lies within a few standard errors of the
-/// full one's, so that the full iteration needs only one or two steps.
-/// The evaluations of both are counted.
-pub(crate) fn fit(pb: &Problem<'_>, theta0: Vec<f64>, s: &LmSettings) -> Result<LmResult, CalibError> {
-    if pb.layout.nl.is_empty() || pb.data.fit.n_frames() < WARM_MIN_FRAMES {
-        return levenberg_marquardt(pb, theta0, s);
-    }
-    let thin = pb.data.thinned(WARM_STRIDE);
-    let pb_thin = Problem {
-        data: &thin,
-        base: pb.base.clone(),
-        grid: pb.grid,
-        reduced: pb.reduced.clone(),
-        layout: pb.layout.clone(),
-        par: pb.par,
-        parallel: pb.parallel,
-        fd_step: pb.fd_step,
-    };
-    // The thinned problem from each start; the lowest cost wins.
-    let mut best: Option<LmResult> = None;
-    let mut evaluations = 0;
-    for t0 in sink_starts(&pb.layout.nl, &theta0) {
-        let warm = levenberg_marquardt(&pb_thin, t0, s)?;
-        evaluations += warm.evaluations;
-        if warm.eval.cost.is_finite() && best.as_ref().is_none_or(|b| warm.eval.cost < b.eval.cost) {
-            best = Some(warm);
-        }
-    }
-    let start = best.map_or(theta0, |b| b.eval.theta);
-    let mut lm = levenberg_marquardt(pb, start, s)?;
-    lm.evaluations += evaluations;
-    Ok(lm)
-}
-
-/// Time constants C / G of the sink node that [`fit`] starts from, s: a
-/// start far from the truth can send the capacity to its bound (a sink so
-/// heavy it stays at ambient: a plateau where the capacity's gradient
-/// vanishes; seen in 6 of 20 dynamic datasets with the 16 points).
-const SINK_START_TAUS_S: [f64; 4] = [30.0, 100.0, 300.0, 1000.0];
-
-/// `theta0`, and with the sink node fitted, `theta0` with its capacity
-/// set for each of [`SINK_START_TAUS_S`] at the start's conductance.
-fn sink_starts(nl: &[Nl], theta0: &[f64]) -> Vec<Vec<f64>> {
-    let ic = nl.iter().position(|&p| p == Nl::SinkCapacity);
-    let ig = nl.iter().position(|&p| p == Nl::SinkToAmbient);
-    let (Some(ic), Some(ig)) = (ic, ig) else { return vec![theta0.to_vec()] };
-    let [lo, hi] = bounds(Nl::SinkCapacity);
-    let mut out = vec![theta0.to_vec()];
-    for tau in SINK_START_TAUS_S {
-        let mut t = theta0.to_vec();
-        t[ic] = (tau * theta0[ig].exp()).clamp(lo, hi).ln();
-        if (t[ic] - theta0[ic]).abs() > 0.1 {
-            out.push(t);
-        }
-    }
-    out
-}
-
-/// Levenberg-Marquardt (Nielsen's damping update, Marquardt's diagonal
-/// scaling) on the projected residual, within the log bounds.
-pub(crate) fn levenberg_marquardt(
-    pb: &Problem<'_>,
-    theta0: Vec<f64>,
-    s: &LmSettings,
-) -> Result<LmResult, CalibError> {
-    let n = theta0.len();
-    let (lo, hi): (Vec<f64>, Vec<f64>) = pb
-        .layout
-        .nl
-        .iter()
-        .map(|&p| {
-            let [a, b] = bounds(p);
-            (a.ln(), b.ln())
-        })
-        .unzip();
-    let mut ev = pb.eval(&theta0)?;
-    let mut evaluations = 1;
-    if n == 0 {
-        let d = pb.derivatives(&ev)?;
-        return Ok(LmResult { eval: ev, d, stop: StopReason::LinearOnly, iterations: 0, evaluations });
-    }
-    let m = ev.ls.resid.len();
-    let p_total = n + ev.ls.ncols() + pb.data.fit.n_int;
-    let dof = (m.saturating_sub(p_total)).max(1) as f64;
-    let mut d = pb.derivatives(&ev)?;
-    evaluations += n;
-    let mut mu = 1e-3;
-    let mut nu = 2.0;
-    let mut iterations = 0;
-    let mut small_steps = 0;
-    let stop;
-    loop {
-        let (h, g) = normal_equations(&ev.ls, &d);
-        // Gradient test: the cosine between the residual and each column.
-        let rn = ev.cost.sqrt();
-        let cos = (0..n)
-            .map(|k| {
-                let jn = h[k * n + k].sqrt();
-                if jn > 0.0 && rn > 0.0 { g[k].abs() / (jn * rn) } else { 0.0 }
-            })
-            .fold(0.0, f64::max);
-        if cos <= s.gradient_tol {
-            stop = StopReason::GradientTolerance;
-            break;
-        }
-        // Step test: the undamped Gauss-Newton step would lower the cost by
-        // less than `step_tol_chi2` s^2 (it is then a fraction of a
-        // standard error in every direction).
-        let s2 = ev.cost / dof;
-        let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
-        if let Some(gn) = solve_spd(&h, &neg_g) {
-            let red: f64 = gn.iter().zip(&g).map(|(a, b)| -a * b).sum::<f64>() / s2;
-            if red <= s.step_tol_chi2 {
-                stop = StopReason::StepTolerance;
-                break;
-            }
-        }
-        if iterations >= s.max_iterations {
-            stop = StopReason::MaxIterations;
-            break;
-        }
-        iterations += 1;
-        let mut accepted = None;
-        for _ in 0..30 {
-            let mut a = h.clone();
-            for k in 0..n {
-                let dk = h[k * n + k].max(1e-12 * (0..n).map(|i| h[i * n + i]).fold(0.0, f64::max));
-                a[k * n + k] += mu * dk;
-            }
-            let Some(delta) = solve_spd(&a, &neg_g) else {
-                mu *= nu;
-                nu *= 2.0;
-                continue;
-            };
-            let th_new: Vec<f64> = (0..n).map(|k| (ev.theta[k] + delta[k]).clamp(lo[k], hi[k])).collect();
-            let step: Vec<f64> = (0..n).map(|k| th_new[k] - ev.theta[k]).collect();
-            if step.iter().all(|&x| x.abs() < 1e-12) {
-                break;
-            }
-            let ev_new = pb.eval(&th_new)?;
-            evaluations += 1;
-            let mut hs = 0.0;
-            for a in 0..n {
-                for b in 0..n {
-                    hs += step[a] * h[a * n + b] * step[b];
-                }
-            }
-            let gs: f64 = step.iter().zip(&g).map(|(a, b)| a * b).sum();
-            let predicted = -(2.0 * gs + hs);
-            let actual = ev.cost - ev_new.cost;
-            if actual > 0.0 {
-                let rho = if predicted > 0.0 { actual / predicted } else { 1.0 };
-                mu *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
-                nu = 2.0;
-                accepted = Some((ev_new, actual));
-                break;
-            }
-            mu *= nu;
-            nu *= 2.0;
-        }
-        let Some((ev_new, actual)) = accepted else {
-            stop = StopReason::NoDecrease;
-            break;
-        };
-        let s2_now = ev.cost / dof;
-        small_steps = if actual < s.cost_tol_chi2 * s2_now { small_steps + 1 } else { 0 };
-        ev = ev_new;
-        d = pb.derivatives(&ev)?;
-        evaluations += n;
-        if small_steps >= COST_TOL_STEPS {
-            stop = StopReason::CostTolerance;
-            break;
-        }
-    }
-    Ok(LmResult { eval: ev, d, stop, iterations, evaluations })
-}
-
-/// Covariance of (theta, fitted gains) and what the offsets need.
-pub(crate) struct Covariance {
-    /// Residual variance s^2 = RSS / (n - p), K^2.
-    pub s2: f64,
-    /// Number of parameters p (nonlinear, gains, offsets).
-    pub n_params: usize,
-    /// Covariance of [theta (log units), gains (W, kept columns in
-    /// layout order; dropped ones have infinite variance)], square.
-    pub cov: Mat<f64>,
-    /// Per-interval means of every column of [D, A] (unscaled), for the
-    /// offsets' variances.
-    pub means: Vec<Vec<f64>>,
-    /// Rows per interval.
-    pub counts: Vec<f64>,
-}
-
-/// The covariance at the optimum from the full Jacobian [D, A, offsets]
-/// (the offsets eliminated by centring: a Schur complement).
-///
-/// Outputs that average different numbers of pixels (the single-pixel
-/// points and the blocks of `pixels_all`) have different noise variances
-/// but equal weights in the fit, so one pooled s^2 misstates the spread of
-/// the estimates (on a recording of the fit's own model, the gains'
-/// standard errors come out about 20 % larger with the sandwich: the
-/// points carry part of their information, with bin^2 times the blocks'
-/// noise variance). The covariance is then the sandwich
-/// N^-1 (J^T S J) N^-1, N = J^T J, with S the residual variance of each
-/// output's class (outputs of as many pixels), each estimated from its own
-/// residuals with the same degrees-of-freedom factor n / (n - p). With one
-/// class this is s^2 N^-1.
-pub(crate) fn covariance(pb: &Problem<'_>, ev: &Eval, d: &Derivs) -> Covariance {
-    let fs = &pb.data.fit;
-    let g = Groups { interval: &fs.interval, n_int: fs.n_int, n_out: pb.data.n_out() };
-    let m = ev.ls.resid.len();
-    let n_th = d.dtd.nrows();
-    let nk = ev.ls.ncols();
-    let n_cols = pb.layout.cols.len();
-    let kept: Vec<usize> = (0..n_cols).filter(|c| !ev.dropped.contains(c)).collect();
-    let mut means = Vec::with_capacity(n_th + n_cols);
-    means.extend(d.means.iter().cloned());
-    // [D, A]^T [D, A] from the products already formed.
-    let dim_j = n_th + nk;
-    let nmat = Mat::<f64>::from_fn(dim_j, dim_j, |a, b| match (a < n_th, b < n_th) {
-        (true, true) => d.dtd[(a, b)],
-        (true, false) => d.dta[(a, b - n_th)],
-        (false, true) => d.dta[(b, a - n_th)],
-        (false, false) => ev.ls.gram[(a - n_th, b - n_th)],
-    });
-    let inv = if dim_j > 0 { spd_inverse(&nmat) } else { nmat.clone() };
-    let n_params = n_th + nk + fs.n_int;
-    let dof = (m.saturating_sub(n_params)).max(1) as f64;
-    let s2 = ev.ls.rss / dof;
-    // Residual variance per output class (outputs of as many pixels).
-    let (inv, scaled) = if !d.class_grams.is_empty() && dim_j > 0 {
-        let n_out = pb.data.n_out();
-        let (classes, of) = output_classes(pb.data);
-        let (mut rss, mut rows) = (vec![0.0f64; classes.len()], vec![0.0f64; classes.len()]);
-        for (i, r) in ev.ls.resid.iter().enumerate() {
-            rss[of[i % n_out]] += r * r;
-            rows[of[i % n_out]] += 1.0;
-        }
-        let var: Vec<f64> = rss.iter().zip(&rows).map(|(s, n)| s / n.max(1.0) * m as f64 / dof).collect();
-        let major = (0..classes.len()).find(|c| d.class_grams.iter().all(|g| g.0 != *c)).unwrap_or(0);
-        // J^T S J = var_major N + sum over the minor classes (var_c - var_major) G_c.
-        let mut meat = Mat::<f64>::from_fn(dim_j, dim_j, |a, b| var[major] * nmat[(a, b)]);
-        for (c, gc) in &d.class_grams {
-            let w = var[*c] - var[major];
-            meat = Mat::<f64>::from_fn(dim_j, dim_j, |a, b| meat[(a, b)] + w * gc[(a, b)]);
-        }
-        let sandwich = &inv * &meat * &inv;
-        (sandwich, true)
-    } else {
-        (inv, false)
-    };
-    // The sandwich carries the noise variances; s^2 N^-1 otherwise.
-    let noise = if scaled { 1.0 } else { s2 };
-    // Back to the gains' own units, on the full column list.
-    let dim = n_th + n_cols;
-    let mut cov = Mat::<f64>::zeros(dim, dim);
-    let idx = |i: usize| -> Option<(usize, f64)> {
-        if i < n_th {
-            Some((i, 1.0))
-        } else {
-            let c = i - n_th;
-            kept.iter().position(|&k| k == c).map(|pos| (n_th + pos, 1.0 / ev.ls.scale[c]))
-        }
-    };
-    for a in 0..dim {
-        for b in 0..dim {
-            cov[(a, b)] = match (idx(a), idx(b)) {
-                (Some((ia, sa)), Some((ib, sb))) => noise * inv[(ia, ib)] * sa * sb,
-                _ if a == b => f64::INFINITY,
-                _ => 0.0,
-            };
-        }
-    }
-    for c in 0..n_cols {
-        means.push(ev.col_means[c].clone());
-    }
-    Covariance { s2, n_params, cov, means, counts: g.counts() }
 }
 
 /// Per-output FIT % and RMSE of the prediction `yhat` (offsets included).
@@ -803,6 +458,7 @@ mod tests {
     use plate_sim::{Recorder, RecorderError, Simulation};
 
     use super::*;
+    use crate::calibrate::solve::WARM_STRIDE;
     use crate::calibrate::{CalibrateOptions, base_rig, load};
 
     struct H5(RecordingWriter);
@@ -817,24 +473,6 @@ mod tests {
         fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
             ControlFlow::Continue(())
         }
-    }
-
-    /// With the sink node fitted the warm start also tries each time
-    /// constant at the start's conductance; without it, the start alone.
-    #[test]
-    fn sink_starts_span_the_time_constants() {
-        let nl = [Nl::Conductivity, Nl::SinkCapacity, Nl::SinkToAmbient];
-        let theta0 = [150f64.ln(), 900f64.ln(), 3f64.ln()];
-        let starts = sink_starts(&nl, &theta0);
-        assert_eq!(starts[0], theta0.to_vec());
-        // tau 300 s at G = 3 W/K is the start's own capacity: not repeated.
-        let taus: Vec<f64> = starts[1..].iter().map(|t| (t[1] - t[2]).exp()).collect();
-        assert_eq!(taus.len(), 3);
-        for (tau, want) in taus.iter().zip([30.0, 100.0, 1000.0]) {
-            assert!((tau - want).abs() < 1e-9 * want, "{taus:?}");
-        }
-        assert!(starts.iter().all(|t| t[0] == theta0[0] && t[2] == theta0[2]));
-        assert_eq!(sink_starts(&nl[..1], &theta0[..1]), vec![theta0[..1].to_vec()]);
     }
 
     /// The warm start's thinned problem drops only time-line events where
@@ -876,7 +514,7 @@ mod tests {
         assert!(thin.timeline.len() < data.timeline.len() / 2, "{} events kept", thin.timeline.len());
 
         let base = base_rig(&o, &data);
-        let gains = (base.patches.heating_gains_w(), base.patches.cooling_gains_w());
+        let gains = Gains::of(&base);
         let problem = |d| Problem {
             data: d,
             base: base.clone(),

@@ -286,43 +286,6 @@ pub(crate) fn solve_upper_t(r: MatRef<'_, f64>, b: &[f64]) -> Vec<f64> {
     x
 }
 
-/// Solves the symmetric positive definite system `a x = b` (row-major
-/// n x n) by Cholesky; None if it is not numerically positive definite.
-pub(crate) fn solve_spd(a: &[f64], b: &[f64]) -> Option<Vec<f64>> {
-    let n = b.len();
-    let mut l = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..=i {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= l[i * n + k] * l[j * n + k];
-            }
-            if i == j {
-                if s.is_nan() || s <= 0.0 {
-                    return None;
-                }
-                l[i * n + i] = s.sqrt();
-            } else {
-                l[i * n + j] = s / l[j * n + j];
-            }
-        }
-    }
-    let mut y = b.to_vec();
-    for i in 0..n {
-        for k in 0..i {
-            y[i] -= l[i * n + k] * y[k];
-        }
-        y[i] /= l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        for k in i + 1..n {
-            y[i] -= l[k * n + i] * y[k];
-        }
-        y[i] /= l[i * n + i];
-    }
-    Some(y)
-}
-
 /// The (pseudo-)inverse of a symmetric positive semi-definite matrix,
 /// through its eigendecomposition after scaling to unit diagonal;
 /// directions with eigenvalues below `1e-12` of the largest are left out

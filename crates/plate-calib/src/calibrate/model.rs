@@ -369,7 +369,20 @@ pub(crate) fn signal_response_into(
 }
 
 /// Heating and cooling gain of every channel, W at full duty.
-pub(crate) type Gains = ([f64; N_PATCHES], [f64; N_PATCHES]);
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Gains {
+    /// W pumped into the plate at +4000 counts.
+    pub heating_w: [f64; N_PATCHES],
+    /// W pumped out of the plate at -4000 counts (positive).
+    pub cooling_w: [f64; N_PATCHES],
+}
+
+impl Gains {
+    /// The gains of `rig`.
+    pub(crate) fn of(rig: &RigParams) -> Self {
+        Gains { heating_w: rig.patches.heating_gains_w(), cooling_w: rig.patches.cooling_gains_w() }
+    }
+}
 
 /// The deviation of every output from the rest temperature at the
 /// `events` with all gains given, plus the ambient's own deviation where
@@ -392,7 +405,8 @@ pub(crate) fn predict_into(
         |j, f| {
             let u = &timeline.u[j];
             for p in 0..N_PATCHES {
-                w[p] = gains.0[p] * Side::Heating.drive(u[p]) + gains.1[p] * Side::Cooling.drive(u[p]);
+                w[p] = gains.heating_w[p] * Side::Heating.drive(u[p])
+                    + gains.cooling_w[p] * Side::Cooling.drive(u[p]);
             }
             w[INPUT_AMBIENT] = timeline.ambient_dev.as_ref().map_or(0.0, |a| a[j]);
             if let Some(joule) = &modal.joule_w {

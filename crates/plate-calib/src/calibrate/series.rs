@@ -9,6 +9,7 @@ use plate_model::{N_PATCHES, RigParams};
 
 use super::data::{Data, FrameSet};
 use super::engine::{Layout, Problem, predict_with_offsets};
+use super::model::Gains;
 use super::{CalibError, CalibrateOptions, FitParam, base_rig, load};
 
 /// Measured and predicted temperatures at the 16 measurement points on one
@@ -73,7 +74,7 @@ fn with_given<R>(
     o.base = Some(params.clone());
     let data = load(path, &o)?;
     let base = base_rig(&o, &data);
-    let gains = (base.patches.heating_gains_w(), base.patches.cooling_gains_w());
+    let gains = Gains::of(&base);
     let pb = Problem {
         data: &data,
         base,
