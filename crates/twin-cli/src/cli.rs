@@ -47,7 +47,8 @@ pub struct CalibrateArgs {
     #[arg(long, value_name = "PARAMS")]
     pub init: Option<PathBuf>,
     /// Parameters to fit, comma separated: conductivity, gain, gain_cooling,
-    /// sink_conductance, loss, sink_dynamics, camera_bias.
+    /// sink_conductance, loss, sink_dynamics, joule (the modules' Joule heat
+    /// into a lumped sink, one value for all), camera_bias.
     #[arg(long, default_value = "conductivity,gain,sink_conductance,loss")]
     pub fit: String,
     /// Fit window, s: T0..T1 (default: all).

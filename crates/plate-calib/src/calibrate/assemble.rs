@@ -5,6 +5,7 @@ use std::path::Path;
 
 use plate_io::ParamsFile;
 use plate_model::{N_PATCHES, PerPatch, Sink};
+use plate_solver::INPUT_SINK;
 
 use super::covariance::Covariance;
 use super::data::Data;
@@ -12,13 +13,20 @@ use super::engine::{self, Nl, Problem, gains_with, predict_with_offsets};
 use super::grid_error::GridError;
 use super::model::{Gains, Side};
 use super::report::{CalibrationReport, Correlation, Derived, Estimate, FitStats, Parameters};
-use super::setup::{Setup, col_name};
+use super::setup::{JOULE_NAME, Setup, col_name};
 use super::solve::LmResult;
 use super::{CalibrateOptions, FitParam, stats};
 
 /// Standard error of ln v above which a fitted value is reported as
-/// poorly determined (its 95 % interval spans more than a factor 2 either way).
+/// poorly determined (its 95 % interval spans more than a factor 2 either way);
+/// for a linear value (the Joule heat), the same bound on std / |value|.
 const POORLY_DETERMINED_STD_LOG: f64 = 0.35;
+
+/// Correlation (in magnitude) beyond which the sink's capacity, its
+/// conductance to ambient and the Joule heat are reported as not told
+/// apart by the recording: their intervals then hold only along the
+/// valley the data determine, not one by one.
+const SINK_CORRELATION_LIMIT: f64 = 0.95;
 
 /// The fit at its optimum: the outer iteration, the covariance and the
 /// grid's discretization error.
@@ -78,7 +86,8 @@ impl Ctx<'_> {
         let ev = &self.sol.lm.eval;
         let matches = |s: Side| match side {
             Side::Cooling => s == Side::Cooling,
-            _ => s == Side::Both || s == Side::Heating,
+            Side::Joule => s == Side::Joule,
+            Side::Both | Side::Heating => s == Side::Both || s == Side::Heating,
         };
         let cols = &self.setup.layout.cols;
         if let Some(c) = cols.iter().position(|&(q, s)| q == p && matches(s)) {
@@ -159,6 +168,9 @@ impl Ctx<'_> {
             None => Estimate::linear(offsets[0], self.offset_var(0), None),
         };
         let bias_est = self.fit(FitParam::CameraBias).then(|| self.camera_bias(offsets, warnings));
+        let joule_est = self
+            .fit(FitParam::Joule)
+            .then(|| self.col_est(INPUT_SINK, Side::Joule).unwrap_or_else(Estimate::unidentified));
         Parameters {
             conductivity_w_per_m_k: k_est,
             loss_w_per_m2_k: h_est,
@@ -169,6 +181,7 @@ impl Ctx<'_> {
             ambient_c: ambient_est,
             sink_capacity_j_per_k: sink_est(Nl::SinkCapacity),
             sink_conductance_to_ambient_w_per_k: sink_est(Nl::SinkToAmbient),
+            joule_w_at_full_duty: joule_est,
         }
     }
 
@@ -197,11 +210,14 @@ impl Ctx<'_> {
     }
 
     /// Warnings about values at a bound and values the data pin down only
-    /// to a factor of 2 or worse (reported, but not to be read as measured).
-    fn value_warnings(&self, warnings: &mut Vec<String>) {
+    /// to a factor of 2 or worse (reported, but not to be read as measured);
+    /// returns their names.
+    fn value_warnings(&self, params: &Parameters, warnings: &mut Vec<String>) -> Vec<String> {
+        let mut poor = Vec::new();
         let bound_hits = self.bound_hits();
         for &(p, v) in &bound_hits {
             warnings.push(format!("{} = {v} is at its bound: its interval is not meaningful", p.name()));
+            poor.push(p.name());
         }
         let ge = self.sol.ge.as_ref();
         for (i, &p) in self.nl().iter().enumerate() {
@@ -224,6 +240,51 @@ impl Ctx<'_> {
                     v * (1.96 * s_log).exp(),
                     (1.96 * s_log).exp()
                 ));
+                poor.push(p.name());
+            }
+        }
+        if let Some(Estimate { value: Some(v), std: Some(s), ci95: Some([lo, hi]), .. }) =
+            &params.joule_w_at_full_duty
+            && *s > POORLY_DETERMINED_STD_LOG * v.abs()
+        {
+            warnings.push(format!(
+                "{JOULE_NAME} = {v:.4}: poorly determined by this recording, 95 % interval {lo:.3} .. {hi:.3}"
+            ));
+            poor.push(JOULE_NAME.to_string());
+        }
+        self.sink_separation(warnings, &mut poor);
+        poor
+    }
+
+    /// The sink's capacity, conductance to ambient and Joule heat, when
+    /// fitted together: any pair correlated beyond
+    /// [`SINK_CORRELATION_LIMIT`] is named (the recording does not separate them).
+    fn sink_separation(&self, warnings: &mut Vec<String>, poor: &mut Vec<String>) {
+        let n_th = self.nl().len();
+        let joule = self.setup.layout.cols.iter().position(|c| c.1 == Side::Joule).map(|c| n_th + c);
+        let members: Vec<(String, usize)> = [
+            self.position(Nl::SinkCapacity).map(|i| (Nl::SinkCapacity.name(), i)),
+            self.position(Nl::SinkToAmbient).map(|i| (Nl::SinkToAmbient.name(), i)),
+            joule.filter(|&i| self.var(i).is_finite()).map(|i| (JOULE_NAME.to_string(), i)),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        let cov = &self.sol.cov.cov;
+        for (a, (na, ia)) in members.iter().enumerate() {
+            for (nb, ib) in &members[a + 1..] {
+                let r = cov[(*ia, *ib)] / (cov[(*ia, *ia)] * cov[(*ib, *ib)]).sqrt();
+                if r.abs() > SINK_CORRELATION_LIMIT {
+                    warnings.push(format!(
+                        "{na} and {nb}: correlated {r:.3} on this recording, which does not separate them: \
+                         each one's interval holds only with the other at its value"
+                    ));
+                    for n in [na, nb] {
+                        if !poor.contains(n) {
+                            poor.push(n.clone());
+                        }
+                    }
+                }
             }
         }
     }
@@ -295,9 +356,18 @@ impl Ctx<'_> {
 
     /// The parameter file: the base with every fitted value, the camera
     /// mapping and the provenance.
-    fn params_file(&self, path: &Path, ambient_c: f64, gains: &Gains, rmse_k: f64) -> ParamsFile {
+    fn params_file(
+        &self,
+        path: &Path,
+        ambient_c: f64,
+        gains: &Gains,
+        joule: Option<f64>,
+        rmse_k: f64,
+    ) -> ParamsFile {
         let base = &self.setup.base;
         let mut rig = engine::rig_for(base, self.nl(), self.theta());
+        // The fitted Joule heat, or the base's when it is not fitted.
+        rig.patches.joule_w_at_full_duty = joule.map_or_else(|| self.setup.joule_base.clone(), PerPatch::All);
         rig.losses.ambient_c = ambient_c;
         if let Sink::Constant { temperature_c } = &mut rig.sink {
             *temperature_c = ambient_c;
@@ -321,12 +391,25 @@ impl Ctx<'_> {
 
 /// FIT % and RMSE on the fit window and, when given, the validation
 /// window (physics fixed, offsets fitted per FFC interval of each).
-fn windows(pb: &Problem<'_>, data: &Data, sol: &Solution, gains: &Gains) -> (FitStats, Option<FitStats>) {
+///
+/// A fitted Joule heat (`joule`) replaces the model's (0 in the fit, the
+/// column carries it).
+fn windows(
+    pb: &Problem<'_>,
+    data: &Data,
+    sol: &Solution,
+    gains: &Gains,
+    joule: Option<f64>,
+) -> (FitStats, Option<FitStats>) {
     let ev = &sol.lm.eval;
-    let (yhat, offsets) = predict_with_offsets(pb, &ev.modal, &ev.prop, &data.fit, gains);
+    let mut modal = ev.modal.clone();
+    if let (Some(j), Some(_)) = (joule, &modal.joule_w) {
+        modal.joule_w = Some([j; N_PATCHES]);
+    }
+    let (yhat, offsets) = predict_with_offsets(pb, &modal, &ev.prop, &data.fit, gains);
     let fit = stats(data, &data.fit, &yhat, offsets);
     let validation = data.validate.as_ref().map(|fs| {
-        let (yh, off) = predict_with_offsets(pb, &ev.modal, &ev.prop, fs, gains);
+        let (yh, off) = predict_with_offsets(pb, &modal, &ev.prop, fs, gains);
         stats(data, fs, &yh, off)
     });
     (fit, validation)
@@ -352,13 +435,21 @@ pub(crate) fn report(
     }
     let ctx = Ctx { o, data, setup: &setup, sol };
     let mut gains = gains_with(&pb.layout, &ev.ls.coef);
-    let (fit_stats, validation) = windows(pb, data, sol, &gains);
+    // The fitted Joule heat (None when not fitted or unidentified).
+    let joule = setup
+        .layout
+        .cols
+        .iter()
+        .position(|c| c.1 == Side::Joule)
+        .filter(|c| !ev.dropped.contains(c))
+        .map(|c| ev.ls.coef[c]);
+    let (fit_stats, validation) = windows(pb, data, sol, &gains, joule);
     let parameters = ctx.parameters(&fit_stats.interval_offsets_c, &mut gains, &mut warnings);
-    ctx.value_warnings(&mut warnings);
+    let poorly_determined = ctx.value_warnings(&parameters, &mut warnings);
     let derived = ctx.derived(&parameters);
     let correlation = ctx.correlation();
     let ambient_c = parameters.ambient_c.value.unwrap_or(setup.base.losses.ambient_c);
-    let params_file = ctx.params_file(path, ambient_c, &gains, fit_stats.rmse_k);
+    let params_file = ctx.params_file(path, ambient_c, &gains, joule, fit_stats.rmse_k);
     let lm = &sol.lm;
     CalibrationReport {
         recording: path.display().to_string(),
@@ -381,6 +472,7 @@ pub(crate) fn report(
         ffc_intervals: data.fit.n_int,
         ffc_frames_excluded: data.ffc_frames_excluded,
         warnings,
+        poorly_determined,
         params_file,
     }
 }

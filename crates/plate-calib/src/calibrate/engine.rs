@@ -140,6 +140,8 @@ pub(crate) fn gains_with(layout: &Layout, coef: &[f64]) -> Gains {
             }
             Side::Heating => g.heating_w[p] = c,
             Side::Cooling => g.cooling_w[p] = c,
+            // Not a gain: the Joule column's value enters the model's sink.
+            Side::Joule => {}
         }
     }
     g
@@ -444,7 +446,7 @@ pub(crate) fn predict_with_offsets(
 pub(crate) fn excited(data: &Data, wanted: &[Column]) -> (Vec<Column>, Vec<Column>) {
     let last = data.fit.events.last().copied().unwrap_or(0);
     let tl = &data.timeline;
-    wanted.iter().partition(|&&(p, side)| (0..last.min(tl.len())).any(|j| side.drive(tl.u[j][p]) != 0.0))
+    wanted.iter().partition(|&&(p, side)| (0..last.min(tl.len())).any(|j| side.signal(p, &tl.u[j]) != 0.0))
 }
 
 #[cfg(test)]

@@ -139,13 +139,17 @@ pub enum FitParam {
     Loss,
     /// A lumped sink node: its heat capacity and its conductance to ambient.
     SinkDynamics,
+    /// The Joule heat each module puts into the lumped sink at full duty,
+    /// W (one value for all modules; P = J (u / 4000)^2): needs a lumped
+    /// sink (`sink_dynamics`, or one in the base).
+    Joule,
     /// A constant camera offset, K (needs `/ambient`).
     CameraBias,
 }
 
 /// The names [`FitParam::from_str`] accepts.
 pub const FIT_PARAM_NAMES: &str =
-    "conductivity, gain, gain_cooling, sink_conductance, loss, sink_dynamics, camera_bias";
+    "conductivity, gain, gain_cooling, sink_conductance, loss, sink_dynamics, joule, camera_bias";
 
 impl FromStr for FitParam {
     type Err = CalibError;
@@ -158,6 +162,7 @@ impl FromStr for FitParam {
             "sink_conductance" => FitParam::SinkConductance,
             "loss" => FitParam::Loss,
             "sink_dynamics" => FitParam::SinkDynamics,
+            "joule" => FitParam::Joule,
             "camera_bias" => FitParam::CameraBias,
             other => {
                 return Err(CalibError::UnknownParameter {

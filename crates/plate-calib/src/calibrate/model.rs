@@ -29,6 +29,9 @@ pub(crate) enum Side {
     Heating,
     /// The cooling part, min(u, 0) / 4000 (the power is negative, the gain positive).
     Cooling,
+    /// The Joule heat into the lumped sink: (u / 4000)^2 of every module
+    /// (the column's value is the heat per module at full duty, W).
+    Joule,
 }
 
 impl Side {
@@ -40,6 +43,16 @@ impl Side {
             Side::Both => u / full,
             Side::Heating => u.max(0.0) / full,
             Side::Cooling => u.min(0.0) / full,
+            Side::Joule => (u / full).powi(2),
+        }
+    }
+
+    /// The signal of the column (`channel`, self) at the command row `u`:
+    /// the channel's drive, or for [`Side::Joule`] the sum over all modules.
+    pub(crate) fn signal(self, channel: usize, u: &[i16; N_PATCHES]) -> f64 {
+        match self {
+            Side::Joule => u.iter().map(|&c| self.drive(c)).sum(),
+            _ => self.drive(u[channel]),
         }
     }
 }
@@ -335,7 +348,8 @@ impl Propagator {
 }
 
 /// The response of every output at the `events` to the scalar signal
-/// `drive(u_j)` on input `channel`, with unit gain, into `out`: frame-major
+/// `side.signal(channel, u_j)` on input `channel` (the sink's for
+/// [`Side::Joule`]), with unit gain, into `out`: frame-major
 /// (`[f * n_out + o]`).
 pub(crate) fn signal_response_into(
     modal: &Modal,
@@ -354,7 +368,7 @@ pub(crate) fn signal_response_into(
         modal.l.as_ref(),
         events,
         |j, f| {
-            let s = side.drive(timeline.u[j][channel]);
+            let s = side.signal(channel, &timeline.u[j]);
             if s == 0.0 {
                 return false;
             }

@@ -108,6 +108,10 @@ pub struct Parameters {
     /// The lumped sink node's conductance to ambient, W/K, when the model has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sink_conductance_to_ambient_w_per_k: Option<Estimate>,
+    /// The Joule heat per module at full duty, W, when `joule` is fitted
+    /// (the parameter file's `patches.joule_w_at_full_duty`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joule_w_at_full_duty: Option<Estimate>,
 }
 
 /// Combinations of the parameters that the data determine better than
@@ -202,6 +206,13 @@ pub struct CalibrationReport {
     /// What the caller should know: unidentified parameters, parameters at
     /// a bound, options that were ignored.
     pub warnings: Vec<String>,
+    /// The fitted parameters this recording does not determine (named in
+    /// `warnings` too): those at a bound of their range, those whose 95 %
+    /// interval spans more than a factor 2 either way, and those of the
+    /// sink's capacity, conductance to ambient and Joule heat that the data
+    /// cannot tell apart (correlation beyond 0.95 in magnitude).
+    #[serde(default)]
+    pub poorly_determined: Vec<String>,
     /// The fitted parameter file (the recording's camera mapping included).
     #[serde(skip)]
     pub params_file: ParamsFile,

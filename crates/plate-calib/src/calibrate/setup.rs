@@ -2,7 +2,8 @@
 //! gain columns the commands excite, and the warnings about those they
 //! never do.
 
-use plate_model::{N_PATCHES, RigParams};
+use plate_model::{N_PATCHES, PerPatch, RigParams, Sink};
+use plate_solver::INPUT_SINK;
 
 use super::data::Data;
 use super::engine::{self, Column, Layout, Nl};
@@ -23,12 +24,20 @@ pub(crate) struct Setup {
     pub shared: bool,
     /// Warnings so far (the unexcited columns).
     pub warnings: Vec<String>,
+    /// The base's Joule heat per module, W at full duty: what the
+    /// parameter file keeps when `joule` is asked for but unidentified
+    /// (the fitted base holds 0, the column carries it).
+    pub joule_base: PerPatch,
 }
+
+/// The report's name of the Joule column.
+pub(crate) const JOULE_NAME: &str = "joule_w_at_full_duty";
 
 /// The report's name of a gain column.
 pub(crate) fn col_name(&(p, side): &Column) -> String {
     match side {
         Side::Cooling => format!("gain_cooling_w[{p}]"),
+        Side::Joule => JOULE_NAME.to_string(),
         _ => format!("gain_w[{p}]"),
     }
 }
@@ -53,7 +62,7 @@ fn nonlinear(o: &CalibrateOptions) -> Vec<Nl> {
 }
 
 /// The layout of a calibration of `data` from `base` with options `o`.
-pub(crate) fn setup(o: &CalibrateOptions, data: &Data, base: RigParams) -> Setup {
+pub(crate) fn setup(o: &CalibrateOptions, data: &Data, mut base: RigParams) -> Setup {
     let fit = |p: FitParam| o.fit.contains(&p);
     let nl = nonlinear(o);
     let theta0: Vec<f64> = nl
@@ -85,12 +94,27 @@ pub(crate) fn setup(o: &CalibrateOptions, data: &Data, base: RigParams) -> Setup
             fixed.cooling_w[p] = 0.0;
         }
     }
+    // The Joule heat: one value for every module, a column of its own
+    // (it enters linearly), with the base's value 0 in the model.
+    let joule_base = base.patches.joule_w_at_full_duty.clone();
+    let mut warnings = Vec::new();
+    if fit(FitParam::Joule) {
+        if matches!(base.sink, Sink::Lumped { .. }) {
+            wanted.push((INPUT_SINK, Side::Joule));
+            base.patches.joule_w_at_full_duty = PerPatch::All(0.0);
+        } else {
+            warnings.push(format!(
+                "{JOULE_NAME}: the model's sink is held at ambient, where Joule heat has no effect \
+                 (fit sink_dynamics, or give a lumped sink in the base): unidentified"
+            ));
+        }
+    }
     let (cols, unexcited) = engine::excited(data, &wanted);
-    let warnings = unexcited
+    warnings.extend(unexcited
         .iter()
         .map(|c| {
             let what = match c.1 {
-                Side::Both => "never driven",
+                Side::Both | Side::Joule => "never driven",
                 Side::Heating => "never driven positive",
                 Side::Cooling => "never driven negative",
             };
@@ -99,7 +123,6 @@ pub(crate) fn setup(o: &CalibrateOptions, data: &Data, base: RigParams) -> Setup
                 col_name(c),
                 c.0
             )
-        })
-        .collect();
-    Setup { base, theta0, layout: Layout { nl, cols, fixed }, unexcited, shared, warnings }
+        }));
+    Setup { base, theta0, layout: Layout { nl, cols, fixed }, unexcited, shared, warnings, joule_base }
 }
