@@ -27,6 +27,9 @@ pub(crate) enum Side {
     Heating,
     /// The cooling part, min(u, 0) / 4000 (the power is negative, the gain positive).
     Cooling,
+    /// The Joule heat into the lumped sink: (u / 4000)^2 of every module
+    /// (the column's value is the heat per module at full duty, W).
+    Joule,
 }
 
 impl Side {
@@ -38,6 +41,16 @@ impl Side {
             Side::Both => u / full,
             Side::Heating => u.max(0.0) / full,
             Side::Cooling => u.min(0.0) / full,
+            Side::Joule => (u / full).powi(2),
+        }
+    }
+
+    /// The signal of the column (`channel`, self) at the command row `u`:
+    /// the channel's drive, or for [`Side::Joule`] the sum over all modules.
+    pub(crate) fn signal(self, channel: usize, u: &[i16; N_PATCHES]) -> f64 {
+        match self {
+            Side::Joule => u.iter().map(|&c| self.drive(c)).sum(),
+            _ => self.drive(u[channel]),
         }
     }
 }
@@ -333,7 +346,8 @@ impl Propagator {
 }
 
 /// The response of every output at the `events` to the scalar signal
-/// `drive(u_j)` on input `channel`, with unit gain, into `out`: frame-major
+/// `side.signal(channel, u_j)` on input `channel` (the sink's for
+/// [`Side::Joule`]), with unit gain, into `out`: frame-major
 /// (`[f * n_out + o]`).
 pub(crate) fn signal_response_into(
     modal: &Modal,
@@ -352,7 +366,7 @@ pub(crate) fn signal_response_into(
         modal.l.as_ref(),
         events,
         |j, f| {
-            let s = side.drive(timeline.u[j][channel]);
+            let s = side.signal(channel, &timeline.u[j]);
             if s == 0.0 {
                 return false;
             }
@@ -367,7 +381,20 @@ pub(crate) fn signal_response_into(
 }
 
 /// Heating and cooling gain of every channel, W at full duty.
-pub(crate) type Gains = ([f64; N_PATCHES], [f64; N_PATCHES]);
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Gains {
+    /// W pumped into the plate at +4000 counts.
+    pub heating_w: [f64; N_PATCHES],
+    /// W pumped out of the plate at -4000 counts (positive).
+    pub cooling_w: [f64; N_PATCHES],
+}
+
+impl Gains {
+    /// The gains of `rig`.
+    pub(crate) fn of(rig: &RigParams) -> Self {
+        Gains { heating_w: rig.patches.heating_gains_w(), cooling_w: rig.patches.cooling_gains_w() }
+    }
+}
 
 /// The deviation of every output from the rest temperature at the
 /// `events` with all gains given, plus the ambient's own deviation where
@@ -390,7 +417,8 @@ pub(crate) fn predict_into(
         |j, f| {
             let u = &timeline.u[j];
             let patch_w: [f64; N_PATCHES] = std::array::from_fn(|p| {
-                gains.0[p] * Side::Heating.drive(u[p]) + gains.1[p] * Side::Cooling.drive(u[p])
+                gains.heating_w[p] * Side::Heating.drive(u[p])
+                    + gains.cooling_w[p] * Side::Cooling.drive(u[p])
             });
             // Deviations from rest: the ambient's own where recorded; a
             // constant sink stays at rest, a lumped one takes the Joule heat
