@@ -34,6 +34,7 @@
 //!   on the session clock, all streamed (see [`session`]); `source` is `rig`
 //!   live and the replayed file's own in replay.
 
+mod camera;
 pub mod clock;
 pub mod live;
 pub mod pipeline;

@@ -49,36 +49,44 @@
 //!   (the runner then holds the rig at 0 and resumes when frames come back,
 //!   the controller restarting from rest, as the simulator does when it
 //!   takes control back), and when a point reads above `max_temp_c` (the
-//!   session then ends with [`Outcome::OverTemperature`]). A `STOP` on exit
-//!   waits up to 1 s for its `OK`; if the link is down it is lost, and the
-//!   rig's own watchdog zeroes the outputs 2 s later.
+//!   session then ends with [`Outcome::OverTemperature`]). The `STOP` on exit
+//!   is sent again every [`STOP_RESEND`] (and at once on a reopened link)
+//!   until the rig confirms zeros (an `APPLIED` of zeros, or the `OK` of one
+//!   of those STOPs: the spec's `OK` means applied), for at most
+//!   [`STOP_DEADLINE`]; the confirmed zeros go to the pipeline, so the
+//!   session recording's `/actuators` ends at 0. If the rig never answers,
+//!   its own watchdog zeroes the outputs 2 s after the last line.
+//! - **STOP on every way out.** The exit STOP lives in the driver's `Drop`
+//!   as well: a panic unwinding through the loop, or any early return,
+//!   still stops the rig (not recorded then: the pipeline may be what
+//!   failed). The CLI turns INT, TERM, HUP and a panic in another thread
+//!   into the stop flag, so they all end through the recorded STOP.
 //! - The commands the detector and the recording get are the rig's
 //!   `APPLIED` lines, not what was sent.
 
+pub use crate::camera::{CLOCK_JUMP_S, CameraSide, FRAME_BACKLOG};
 use crate::pipeline::{Event, FrameInput};
-use crate::{ClockSync, Control, LiveError, Outcome, Pipeline};
-use plate_io::recording::counts_to_celsius;
+use crate::{Control, LiveError, Outcome, Pipeline};
 use plate_model::inputs::to_pwm_counts;
 use plate_model::{InputSpec, N_PATCHES, PiController, PiParams, Scenario};
-use rig_link::actuator_client::{ActuatorClient, RigEvent, TapClient, Transport};
+use rig_link::actuator_client::{ActuatorClient, LinkOptions, RigEvent, TapClient, Transport};
 use rig_link::actuator_wire::RigLine;
-use rig_link::camera_client::{CameraClient, CameraClientOptions, CameraEvent, ReceivedFrame};
+use rig_link::camera_client::CameraEvent;
 use std::collections::VecDeque;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// Longest wait on the camera per loop turn.
 pub const POLL: Duration = Duration::from_millis(10);
 /// Wall time without a frame after which the detector gets ticks.
 pub const TICK_AFTER: Duration = Duration::from_millis(100);
-/// A reconnected camera whose clock is ahead of the session by more than
-/// the outage (at the estimated rate) plus this much is re-based, camera s.
-pub const CLOCK_JUMP_S: f64 = 10.0;
-/// Wall time to wait for the `OK` of the `STOP` sent on exit.
-pub const STOP_WAIT: Duration = Duration::from_secs(1);
+/// Longest wall time the exit STOP is retried for before the runner gives
+/// up and leaves the rig to its watchdog.
+pub const STOP_DEADLINE: Duration = Duration::from_secs(3);
+/// The actuator link is declared lost (and reopened) after this long without
+/// a line: four of the runner's ping periods (at most 0.5 s, see [`ping_after`]).
+pub const LINK_SILENCE: Duration = Duration::from_secs(2);
+/// Wall time between two exit STOPs while none is confirmed.
+pub const STOP_RESEND: Duration = Duration::from_millis(250);
 
 /// Options of the live modes.
 #[derive(Debug, Clone, PartialEq)]
@@ -93,176 +101,6 @@ pub struct LiveOptions {
     pub camera_timeout: Duration,
     /// Active mode: a point above this stops the rig and ends the session, deg C.
     pub max_temp_c: f64,
-}
-
-/// Frames kept between the camera client and the pipeline.
-pub const FRAME_BACKLOG: usize = 256;
-
-/// The camera client on a thread of its own, feeding a bounded queue: the
-/// client keeps only the newest frame, so without the queue a pipeline
-/// busy for a moment (an isolation takes up to tens of milliseconds, two
-/// seconds of camera time at 20x) would lose the frames meanwhile and see
-/// a camera gap. When the queue is full the forwarder waits and the client
-/// drops the oldest frames again.
-struct CameraFeed {
-    rx: Receiver<CameraEvent>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl CameraFeed {
-    fn spawn(addr: &str) -> Self {
-        let client = CameraClient::spawn(addr.to_string(), CameraClientOptions::default());
-        let (tx, rx) = mpsc::sync_channel(FRAME_BACKLOG);
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name("plate-live-camera".into())
-            .spawn(move || {
-                while !s.load(Ordering::Relaxed) {
-                    if let Some(ev) = client.recv_timeout(Duration::from_millis(50))
-                        && tx.send(ev).is_err()
-                    {
-                        break;
-                    }
-                }
-            })
-            .map_err(|e| log::error!("camera: cannot start the feed thread: {e}"))
-            .ok();
-        Self { rx, stop, thread }
-    }
-
-    fn recv_timeout(&self, timeout: Duration) -> Option<CameraEvent> {
-        self.rx.recv_timeout(timeout).ok()
-    }
-}
-
-impl Drop for CameraFeed {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        // Unblock a forwarder waiting on a full queue.
-        while self.rx.try_recv().is_ok() {}
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-/// The camera stream on the session clock.
-pub struct CameraSide {
-    client: CameraFeed,
-    epoch: Instant,
-    clock: ClockSync,
-    image_size: (u32, u32),
-    pixels: [(usize, usize); N_PATCHES],
-    /// Session time = capture time + `base_s` on the current connection.
-    base_s: Option<f64>,
-    connection: u64,
-    last: Option<(f64, f64)>,
-    last_frame_at: Option<Instant>,
-    refused_size_on: u64,
-}
-
-impl CameraSide {
-    /// Starts the camera client; `epoch` is the runner's receive-time origin.
-    pub fn spawn(
-        addr: &str,
-        image_size: (u32, u32),
-        pixels: [(usize, usize); N_PATCHES],
-        epoch: Instant,
-    ) -> Self {
-        Self {
-            client: CameraFeed::spawn(addr),
-            epoch,
-            clock: ClockSync::default(),
-            image_size,
-            pixels,
-            base_s: None,
-            connection: 0,
-            last: None,
-            last_frame_at: None,
-            refused_size_on: 0,
-        }
-    }
-
-    /// The receive-to-camera clock map (session time).
-    pub fn clock(&self) -> &ClockSync {
-        &self.clock
-    }
-
-    /// Runner receive time of an instant, s.
-    pub fn receive_s(&self, at: Instant) -> f64 {
-        at.saturating_duration_since(self.epoch).as_secs_f64()
-    }
-
-    /// Session camera time of an instant (None before the first frame).
-    pub fn camera_s(&self, at: Instant) -> Option<f64> {
-        self.clock.to_camera(self.receive_s(at))
-    }
-
-    /// When the last accepted frame arrived.
-    pub fn last_frame_at(&self) -> Option<Instant> {
-        self.last_frame_at
-    }
-
-    /// Places a received frame on the session clock (see the crate docs:
-    /// a reconnected camera whose clock does not continue the session's is
-    /// re-based). `floor_s` is the pipeline's last time: a re-based frame
-    /// lands after it. Returns None for a frame of the wrong size; the
-    /// second value is the number of frames it counts as dropped.
-    pub fn place(&mut self, rf: ReceivedFrame, with_pixels: bool, floor_s: f64) -> (Option<FrameInput>, u64) {
-        let f = &rf.frame;
-        if (u32::from(f.width), u32::from(f.height)) != self.image_size {
-            if self.refused_size_on != rf.connection {
-                self.refused_size_on = rf.connection;
-                log::warn!(
-                    "camera frames are {} x {}, the camera mapping expects {} x {}: refused",
-                    f.width,
-                    f.height,
-                    self.image_size.0,
-                    self.image_size.1
-                );
-            }
-            return (None, 1);
-        }
-        let r = self.receive_s(rf.received);
-        let c = f.t_capture_us as f64 * 1e-6;
-        if rf.connection != self.connection {
-            self.connection = rf.connection;
-            if let (Some(base), Some((last_r, last_t))) = (self.base_s, self.last) {
-                let expected = last_t + (r - last_r).max(0.0) * self.clock.rate();
-                let t = c + base;
-                if t < last_t || t > expected + CLOCK_JUMP_S {
-                    let t_new = expected.max(floor_s + 1e-3).max(last_t + 1e-3);
-                    log::warn!(
-                        "camera clock does not continue the session's after reconnecting \
-                         (t_capture {c:.3} s would be t = {t:.3} s, last frame t = {last_t:.3} s): \
-                         re-based so that this frame is at t = {t_new:.3} s"
-                    );
-                    self.base_s = Some(t_new - c);
-                    self.clock.reset();
-                }
-            }
-        }
-        let base = *self.base_s.get_or_insert(-c);
-        let t = c + base;
-        self.clock.add(r, t);
-        self.last = Some((r, t));
-        self.last_frame_at = Some(rf.received);
-        let w = usize::from(f.width);
-        let points_c = self.pixels.map(|(col, row)| counts_to_celsius(f64::from(f.pixels[row * w + col])));
-        let dropped = u64::from(rf.ids_skipped);
-        let ReceivedFrame { frame, .. } = rf;
-        let input = FrameInput {
-            t_s: t,
-            frame_id: frame.frame_id,
-            flags: frame.flags,
-            points_c,
-            pixels: with_pixels.then_some(frame.pixels),
-            receive_s: Some(r),
-        };
-        (Some(input), dropped)
-    }
 }
 
 /// Commands waiting for the frame they precede.
@@ -367,12 +205,19 @@ struct Driver {
     last_sent: Option<Instant>,
     /// Held at 0 because the camera was lost.
     held: bool,
+    /// The last `APPLIED` handed to the pipeline (what `/actuators` ends with).
+    recorded: Option<[i16; N_PATCHES]>,
+    /// The exit STOP was done (confirmed or given up): `Drop` need not send it.
+    exit_stop_done: bool,
 }
 
 impl Driver {
     fn new(transport: Transport, scenario: ScenarioDriver) -> Self {
         Self {
-            client: ActuatorClient::spawn(transport),
+            client: ActuatorClient::spawn_with(
+                transport,
+                LinkOptions { silence_timeout: Some(LINK_SILENCE), ..LinkOptions::default() },
+            ),
             scenario,
             wanted: [0; N_PATCHES],
             acked: None,
@@ -380,11 +225,16 @@ impl Driver {
             retry_at: None,
             last_sent: None,
             held: false,
+            recorded: None,
+            exit_stop_done: false,
         }
     }
 
-    /// Handles a rig line addressed to the host (replies).
-    fn reply(&mut self, line: &RigLine) {
+    /// Handles a rig line addressed to the host (replies). Returns the
+    /// commands an `OK` proves applied when they differ from the last ones
+    /// recorded (after a reopened link, whose outage may have hidden an
+    /// `APPLIED`: the spec's `OK` means applied).
+    fn reply(&mut self, line: &RigLine) -> Option<[i16; N_PATCHES]> {
         match line {
             RigLine::Ok { seq } => {
                 if let Some((s, counts, _)) = self.in_flight
@@ -392,6 +242,10 @@ impl Driver {
                 {
                     self.acked = Some(counts);
                     self.in_flight = None;
+                    if self.recorded != Some(counts) {
+                        self.recorded = Some(counts);
+                        return Some(counts);
+                    }
                 }
             }
             RigLine::Err { seq, reason } => {
@@ -407,10 +261,15 @@ impl Driver {
             }
             _ => {}
         }
+        None
     }
 
+    /// After an outage what the rig holds is unknown (its watchdog may have
+    /// fired unheard): nothing is taken as acknowledged, and the next `OK`
+    /// or `APPLIED` says what is applied.
     fn link_reopened(&mut self) {
         self.acked = None;
+        self.recorded = None;
         self.in_flight = None;
         self.retry_at = None;
     }
@@ -532,8 +391,15 @@ fn run_loop(
                         if link_opened > 1 {
                             pipe.counters_mut().reconnects += 1;
                         }
-                        if let Commands::Active(d) = &mut commands {
-                            d.link_reopened();
+                        match &mut commands {
+                            Commands::Active(d) => d.link_reopened(),
+                            // The tap only reports changes: after an outage the
+                            // commands are unknown until the next APPLIED.
+                            Commands::Tap(_) if link_opened > 1 => {
+                                applied_seen = false;
+                                told_waiting = false;
+                            }
+                            Commands::Tap(_) => {}
                         }
                     }
                     RigEvent::Line { line: RigLine::Applied { counts, .. }, received } => {
@@ -542,15 +408,18 @@ fn run_loop(
                             // What the rig holds now (a watchdog's zeros included):
                             // the next pump resends if it is not what is wanted.
                             d.acked = Some(counts);
+                            d.recorded = Some(counts);
                         }
                         pending.push(cam.camera_s(received), counts);
                     }
                     RigEvent::Line { line: RigLine::Watchdog { rig_ms }, .. } => {
                         log::warn!("rig watchdog fired (rig_ms {rig_ms}): every command set to 0");
                     }
-                    RigEvent::Line { line, .. } => {
-                        if let Commands::Active(d) = &mut commands {
-                            d.reply(&line);
+                    RigEvent::Line { line, received } => {
+                        if let Commands::Active(d) = &mut commands
+                            && let Some(counts) = d.reply(&line)
+                        {
+                            pending.push(cam.camera_s(received), counts);
                         }
                     }
                     RigEvent::Malformed { text, reason } => {
@@ -559,7 +428,7 @@ fn run_loop(
                     RigEvent::Lost { reason } => log::warn!("command link lost: {reason}"),
                 }
             }
-            match cam.client.recv_timeout(POLL) {
+            match cam.recv_timeout(POLL) {
                 Some(CameraEvent::Frame(_)) if !applied_seen => {
                     // The tap only reports changes: until one comes, what the
                     // plate is given is unknown, and a twin fed zeros would
@@ -587,18 +456,28 @@ fn run_loop(
                 Some(CameraEvent::Lost { reason }) => log::warn!("camera lost: {reason}"),
                 Some(CameraEvent::Connected { .. }) | None => {}
             }
+            pipe.counters_mut().frames_superseded = cam.superseded();
             let silent = cam.last_frame_at().map(|t| t.elapsed());
             if let Some(s) = silent
                 && s >= TICK_AFTER
                 && let Some(t) = cam.camera_s(Instant::now() - TICK_AFTER)
             {
-                pending.release(t, pipe)?;
+                // Only the dropout timer: a tick neither moves the session
+                // clock nor releases commands, so frames delayed by a stall
+                // and arriving in a burst are still in order and kept.
                 pipe.handle(Event::Tick { t_s: t })?;
             }
             if let Commands::Active(d) = &mut commands {
-                if silent.is_some_and(|s| s >= opts.camera_timeout) && !d.held {
+                // A frozen image (shutter closed, repeated frames) is no image.
+                let blind = cam.last_live_at().or(cam.last_frame_at()).map(|t| t.elapsed());
+                if blind.is_some_and(|s| s >= opts.camera_timeout) && !d.held {
                     d.held = true;
-                    d.stop_now("no camera frame");
+                    let why = if silent.is_some_and(|s| s >= opts.camera_timeout) {
+                        "no camera frame"
+                    } else {
+                        "camera image frozen"
+                    };
+                    d.stop_now(why);
                 }
                 d.pump(cam.clock().rate());
             }
@@ -613,7 +492,12 @@ fn run_loop(
             Ok(_) => "end of the session",
             Err(_) => "error",
         };
-        final_stop(d, why);
+        final_stop(d, why, &cam, &mut pending, pipe);
+    }
+    // Commands still waiting for a frame happened: record them.
+    let t_end = cam.camera_s(Instant::now()).unwrap_or(pipe.last_t_s()).max(pipe.last_t_s());
+    if let Err(e) = pending.release(t_end, pipe) {
+        log::error!("the last applied commands could not be recorded: {e}");
     }
     result
 }
@@ -654,27 +538,81 @@ fn on_frame(
     Ok(None)
 }
 
-/// STOP on the way out, waiting up to [`STOP_WAIT`] for its OK.
-fn final_stop(d: &mut Driver, why: &str) {
-    let deadline = Instant::now() + STOP_WAIT;
-    // The link may be reconnecting: give it the same second to come back.
-    while !d.client.is_connected() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let Ok(seq) = d.client.send_stop() else {
-        log::error!(
-            "actuator link: STOP on exit ({why}) not sent: link down; the rig's watchdog will zero it"
-        );
-        return;
+/// STOP on the way out ([`Driver::stop_until_confirmed`]), the rig's
+/// confirmation handed to the pipeline at its camera time so that the
+/// recording's `/actuators` ends with it.
+fn final_stop(d: &mut Driver, why: &str, cam: &CameraSide, pending: &mut PendingCommands, pipe: &mut Pipeline) {
+    let mut record = |received: Instant, counts: [i16; N_PATCHES]| {
+        let t = cam.camera_s(received).unwrap_or(pipe.last_t_s()).max(pipe.last_t_s());
+        let done = pending.release(t, pipe).and_then(|()| pipe.handle(Event::Command { t_s: t, counts }));
+        if let Err(e) = done {
+            log::error!("the exit STOP's zeros could not be recorded: {e}");
+        }
     };
-    while Instant::now() < deadline {
-        match d.client.recv_timeout(Duration::from_millis(20)) {
-            Some(RigEvent::Line { line: RigLine::Ok { seq: s }, .. }) if s == seq => {
-                log::info!("actuator link: STOP {seq} acknowledged ({why})");
-                return;
+    d.stop_until_confirmed(why, &mut record);
+}
+
+impl Driver {
+    /// Sends STOP until the rig confirms zeros or [`STOP_DEADLINE`] passes
+    /// (see the module docs); `record` gets every `APPLIED` that comes
+    /// meanwhile, and the zeros an `OK` confirms when no `APPLIED` said so.
+    /// Returns whether the rig confirmed.
+    fn stop_until_confirmed(&mut self, why: &str, record: &mut dyn FnMut(Instant, [i16; N_PATCHES])) -> bool {
+        self.exit_stop_done = true;
+        self.wanted = [0; N_PATCHES];
+        let started = Instant::now();
+        let deadline = started + STOP_DEADLINE;
+        let mut stops: Vec<u32> = Vec::new();
+        let mut next_send = started;
+        while Instant::now() < deadline {
+            if Instant::now() >= next_send && self.client.is_connected() {
+                match self.client.send_stop() {
+                    Ok(seq) => stops.push(seq),
+                    Err(e) => log::debug!("actuator link: STOP on exit not sent: {e}"),
+                }
+                next_send = Instant::now() + STOP_RESEND;
             }
-            _ => {}
+            match self.client.recv_timeout(Duration::from_millis(10)) {
+                Some(RigEvent::Line { line: RigLine::Applied { counts, .. }, received }) => {
+                    if self.recorded != Some(counts) {
+                        self.recorded = Some(counts);
+                        record(received, counts);
+                    }
+                    if counts == [0; N_PATCHES] && !stops.is_empty() {
+                        log::info!("actuator link: rig at 0 after STOP on exit ({why})");
+                        return true;
+                    }
+                }
+                Some(RigEvent::Line { line: RigLine::Ok { seq }, received }) if stops.contains(&seq) => {
+                    if self.recorded != Some([0; N_PATCHES]) {
+                        self.recorded = Some([0; N_PATCHES]);
+                        record(received, [0; N_PATCHES]);
+                    }
+                    log::info!("actuator link: STOP {seq} acknowledged ({why})");
+                    return true;
+                }
+                // A reopened link: send at once.
+                Some(RigEvent::Connected) => next_send = Instant::now(),
+                _ => {}
+            }
+        }
+        log::error!(
+            "actuator link: STOP on exit ({why}) not confirmed within {} s ({} sent); \
+             the rig's watchdog will zero it",
+            STOP_DEADLINE.as_secs_f64(),
+            stops.len()
+        );
+        false
+    }
+}
+
+impl Drop for Driver {
+    /// The exit STOP on a way out that skipped [`final_stop`] (a panic
+    /// unwinding through the loop): sent, retried, not recorded.
+    fn drop(&mut self) {
+        if !self.exit_stop_done {
+            log::error!("live runner left its loop abnormally: stopping the rig");
+            self.stop_until_confirmed("abnormal exit", &mut |_, _| {});
         }
     }
-    log::error!("actuator link: STOP {seq} on exit ({why}) not acknowledged within 1 s");
 }

@@ -63,6 +63,9 @@ pub struct Counters {
     pub frames: u64,
     /// Frames the camera host dropped (frame-id gaps) or the runner refused.
     pub frames_dropped: u64,
+    /// Frames the camera client replaced in its one-frame slot before the
+    /// runner took them (the runner was busy and its queue full): lost, counted.
+    pub frames_superseded: u64,
     /// Frames received before the applied commands were known (passive mode), not used.
     pub frames_unused: u64,
     /// Reconnections of the camera or the command link after the first connection.
@@ -96,7 +99,7 @@ impl fmt::Display for StatusLine {
         let c = &self.counters;
         write!(
             f,
-            "t {:.1} s  {}  frames {}  max cusum {:.2}  noise {:.3} K  alarms [{}]  dropped {}  reconnects {}",
+            "t {:.1} s  {}  frames {}  max cusum {:.2}  noise {:.3} K  alarms [{}]  dropped {}  superseded {}  reconnects {}",
             self.t_s,
             self.phase,
             c.frames,
@@ -104,6 +107,7 @@ impl fmt::Display for StatusLine {
             self.noise_k,
             self.active.join(", "),
             c.frames_dropped,
+            c.frames_superseded,
             c.reconnects
         )
     }
@@ -240,9 +244,9 @@ impl Pipeline {
                 Vec::new()
             }
             Event::Tick { t_s } => {
-                let t = t_s.max(self.last_t_s);
-                self.last_t_s = t;
-                let a = self.det.tick(t);
+                // Not the session clock: a frame delayed in transit, older than
+                // this tick but newer than the last frame, must still be taken.
+                let a = self.det.tick(t_s.max(self.last_t_s));
                 if let Some(r) = &mut self.recorder {
                     r.maybe_flush()?;
                 }

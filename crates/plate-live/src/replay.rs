@@ -192,7 +192,7 @@ pub fn run_replay(
             return Ok(Outcome::DurationReached);
         }
         if let Speed::Factor(x) = speed {
-            let due = wall0 + Duration::from_secs_f64(((t - t_start) / x).max(0.0));
+            let due = paced_due(wall0, t, t_start, x)?;
             // Sleep in short slices so that a stop is seen promptly.
             while Instant::now() < due {
                 if ctl.stopped() {
@@ -204,5 +204,50 @@ pub fn run_replay(
         }
         pipe.handle(ev)?;
         ctl.status_due(pipe, &mut last_status);
+    }
+}
+
+/// Longest wall time a paced replay waits for one event, s (115 days): a
+/// longer one is a recording whose times cannot be paced.
+pub const MAX_PACED_WAIT_S: f64 = 1e7;
+
+/// When an event at `t_s` is due, replaying from `t_start_s` at `speed`
+/// camera seconds per wall second from `wall0`. Times that are not finite,
+/// or too far apart to wait for, are an error naming them (never a panic).
+pub fn paced_due(wall0: Instant, t_s: f64, t_start_s: f64, speed: f64) -> Result<Instant, LiveError> {
+    // NaN first: `max` would turn it into 0.
+    let raw_s = (t_s - t_start_s) / speed;
+    let wait_s = if raw_s.is_nan() { raw_s } else { raw_s.max(0.0) };
+    let refuse = || {
+        LiveError::Usage(format!(
+            "replay at --speed {speed}: an event at t = {t_s} s comes {} s after the first one (t = {t_start_s} s): \
+             cannot be paced (at most {MAX_PACED_WAIT_S} s of wall time); replay with --speed max",
+            t_s - t_start_s
+        ))
+    };
+    if !(wait_s.is_finite() && wait_s <= MAX_PACED_WAIT_S) {
+        return Err(refuse());
+    }
+    wall0.checked_add(Duration::from_secs_f64(wait_s)).ok_or_else(refuse)
+}
+
+#[cfg(test)]
+mod pacing_tests {
+    use super::*;
+
+    #[test]
+    fn huge_or_opposite_sign_times_are_an_error_not_a_panic() {
+        let now = Instant::now();
+        for (t, t0) in [(f64::MAX, -f64::MAX), (1e300, 0.0), (f64::INFINITY, 0.0), (f64::NAN, 0.0), (2e8, 0.0)] {
+            match paced_due(now, t, t0, 2.0) {
+                Err(LiveError::Usage(m)) => assert!(m.contains("cannot be paced"), "{m}"),
+                other => panic!("t = {t}, t0 = {t0}: {other:?}"),
+            }
+        }
+        // Ordinary times are paced: 10 s of camera time at 2x is 5 s of wall time.
+        let due = paced_due(now, 12.0, 2.0, 2.0).unwrap();
+        assert_eq!(due - now, Duration::from_secs(5));
+        // An event before the first one is due at once.
+        assert_eq!(paced_due(now, 1.0, 2.0, 2.0).unwrap(), now);
     }
 }

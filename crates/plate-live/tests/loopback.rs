@@ -339,3 +339,67 @@ fn active_mode_stops_the_rig_above_the_temperature_limit() {
     }
     assert_eq!(emu.simulation().commands(), [0; N_PATCHES], "the rig was not stopped");
 }
+
+/// A panic inside the run loop (here: the status callback, which runs on
+/// the loop's thread) unwinds past the normal exit; the driver's guard must
+/// still stop the rig. The emulator has no watchdog: zeros prove the STOP.
+#[test]
+fn a_panic_in_the_run_loop_still_stops_the_rig() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, _) = scenario(dir.path(), 2000.0, "[[inputs]]\nkind = \"constant\"\ncounts = 1500.0\n");
+    let emu = Emu::start(&s, false, 0, None);
+    let rig = s.rig();
+    let mapping = s.camera.mapping();
+    let det = plate_live::build_detector(&rig, &mapping, 16, 16).unwrap();
+    let opts = LiveOptions {
+        camera_addr: emu.camera.to_string(),
+        image_size: (mapping.width, mapping.height),
+        point_pixels: det.shadow().point_pixels(),
+        camera_timeout: Duration::from_secs(3),
+        max_temp_c: 80.0,
+    };
+    // The tap reports every change the rig makes (connected before the runner).
+    let tap = rig_link::actuator_client::TapClient::spawn(emu.tap.to_string());
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !tap.is_connected() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let actuator = emu.actuator.to_string();
+    let sc = s.clone();
+    let runner = std::thread::spawn(move || {
+        let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), None);
+        let flag = AtomicBool::new(false);
+        let started = Instant::now();
+        // Panics once the rig has been driven for a while (2 s of wall time).
+        let mut on_status = |_: &StatusLine| {
+            if started.elapsed() > Duration::from_secs(2) {
+                panic!("injected panic in the run loop");
+            }
+        };
+        let mut ctl = Control {
+            stop: &flag,
+            duration_s: None,
+            status_every: Some(Duration::from_millis(100)),
+            on_status: &mut on_status,
+        };
+        let _ = plate_live::run_active(&opts, Transport::Tcp(actuator), &sc, &mut pipe, &mut ctl);
+    });
+    let mut applied: Vec<[i16; N_PATCHES]> = Vec::new();
+    let watch = |applied: &mut Vec<[i16; N_PATCHES]>| {
+        while let Some(ev) = tap.recv_timeout(Duration::from_millis(20)) {
+            if let RigEvent::Line { line: RigLine::Applied { counts, .. }, .. } = ev {
+                applied.push(counts);
+            }
+        }
+    };
+    while !runner.is_finished() {
+        watch(&mut applied);
+    }
+    assert!(runner.join().is_err(), "the injected panic did not happen");
+    std::thread::sleep(Duration::from_millis(200));
+    watch(&mut applied);
+    let emu = emu.kill();
+    assert!(applied.iter().any(|c| c.iter().any(|&v| v != 0)), "the rig was never driven: {applied:?}");
+    assert_eq!(emu.simulation().commands(), [0; N_PATCHES], "no STOP after the panic");
+    assert_eq!(applied.last(), Some(&[0; N_PATCHES]), "the tap never saw the zeros");
+}

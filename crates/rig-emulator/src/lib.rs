@@ -95,6 +95,9 @@ use std::time::{Duration, Instant};
 /// of frames being dropped, s.
 pub const MAX_LATENESS_S: f64 = 0.5;
 
+/// Actuator lines handled at most between two looks at the frame schedule.
+pub const LINES_PER_TURN: usize = 64;
+
 /// Events closer than this (simulated) are the same instant, s.
 const SAME_INSTANT_S: f64 = 1e-9;
 
@@ -456,10 +459,14 @@ impl Emulator {
             }
             let wait = self.pacer.wall_at(t_frame).saturating_duration_since(now).min(self.opts.poll);
             let mut next = self.actuator.recv_timeout(wait);
+            // At most LINES_PER_TURN lines between two looks at the frames: a
+            // client flooding the link cannot stop the camera stream.
+            let mut handled = 0;
             while let Some(ev) = next {
                 let t_s = self.pacer.sim_at(Instant::now()).clamp(self.sim.time_s(), t_frame);
                 self.server_event(ev, t_s, tee, on_event)?;
-                next = self.actuator.try_recv();
+                handled += 1;
+                next = if handled < LINES_PER_TURN { self.actuator.try_recv() } else { None };
             }
             let t_s = self.pacer.sim_at(Instant::now()).clamp(self.sim.time_s(), t_frame);
             let out = self.firmware.tick(self.opts.clocks.rig_ms(t_s));

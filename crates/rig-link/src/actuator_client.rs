@@ -2,10 +2,23 @@
 //!
 //! [`ActuatorClient`] talks to the rig over TCP or a serial line: a background
 //! thread opens the link, reads and parses every line into [`RigEvent`]s, and on
-//! failure logs a `warn` line, backs off exponentially and reopens it. Sending
-//! happens on the caller's thread and never blocks for long (TCP writes time out
-//! after 1 s). [`TapClient`] is the passive version: it reads the tap and never
-//! writes a byte.
+//! failure logs a `warn` line, backs off exponentially and reopens it. [`TapClient`]
+//! is the passive version: it reads the tap and never writes a byte.
+//!
+//! # Writes, deadlines, liveness
+//!
+//! - Sending never blocks the caller: a line goes into a short queue served by a
+//!   writer thread of the open connection. A write that makes no progress for
+//!   [`WRITE_DEADLINE`] (a serial device that stopped draining, a TCP peer that
+//!   stopped reading), a failed write or a full queue declare the link lost; the
+//!   reader closes it and reopens it, on TCP and serial alike. There is no
+//!   `flush`: on a serial port it is `tcdrain`, which has no timeout.
+//! - Reads wake every 100 ms (TCP and serial) to look at the stop flag, the writer
+//!   and the silence: with [`LinkOptions::silence_timeout`], a link on which no line
+//!   arrived for that long is declared lost (a half-open TCP link, a rig that hung).
+//!   The host must make the rig talk meanwhile (`PING` gets `PONG`).
+//! - Only the reader thread closes its connection, so a failure seen by the caller
+//!   can never close a connection that was just reopened.
 
 use crate::actuator_wire::{
     COMMAND_LIMIT, HostLine, LineError, LineReadError, LineReader, MAX_LINE, N_CHANNELS, RigLine,
@@ -16,7 +29,7 @@ use crate::camera_client::connect;
 use std::io::{self, Read, Write};
 use std::net::{Shutdown, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
-use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -118,6 +131,9 @@ pub struct LinkOptions {
     pub backoff_min: Duration,
     /// Largest delay before reopening.
     pub backoff_max: Duration,
+    /// No line for this long declares the link lost and reopens it (None: never,
+    /// for a link that may stay quiet, as the tap).
+    pub silence_timeout: Option<Duration>,
 }
 
 impl Default for LinkOptions {
@@ -127,15 +143,20 @@ impl Default for LinkOptions {
             connect_timeout: Duration::from_secs(1),
             backoff_min: Duration::from_millis(100),
             backoff_max: Duration::from_secs(5),
+            silence_timeout: None,
         }
     }
 }
 
-/// TCP writes that make no progress for this long fail (and close the link).
-const TCP_WRITE_TIMEOUT: Duration = Duration::from_secs(1);
-/// Serial reads wake this often to check for shutdown.
+/// A write that makes no progress for this long declares the link lost.
+pub const WRITE_DEADLINE: Duration = Duration::from_secs(1);
+/// Lines waiting for the writer thread; a full queue means the link is not draining.
+pub const WRITE_QUEUE: usize = 16;
+/// Reads wake this often to look at the stop flag, the writer and the silence.
+const READ_POLL: Duration = Duration::from_millis(100);
+/// Serial writes give up after this long (the writer then reports the link lost).
 #[cfg(feature = "serial")]
-const SERIAL_POLL: Duration = Duration::from_millis(100);
+const SERIAL_WRITE_POLL: Duration = Duration::from_millis(100);
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
@@ -152,7 +173,8 @@ fn open(t: &Transport, opts: &LinkOptions) -> io::Result<Opened> {
     match t {
         Transport::Tcp(addr) => {
             let s = connect(addr, opts.connect_timeout)?;
-            s.set_write_timeout(Some(TCP_WRITE_TIMEOUT))?;
+            s.set_write_timeout(Some(WRITE_DEADLINE))?;
+            s.set_read_timeout(Some(READ_POLL))?;
             let _ = s.set_nodelay(true);
             let writer = Box::new(s.try_clone()?);
             let socket = Some(s.try_clone()?);
@@ -165,7 +187,7 @@ fn open(t: &Transport, opts: &LinkOptions) -> io::Result<Opened> {
                 .parity(serialport::Parity::None)
                 .stop_bits(serialport::StopBits::One)
                 .flow_control(serialport::FlowControl::None)
-                .timeout(SERIAL_POLL)
+                .timeout(SERIAL_WRITE_POLL.min(READ_POLL))
                 .open()
                 .map_err(io::Error::from)?;
             let writer = port.try_clone().map_err(io::Error::from)?;
@@ -178,13 +200,62 @@ fn open(t: &Transport, opts: &LinkOptions) -> io::Result<Opened> {
     }
 }
 
+/// What the writer thread of one connection reports to its reader.
+#[derive(Default)]
+struct WriterState {
+    /// When the write under way began (None: idle).
+    busy_since: Mutex<Option<Instant>>,
+    /// Why writing failed, once it did.
+    failed: Mutex<Option<String>>,
+}
+
+/// The caller's end of one connection's writer thread.
+struct Writer {
+    tx: SyncSender<Vec<u8>>,
+    state: Arc<WriterState>,
+}
+
+/// Starts the writer thread of a connection: it writes each queued line in
+/// full (no flush: see the module docs) and stops at the first error.
+fn spawn_writer(mut w: Box<dyn Write + Send>, state: Arc<WriterState>) -> io::Result<SyncSender<Vec<u8>>> {
+    let (tx, rx) = mpsc::sync_channel::<Vec<u8>>(WRITE_QUEUE);
+    std::thread::Builder::new().name("rig-link-writer".into()).spawn(move || {
+        while let Ok(bytes) = rx.recv() {
+            *lock(&state.busy_since) = Some(Instant::now());
+            let r = w.write_all(&bytes);
+            *lock(&state.busy_since) = None;
+            if let Err(e) = r {
+                *lock(&state.failed) = Some(format!("write failed: {e}"));
+                break;
+            }
+        }
+    })?;
+    Ok(tx)
+}
+
+impl WriterState {
+    /// Why the connection must be given up, from the writer's side.
+    fn trouble(&self) -> Option<String> {
+        if let Some(why) = lock(&self.failed).clone() {
+            return Some(why);
+        }
+        match *lock(&self.busy_since) {
+            Some(t) if t.elapsed() >= WRITE_DEADLINE => Some(format!(
+                "a write made no progress for {} s (the link is not draining)",
+                WRITE_DEADLINE.as_secs_f64()
+            )),
+            _ => None,
+        }
+    }
+}
+
 struct Link {
     transport: Transport,
     opts: LinkOptions,
     writable: bool,
     stop: StopSignal,
     connected: AtomicBool,
-    writer: Mutex<Option<Box<dyn Write + Send>>>,
+    writer: Mutex<Option<Writer>>,
     socket: Mutex<Option<TcpStream>>,
 }
 
@@ -264,8 +335,12 @@ impl Link {
             }
             *socket = o.socket;
         }
+        let state = Arc::new(WriterState::default());
         if self.writable {
-            *lock(&self.writer) = Some(o.writer);
+            match spawn_writer(o.writer, Arc::clone(&state)) {
+                Ok(tx) => *lock(&self.writer) = Some(Writer { tx, state: Arc::clone(&state) }),
+                Err(e) => *lock(&state.failed) = Some(format!("cannot start the writer thread: {e}")),
+            }
         }
         self.connected.store(true, Ordering::SeqCst);
         log::info!("{} {}: open", self.name(), self.transport);
@@ -273,11 +348,21 @@ impl Link {
 
         let mut reader = LineReader::new(o.reader);
         let mut got_lines = false;
+        let mut last_line = Instant::now();
         let reason = loop {
+            if let Some(why) = state.trouble() {
+                break why;
+            }
+            if let Some(limit) = self.opts.silence_timeout
+                && last_line.elapsed() >= limit
+            {
+                break format!("no line for {} s (the rig stopped answering)", limit.as_secs_f64());
+            }
             match reader.next_line() {
                 Ok(None) => break "closed by the rig".to_string(),
                 Ok(Some(text)) => {
                     got_lines = true;
+                    last_line = Instant::now();
                     let ev = match parse_rig_line(&text) {
                         Ok(line) => RigEvent::Line { line, received: Instant::now() },
                         Err(e) => {
@@ -287,7 +372,7 @@ impl Link {
                     };
                     let _ = tx.send(ev);
                 }
-                // Serial reads time out on purpose, to look at the stop flag.
+                // Reads time out on purpose, to look at the stop flag, the writer and the silence.
                 Err(LineReadError::Io(e))
                     if matches!(e.kind(), io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock) =>
                 {
@@ -314,20 +399,23 @@ impl Link {
         }
     }
 
+    /// Queues `text` for the writer thread; never blocks. A full queue marks the
+    /// connection failed: the reader closes and reopens it.
     fn write(&self, text: &str) -> Result<(), LinkError> {
-        let mut guard = lock(&self.writer);
-        let w = guard.as_mut().ok_or(LinkError::NotConnected)?;
+        let guard = lock(&self.writer);
+        let w = guard.as_ref().ok_or(LinkError::NotConnected)?;
         let mut bytes = Vec::with_capacity(text.len() + 1);
         bytes.extend_from_slice(text.as_bytes());
         bytes.push(b'\n');
-        if let Err(e) = w.write_all(&bytes).and_then(|_| w.flush()) {
-            drop(guard);
-            log::warn!("{} {}: write failed: {e}; closing", self.name(), self.transport);
-            // The reader sees the shutdown (TCP) or its next error (serial) and reopens.
-            self.close();
-            return Err(e.into());
+        match w.tx.try_send(bytes) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(_)) => {
+                let why = format!("{WRITE_QUEUE} lines queued and none written (the link is not draining)");
+                *lock(&w.state.failed) = Some(why.clone());
+                Err(LinkError::Io(io::Error::new(io::ErrorKind::WouldBlock, why)))
+            }
+            Err(TrySendError::Disconnected(_)) => Err(LinkError::NotConnected),
         }
-        Ok(())
     }
 
     fn shutdown(&self) {

@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::io::{self, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -24,6 +24,9 @@ const WRITE_TIMEOUT: Duration = Duration::from_secs(5);
 const ACCEPT_POLL: Duration = Duration::from_millis(10);
 /// Lines queued for one client before it counts as not reading and is dropped.
 const LINE_QUEUE: usize = 1024;
+/// Lines (of all connections) waiting for the line server's owner; a full
+/// queue stops the readers, and TCP slows the senders.
+pub const LINE_EVENTS: usize = 1024;
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
@@ -415,11 +418,13 @@ impl LineServer {
     fn bind_inner(addr: &str, hello: Option<RigLine>) -> io::Result<LineServer> {
         let stop = Arc::new(StopSignal::default());
         let pool = Arc::new(Pool::default());
-        let (tx, events) = mpsc::channel();
+        // Bounded: a client flooding lines is slowed by TCP back-pressure
+        // instead of growing the queue without limit.
+        let (tx, events) = mpsc::sync_channel(LINE_EVENTS);
         let p = Arc::clone(&pool);
         let (local, acceptor) =
             start_acceptor(addr, "rig-link-line-accept", Arc::clone(&stop), move |s, peer| {
-                let ev_tx: Sender<ServerEvent> = tx.clone();
+                let ev_tx: SyncSender<ServerEvent> = tx.clone();
                 // Connected must precede the connection's lines: send it from inside `read`,
                 // which runs on the reader thread before it reads anything.
                 let read = move |conn: u64, r: TcpStream| -> String {
@@ -466,7 +471,7 @@ impl LineServer {
     }
 }
 
-fn read_lines(conn: u64, r: TcpStream, events: &Sender<ServerEvent>) -> String {
+fn read_lines(conn: u64, r: TcpStream, events: &SyncSender<ServerEvent>) -> String {
     let mut reader = LineReader::new(r);
     loop {
         match reader.next_line() {
@@ -525,9 +530,14 @@ impl TapServer {
                     drain(&mut r);
                     "closed".into()
                 };
+                // The last APPLIED stays locked until the client is registered:
+                // a broadcast either lands in the greeting or reaches the client.
+                let last = lock(&a);
                 let mut greeting = vec![hello.clone()];
-                greeting.extend(lock(&a).clone());
-                match p.add(s, &greeting, read) {
+                greeting.extend(last.clone());
+                let added = p.add(s, &greeting, read);
+                drop(last);
+                match added {
                     Ok(conn) => log::info!("tap: client {peer} connected (connection {conn})"),
                     Err(e) => log::warn!("tap: cannot serve {peer}: {e}"),
                 }
@@ -543,10 +553,13 @@ impl TapServer {
     /// Queues `l` for every client; an `APPLIED` line is also kept for
     /// clients that connect later.
     pub fn broadcast(&self, l: &RigLine) {
+        // Under the same lock as a new client's greeting (see `bind`).
+        let mut last = lock(&self.applied);
         if matches!(l, RigLine::Applied { .. }) {
-            *lock(&self.applied) = Some(l.clone());
+            *last = Some(l.clone());
         }
-        self.pool.broadcast(l)
+        self.pool.broadcast(l);
+        drop(last);
     }
 
     /// Clients connected now.

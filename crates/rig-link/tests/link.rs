@@ -25,6 +25,7 @@ fn fast() -> LinkOptions {
         connect_timeout: Duration::from_secs(2),
         backoff_min: Duration::from_millis(10),
         backoff_max: Duration::from_millis(50),
+        silence_timeout: None,
     }
 }
 

@@ -251,6 +251,10 @@ pub struct EmulateArgs {
     /// The scenario's own inputs and controller drive the rig; host PWM is refused.
     #[arg(long)]
     pub internal_control: bool,
+    /// Host silence after which the emulated board zeroes every command,
+    /// simulated ms; 0 disables the watchdog (tests that must see a STOP).
+    #[arg(long, default_value_t = 2000, value_name = "MS")]
+    pub watchdog_ms: u32,
     /// Seed of every random draw (overrides run.seed).
     #[arg(long)]
     pub seed: Option<u64>,

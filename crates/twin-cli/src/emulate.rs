@@ -34,6 +34,7 @@ pub fn emulate(args: EmulateArgs) -> anyhow::Result<()> {
         tap_listen: args.tap_listen.clone(),
         speed: args.speed,
         internal_control: args.internal_control,
+        watchdog_ms: args.watchdog_ms,
         ..EmulatorOptions::default()
     };
     let mut emu = Emulator::new(sim, opts)?;

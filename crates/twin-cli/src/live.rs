@@ -27,8 +27,7 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
     };
     let file_mapping = args.camera_mapping.as_deref().map(load_mapping).transpose()?;
     let status_every = match args.status_every {
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => bail!("--status-every {s}: expected a positive number of seconds"),
+        Some(s) => Some(seconds(s, "--status-every")?),
         None => None,
     };
     if let Some(d) = args.duration_s
@@ -43,6 +42,10 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
         Box::new(std::io::BufWriter::new(f))
     };
     let stop = progress::install_ctrlc()?;
+    if args.actuators.is_some() {
+        // Active mode: a second Ctrl-C must not skip the rig's STOP.
+        progress::hold_exit_for_stop();
+    }
     let mut print_status = |s: &StatusLine| eprintln!("{s}");
     let mut ctl =
         Control { stop: &stop, duration_s: args.duration_s, status_every, on_status: &mut print_status };
@@ -96,7 +99,7 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
             camera_addr: camera.to_string(),
             image_size: (mapping.width, mapping.height),
             point_pixels: det.shadow().point_pixels(),
-            camera_timeout: Duration::from_secs_f64(positive(args.camera_timeout_s, "--camera-timeout-s")?),
+            camera_timeout: seconds(args.camera_timeout_s, "--camera-timeout-s")?,
             max_temp_c: args.max_temp_c,
         };
         let mode = if args.tap.is_some() { "passive" } else { "active" };
@@ -159,8 +162,12 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn positive(x: f64, name: &str) -> anyhow::Result<f64> {
-    if x.is_finite() && x > 0.0 { Ok(x) } else { bail!("{name} {x}: expected a positive number") }
+/// A positive wall-time option as a Duration; too large to represent is an error.
+fn seconds(x: f64, name: &str) -> anyhow::Result<Duration> {
+    if !(x.is_finite() && x > 0.0) {
+        bail!("{name} {x}: expected a positive number of seconds");
+    }
+    Duration::try_from_secs_f64(x).map_err(|_| anyhow::anyhow!("{name} {x}: too large (at most about 1.8e19 s)"))
 }
 
 fn describe(o: &Outcome) -> String {

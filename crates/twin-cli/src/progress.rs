@@ -46,8 +46,21 @@ pub fn count_bar(multi: &MultiProgress, n: usize) -> Option<ProgressBar> {
     Some(bar)
 }
 
-/// The flag Ctrl-C raises; runs stop at their next frame and close their
-/// recordings. A second Ctrl-C exits at once.
+/// Set while a run drives actuators: a second signal must not exit before
+/// the runner's STOP (the runner bounds its own exit, see `plate_live`).
+static HOLD_EXIT: AtomicBool = AtomicBool::new(false);
+
+/// From now on a second Ctrl-C (or TERM, HUP) does not exit at once: the
+/// run is stopping a rig and its STOP must go out first.
+pub fn hold_exit_for_stop() {
+    HOLD_EXIT.store(true, Ordering::SeqCst);
+}
+
+/// The flag Ctrl-C, SIGTERM and SIGHUP raise (ctrlc's `termination`
+/// feature: a service manager stopping the twin, an SSH session dropping),
+/// and a panic in any thread raises too; runs stop at their next frame and
+/// close their recordings. A second signal exits at once, unless
+/// [`hold_exit_for_stop`] was called.
 pub fn install_ctrlc() -> anyhow::Result<Arc<AtomicBool>> {
     static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
     if let Some(f) = FLAG.get() {
@@ -55,12 +68,52 @@ pub fn install_ctrlc() -> anyhow::Result<Arc<AtomicBool>> {
     }
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
-    ctrlc::set_handler(move || {
-        if f.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-        eprintln!("\ninterrupted: closing recordings (Ctrl-C again to quit at once)");
-    })?;
+    ctrlc::set_handler(move || on_signal(&f))?;
+    raise_on_panic(flag.clone());
     let _ = FLAG.set(flag.clone());
     Ok(flag)
+}
+
+fn on_signal(flag: &AtomicBool) {
+    if !flag.swap(true, Ordering::SeqCst) {
+        eprintln!("\ninterrupted: closing recordings (again to quit at once)");
+    } else if HOLD_EXIT.load(Ordering::SeqCst) {
+        eprintln!("\nalready stopping: the rig's STOP goes out first (bounded wait), then the twin exits");
+    } else {
+        std::process::exit(130);
+    }
+}
+
+/// A panic in any thread (a client's, the pipeline's) raises `flag`, so
+/// that the main loop ends through its STOP; the default report is kept.
+fn raise_on_panic(flag: Arc<AtomicBool>) {
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        flag.store(true, Ordering::SeqCst);
+        previous(info);
+    }));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panic_in_another_thread_raises_the_stop_flag() {
+        let flag = Arc::new(AtomicBool::new(false));
+        raise_on_panic(flag.clone());
+        let joined = std::thread::spawn(|| panic!("test panic in a worker")).join();
+        assert!(joined.is_err());
+        assert!(flag.load(Ordering::SeqCst), "the panic did not raise the flag");
+    }
+
+    #[test]
+    fn a_second_signal_while_stopping_a_rig_does_not_exit() {
+        // Without the hold this would exit the test process with 130.
+        hold_exit_for_stop();
+        let flag = AtomicBool::new(false);
+        on_signal(&flag);
+        on_signal(&flag);
+        assert!(flag.load(Ordering::SeqCst));
+    }
 }

@@ -187,4 +187,11 @@ fn option_errors_name_the_problem() {
         .assert()
         .failure()
         .stderr(predicate::str::contains("--scenario"));
+    // Too large for a Duration: an error naming the option, not a panic.
+    twin()
+        .args(["live", "--grid", "8x8", "--camera", "127.0.0.1:1", "--actuators", "127.0.0.1:2"])
+        .args(["--scenario", "none.toml", "--camera-timeout-s", "1e30"])
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("--camera-timeout-s 1e30: too large").and(predicate::str::contains("panicked").not()));
 }
