@@ -44,24 +44,22 @@ fn a_serial_device_that_stops_draining_is_reopened_and_never_blocks_the_sender()
     // Nobody reads the master: the pty's buffer fills and writes stop. The
     // sends run on a thread of their own so that a blocking send shows as a
     // missed deadline here instead of a hung test.
-    let client = std::sync::Arc::new(client);
-    let c = client.clone();
     let sender = std::thread::spawn(move || {
         let counts = [4000i16; 16];
         let mut errors = 0u32;
         for _ in 0..3000 {
-            if c.send_pwm(&counts).is_err() {
+            if client.send_pwm(&counts).is_err() {
                 errors += 1;
             }
         }
-        errors
+        (client, errors)
     });
     let deadline = Instant::now() + WAIT;
     while !sender.is_finished() {
         assert!(Instant::now() < deadline, "send_pwm blocked on a device that does not drain");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let errors = sender.join().unwrap();
+    let (client, errors) = sender.join().unwrap();
     assert!(errors > 0, "3000 PWM lines (270 kB) all went into a pty nobody reads");
     match wait_for(&client, "Lost", |e| matches!(e, RigEvent::Lost { .. })) {
         RigEvent::Lost { reason } => assert!(reason.contains("draining") || reason.contains("write"), "{reason}"),
