@@ -3,8 +3,8 @@
 //! clock (re-basing a clock that does not continue the session's, telling a
 //! frozen image from a live one).
 
-use crate::pipeline::FrameInput;
 use crate::ClockSync;
+use crate::pipeline::FrameInput;
 use plate_io::recording::counts_to_celsius;
 use plate_model::N_PATCHES;
 use rig_link::camera_client::{CameraClient, CameraClientOptions, CameraEvent, ReceivedFrame};
@@ -230,7 +230,6 @@ impl CameraSide {
         (Some(input), dropped)
     }
 }
-
 
 #[cfg(test)]
 mod tests {

@@ -16,12 +16,14 @@
 //! # Choices where the specs are silent
 //!
 //! - **Session clock.** Live: camera time `t_capture_us` of the connection,
-//!   shifted so the session's first frame is at 0. When the camera host
-//!   reconnects with a clock that does not continue the session's (behind
-//!   the last frame, or ahead of it by more than the wall-time gap at the
-//!   estimated rate plus 10 s), the new connection is re-based so that its
-//!   first frame lands the wall-time gap (at the estimated rate) after the
-//!   last one: session times stay monotonic, and the outage shows its length.
+//!   shifted so the session's first frame is at 0 (the shift is taken in
+//!   integer microseconds, then converted). When a frame's clock does not
+//!   continue the session's (behind the last frame, or ahead of it by more
+//!   than the wall-time gap at the estimated rate plus 10 s), after a
+//!   reconnect or within one connection (a host clock stepped, a forwarder
+//!   restarted), the clock is re-based from that frame so that it lands the
+//!   wall-time gap (at the estimated rate) after the last one: session times
+//!   stay monotonic, and an outage shows its length.
 //!   Replay keeps the recording's own times, so alarms line up with its labels.
 //! - **Commands on the camera clock.** An `APPLIED` line received at `r` is
 //!   placed at `f(r)`, the clock map's camera time of its arrival (its

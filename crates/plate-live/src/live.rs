@@ -11,8 +11,10 @@
 //! [`ClockSync`] map of their receive time, and a command waits in a queue
 //! until the first frame that is not before it. After [`TICK_AFTER`] of wall
 //! time without a frame, the detector gets a tick at the camera time of
-//! [`TICK_AFTER`] ago (so that no frame still in transit can be older), which
-//! raises `camera_dropout` when it is due.
+//! [`TICK_AFTER`] ago, which raises `camera_dropout` when it is due. A tick
+//! moves neither the session clock nor the command queue: frames delayed by
+//! a stall of the camera host, arriving later in a burst, are still newer
+//! than the last frame and are kept.
 //!
 //! In passive mode, frames are not used until the first `APPLIED` line:
 //! the tap reports changes only, so before one the applied commands are
@@ -541,7 +543,13 @@ fn on_frame(
 /// STOP on the way out ([`Driver::stop_until_confirmed`]), the rig's
 /// confirmation handed to the pipeline at its camera time so that the
 /// recording's `/actuators` ends with it.
-fn final_stop(d: &mut Driver, why: &str, cam: &CameraSide, pending: &mut PendingCommands, pipe: &mut Pipeline) {
+fn final_stop(
+    d: &mut Driver,
+    why: &str,
+    cam: &CameraSide,
+    pending: &mut PendingCommands,
+    pipe: &mut Pipeline,
+) {
     let mut record = |received: Instant, counts: [i16; N_PATCHES]| {
         let t = cam.camera_s(received).unwrap_or(pipe.last_t_s()).max(pipe.last_t_s());
         let done = pending.release(t, pipe).and_then(|()| pipe.handle(Event::Command { t_s: t, counts }));

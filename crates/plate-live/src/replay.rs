@@ -238,7 +238,9 @@ mod pacing_tests {
     #[test]
     fn huge_or_opposite_sign_times_are_an_error_not_a_panic() {
         let now = Instant::now();
-        for (t, t0) in [(f64::MAX, -f64::MAX), (1e300, 0.0), (f64::INFINITY, 0.0), (f64::NAN, 0.0), (2e8, 0.0)] {
+        for (t, t0) in
+            [(f64::MAX, -f64::MAX), (1e300, 0.0), (f64::INFINITY, 0.0), (f64::NAN, 0.0), (2e8, 0.0)]
+        {
             match paced_due(now, t, t0, 2.0) {
                 Err(LiveError::Usage(m)) => assert!(m.contains("cannot be paced"), "{m}"),
                 other => panic!("t = {t}, t0 = {t0}: {other:?}"),

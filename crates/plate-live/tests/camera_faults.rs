@@ -19,7 +19,15 @@ const PERIOD_US: u64 = 115_000;
 fn frame(id: u32, t_us: u64, (w, h): (u32, u32)) -> WireFrame {
     // 30 deg C with a pattern that changes per frame (a live sensor's noise).
     let pixels = (0..w * h).map(|i| 30_315 + ((i + id) % 7) as u16).collect();
-    WireFrame { width: w as u16, height: h as u16, frame_id: id, t_capture_us: t_us, flags: 0, fpa_temp_ck: 0, pixels }
+    WireFrame {
+        width: w as u16,
+        height: h as u16,
+        frame_id: id,
+        t_capture_us: t_us,
+        flags: 0,
+        fpa_temp_ck: 0,
+        pixels,
+    }
 }
 
 fn wait(what: &str, mut ok: impl FnMut() -> bool) {
@@ -39,7 +47,8 @@ fn session(script: impl FnOnce(&CameraServer, (u32, u32)) -> u64) -> (Counters, 
     let size = (mapping.width, mapping.height);
     let det = plate_live::build_detector(&rig, &mapping, 8, 8).unwrap();
     let cam = CameraServer::bind("127.0.0.1:0").unwrap();
-    let tap = TapServer::bind("127.0.0.1:0", RigLine::Hello { firmware: "test".into(), n_channels: 16 }).unwrap();
+    let tap =
+        TapServer::bind("127.0.0.1:0", RigLine::Hello { firmware: "test".into(), n_channels: 16 }).unwrap();
     tap.broadcast(&RigLine::Applied { rig_ms: 1, counts: [0; 16] });
     let opts = LiveOptions {
         camera_addr: cam.local_addr().to_string(),
@@ -54,7 +63,8 @@ fn session(script: impl FnOnce(&CameraServer, (u32, u32)) -> u64) -> (Counters, 
     let runner = std::thread::spawn(move || {
         let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), None);
         let mut on_status = |_: &StatusLine| {};
-        let mut ctl = Control { stop: &flag, duration_s: None, status_every: None, on_status: &mut on_status };
+        let mut ctl =
+            Control { stop: &flag, duration_s: None, status_every: None, on_status: &mut on_status };
         plate_live::run_passive(&opts, &tap_addr, &mut pipe, &mut ctl).unwrap();
         pipe.finish().unwrap()
     });

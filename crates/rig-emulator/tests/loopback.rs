@@ -372,3 +372,42 @@ fn internal_control_drives_the_rig_and_refuses_the_host() {
     let rows: Vec<[i16; N_PATCHES]> = fin.rec.commands.iter().map(|c| c.1).collect();
     assert_eq!(rows, vec![[0; N_PATCHES], want], "the scenario's input, not the host's PWM");
 }
+
+/// A client writing lines as fast as it can (and reading its replies, so the
+/// server keeps it) must not stop the camera stream: the emulator handles at
+/// most `LINES_PER_TURN` lines between two looks at the frames, and the line
+/// server's queue is bounded.
+#[test]
+fn a_client_flooding_the_line_server_does_not_stop_the_frames() {
+    let run = start(small_plate(60.0), false);
+    run.go();
+    let flood = TcpStream::connect(run.actuator).expect("connects");
+    let mut replies = flood.try_clone().expect("clone");
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let writer = std::thread::spawn(move || {
+        let mut w = flood;
+        let burst = "PING 7\n".repeat(512);
+        let mut lines = 0u64;
+        while !s.load(Ordering::Relaxed) && w.write_all(burst.as_bytes()).is_ok() {
+            lines += 512;
+        }
+        lines
+    });
+    std::thread::spawn(move || std::io::copy(&mut replies, &mut std::io::sink()));
+    std::thread::sleep(Duration::from_millis(300));
+    let mut cam = TcpStream::connect(run.camera).expect("connects");
+    cam.set_read_timeout(Some(DEADLINE)).expect("timeout");
+    // 2 s of wall time at 20x is 40 s simulated: about 340 frames.
+    let started = Instant::now();
+    let mut frames = 0;
+    while started.elapsed() < Duration::from_secs(2) {
+        read_frame(&mut cam).expect("frames keep coming under the flood");
+        frames += 1;
+    }
+    stop.store(true, Ordering::Relaxed);
+    let lines = writer.join().expect("writer");
+    let _ = run.finish();
+    assert!(lines > 10_000, "the flood was only {lines} lines: the test proves nothing");
+    assert!(frames >= 50, "only {frames} frames in 2 s of wall time under a flood of {lines} lines");
+}

@@ -62,7 +62,9 @@ fn a_serial_device_that_stops_draining_is_reopened_and_never_blocks_the_sender()
     let (client, errors) = sender.join().unwrap();
     assert!(errors > 0, "3000 PWM lines (270 kB) all went into a pty nobody reads");
     match wait_for(&client, "Lost", |e| matches!(e, RigEvent::Lost { .. })) {
-        RigEvent::Lost { reason } => assert!(reason.contains("draining") || reason.contains("write"), "{reason}"),
+        RigEvent::Lost { reason } => {
+            assert!(reason.contains("draining") || reason.contains("write"), "{reason}")
+        }
         _ => unreachable!(),
     }
     // The link is reopened; once the device drains again, lines get through.

@@ -138,12 +138,13 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
     let counters = pipe.finish()?;
     let outcome = outcome?;
     eprintln!(
-        "{}: {} frames, {} commands, {} alarm lines, {} frames dropped, {} reconnects; last {status}",
+        "{}: {} frames, {} commands, {} alarm lines, {} frames dropped, {} superseded, {} reconnects; last {status}",
         describe(&outcome),
         counters.frames,
         counters.commands,
         counters.alarms,
         counters.frames_dropped,
+        counters.frames_superseded,
         counters.reconnects
     );
     eprintln!(
@@ -167,7 +168,8 @@ fn seconds(x: f64, name: &str) -> anyhow::Result<Duration> {
     if !(x.is_finite() && x > 0.0) {
         bail!("{name} {x}: expected a positive number of seconds");
     }
-    Duration::try_from_secs_f64(x).map_err(|_| anyhow::anyhow!("{name} {x}: too large (at most about 1.8e19 s)"))
+    Duration::try_from_secs_f64(x)
+        .map_err(|_| anyhow::anyhow!("{name} {x}: too large (at most about 1.8e19 s)"))
 }
 
 fn describe(o: &Outcome) -> String {

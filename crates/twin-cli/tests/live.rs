@@ -193,5 +193,8 @@ fn option_errors_name_the_problem() {
         .args(["--scenario", "none.toml", "--camera-timeout-s", "1e30"])
         .assert()
         .failure()
-        .stderr(predicate::str::contains("--camera-timeout-s 1e30: too large").and(predicate::str::contains("panicked").not()));
+        .stderr(
+            predicate::str::contains("--camera-timeout-s 1e30: too large")
+                .and(predicate::str::contains("panicked").not()),
+        );
 }

@@ -52,7 +52,14 @@ fn emulate(scenario: &Path) -> Emu {
         .arg("emulate")
         .arg(scenario)
         .args(["--speed", "10", "--watchdog-ms", "0"])
-        .args(["--camera-listen", "127.0.0.1:0", "--actuator-listen", "127.0.0.1:0", "--tap-listen", "127.0.0.1:0"])
+        .args([
+            "--camera-listen",
+            "127.0.0.1:0",
+            "--actuator-listen",
+            "127.0.0.1:0",
+            "--tap-listen",
+            "127.0.0.1:0",
+        ])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
