@@ -169,7 +169,7 @@ fn seconds(x: f64, name: &str) -> anyhow::Result<Duration> {
         bail!("{name} {x}: expected a positive number of seconds");
     }
     Duration::try_from_secs_f64(x)
-        .map_err(|_| anyhow::anyhow!("{name} {x}: too large (at most about 1.8e19 s)"))
+        .map_err(|_| anyhow::anyhow!("{name} {x:?}: too large (at most about 1.8e19 s)"))
 }
 
 fn describe(o: &Outcome) -> String {
