@@ -211,7 +211,7 @@ impl CameraSide {
         self.last = Some((r, t));
         self.last_frame_at = Some(rf.received);
         let w = usize::from(f.width);
-        let shutter = f.flags & rig_link::camera_wire::flags::FFC_IN_PROGRESS != 0;
+        let shutter = f.flags & plate_model::frame_flags::FFC_IN_PROGRESS != 0;
         if !shutter && self.last_pixels != f.pixels {
             self.last_live_at = Some(rf.received);
         }
@@ -232,9 +232,11 @@ impl CameraSide {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use rig_link::camera_wire::{WireFrame, flags};
+    use plate_model::frame_flags as flags;
+    use rig_link::camera_wire::WireFrame;
 
     fn received(id: u32, t_us: u64, flags: u16, level: u16) -> ReceivedFrame {
         let frame = WireFrame {

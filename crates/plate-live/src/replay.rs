@@ -232,6 +232,7 @@ pub fn paced_due(wall0: Instant, t_s: f64, t_start_s: f64, speed: f64) -> Result
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod pacing_tests {
     use super::*;
 
