@@ -25,24 +25,24 @@ use crate::shadow::ShadowModel;
 
 /// One frame interval of the detector's history.
 #[derive(Debug, Clone)]
-pub struct Sample {
+pub(crate) struct Sample {
     /// Frame time, s.
-    pub t_s: f64,
+    pub(crate) t_s: f64,
     /// Whether the frame is usable (not frozen by an FFC, not settling after one).
-    pub valid: bool,
+    pub(crate) valid: bool,
     /// Measured minus twin minus the offsets in force, K.
-    pub residual_k: [f64; N_PATCHES],
+    pub(crate) residual_k: [f64; N_PATCHES],
     /// The twin's prediction at the points, deg C.
-    pub predicted_c: [f64; N_PATCHES],
+    pub(crate) predicted_c: [f64; N_PATCHES],
     /// The slow per-point offset estimate in force at this frame, K.
-    pub bias_k: [f64; N_PATCHES],
+    pub(crate) bias_k: [f64; N_PATCHES],
     /// Command segments since the previous frame: (duration s, module heat W).
-    pub segments: Vec<(f64, [f64; N_PATCHES])>,
+    pub(crate) segments: Vec<(f64, [f64; N_PATCHES])>,
 }
 
 /// A kind of change, with its channel.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Family {
+pub(crate) enum Family {
     /// Module gain scaled by 1 + theta.
     Gain(usize),
     /// Module heat replaced by a constant a, W.
@@ -59,52 +59,52 @@ pub enum Family {
 
 /// A fault the twin has adopted: its effect is part of the prediction.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ActiveFault {
+pub(crate) struct ActiveFault {
     /// Label kind raised.
-    pub kind: FaultKind,
+    pub(crate) kind: FaultKind,
     /// Channel raised.
-    pub channel: i32,
+    pub(crate) channel: i32,
     /// Its model (never `End`).
-    pub family: Family,
+    pub(crate) family: Family,
     /// Its fitted parameter.
-    pub param: f64,
+    pub(crate) param: f64,
     /// When it was raised, s.
-    pub raised_s: f64,
+    pub(crate) raised_s: f64,
     /// Modal state of its effect per unit parameter (module faults keep
     /// theirs in [`ActiveFault::module`]).
-    pub q_unit: Vec<f64>,
+    pub(crate) q_unit: Vec<f64>,
     /// Least-squares sums since the onset: sum <s, target>, sum <s, s>
     /// (weighted), whose ratio is the parameter.
-    pub ls_num: f64,
+    pub(crate) ls_num: f64,
     /// See `ls_num`.
-    pub ls_den: f64,
+    pub(crate) ls_den: f64,
     /// For a module fault (gain or stuck), the modal states of the
     /// module's commanded heat and of 1 W since the onset, and the running
     /// sums that compare the two explanations as data comes in.
-    pub module: Option<ModuleFit>,
+    pub(crate) module: Option<ModuleFit>,
 }
 
 /// Running comparison of "gain changed" and "stuck" for one module since a
 /// fault's onset (weighted least squares, updated every frame).
 #[derive(Debug, Clone, PartialEq)]
-pub struct ModuleFit {
+pub(crate) struct ModuleFit {
     /// The module.
-    pub patch: usize,
+    pub(crate) patch: usize,
     /// Modal state of the response to the module's commanded heat.
-    pub q_g: Vec<f64>,
+    pub(crate) q_g: Vec<f64>,
     /// Modal state of the response to 1 W on the module.
-    pub q_s: Vec<f64>,
+    pub(crate) q_s: Vec<f64>,
     /// Weighted sums of r0.r0, r0.g, r0.s, g.g, s.s, g.s over the usable
     /// frames (r0: the residual without this fault).
-    pub sums: [f64; 6],
+    pub(crate) sums: [f64; 6],
     /// A kind the data has preferred since the given time, not yet reported.
-    pub pending: Option<(FaultKind, f64)>,
+    pub(crate) pending: Option<(FaultKind, f64)>,
 }
 
 impl ModuleFit {
     /// Adds one frame: `r0` the residual without this fault, `g`, `s` the
     /// two responses, K.
-    pub fn add(
+    pub(crate) fn add(
         &mut self,
         r0: &[f64; N_PATCHES],
         g: &[f64; N_PATCHES],
@@ -123,13 +123,13 @@ impl ModuleFit {
     }
 
     /// Gain explanation: (theta, rss), theta limited to what a module can do.
-    pub fn gain(&self) -> Option<(f64, f64)> {
+    pub(crate) fn gain(&self) -> Option<(f64, f64)> {
         let [rr, rg, _, gg, _, _] = self.sums;
         (gg > 0.0).then(|| (rg / gg, rr - rg * rg / gg)).filter(|(t, _)| GAIN_RANGE.contains(t))
     }
 
     /// Stuck explanation: (a W, rss) of r0 = a s - g.
-    pub fn stuck(&self) -> Option<(f64, f64)> {
+    pub(crate) fn stuck(&self) -> Option<(f64, f64)> {
         let [rr, rg, rs, gg, ss, gs] = self.sums;
         (ss > 0.0).then(|| {
             let a = (rs + gs) / ss;
@@ -149,7 +149,7 @@ impl ActiveFault {
     /// heats `powers_w` and predicted point excess temperatures `excess_k`.
     /// Module faults (gain, stuck) are propagated through their
     /// [`ModuleFit`] instead, and add nothing here.
-    pub fn add_forcing(
+    pub(crate) fn add_forcing(
         &self,
         shadow: &ShadowModel,
         powers_w: &[f64; N_PATCHES],
@@ -169,7 +169,7 @@ impl ActiveFault {
     }
 
     /// Adds this fault's modal state (its effect on the plate now) into `out`.
-    pub fn add_modal_effect(&self, out: &mut [f64]) {
+    pub(crate) fn add_modal_effect(&self, out: &mut [f64]) {
         match (&self.module, self.family) {
             (Some(m), Family::Gain(_)) => {
                 out.iter_mut().zip(&m.q_g).for_each(|(o, g)| *o += self.param * g);
@@ -182,36 +182,31 @@ impl ActiveFault {
     }
 
     /// The constant output offset of this fault, K.
-    pub fn output_offset_k(&self) -> f64 {
+    pub(crate) fn output_offset_k(&self) -> f64 {
         if self.family == Family::Bias { self.param } else { 0.0 }
     }
 }
 
 /// The best explanation of a residual window.
 #[derive(Debug, Clone)]
-pub struct Diagnosis {
+pub(crate) struct Diagnosis {
     /// The winning hypothesis.
-    pub family: Family,
+    pub(crate) family: Family,
     /// Its fitted parameter.
-    pub param: f64,
+    pub(crate) param: f64,
     /// The label kind (for an `End`, the ended fault's).
-    pub kind: FaultKind,
+    pub(crate) kind: FaultKind,
     /// Module 0..15, or -1.
-    pub channel: i32,
-    /// Kind-specific estimate (label magnitude convention: remaining
-    /// fraction, stuck command in counts, offset K, extra loss W/(m^2 K)).
-    pub magnitude: f64,
-    /// Fraction of the residual's weighted sum of squares the fit explains.
-    pub explained: f64,
+    pub(crate) channel: i32,
     /// Onset used, s.
-    pub onset_s: f64,
+    pub(crate) onset_s: f64,
     /// Index in the history of the onset sample.
-    pub onset_index: usize,
+    pub(crate) onset_index: usize,
     /// The fitted signature at every sample from the onset, K.
-    pub fitted_k: Vec<[f64; N_PATCHES]>,
+    pub(crate) fitted_k: Vec<[f64; N_PATCHES]>,
     /// The fitted signature's modal state at the last sample (add it to the
     /// twin's state when adopting the change).
-    pub modal_state: Vec<f64>,
+    pub(crate) modal_state: Vec<f64>,
     /// The winning signature per unit parameter (states and responses).
     unit: Sig,
     /// Least-squares sums of the fit (see [`ActiveFault::ls_num`]).
@@ -219,12 +214,12 @@ pub struct Diagnosis {
     ls_den: f64,
     module: Option<ModuleFit>,
     /// A sentence for the alarm message.
-    pub message: String,
+    pub(crate) message: String,
 }
 
 impl Diagnosis {
     /// The fault the twin adopts from this diagnosis (not for an `End`).
-    pub fn adopt(&self, raised_s: f64) -> ActiveFault {
+    pub(crate) fn adopt(&self, raised_s: f64) -> ActiveFault {
         ActiveFault {
             kind: self.kind,
             channel: self.channel,
@@ -498,7 +493,7 @@ const END_PREFERENCE: f64 = 0.05;
 /// seconds either side and keeps the best fit. `history` is in time order;
 /// `inv_var` are the points' 1/s^2, 1/K^2; `active` the faults the twin
 /// has adopted (their ends are candidates).
-pub fn diagnose(
+pub(crate) fn diagnose(
     shadow: &ShadowModel,
     history: &[Sample],
     onset_s: f64,
@@ -518,7 +513,7 @@ pub fn diagnose(
     }
     let (fit, start) = best?;
     let explained = (1.0 - fit.rss / fit.rr).clamp(0.0, 1.0);
-    let (kind, channel, magnitude, message) = describe(shadow, fit.family, fit.param, active);
+    let (kind, channel, _magnitude, message) = describe(shadow, fit.family, fit.param, active);
     let mut fitted = fit.unit.scaled(fit.param);
     if let Some(f) = &fit.fixed {
         fitted.axpy(1.0, f);
@@ -528,8 +523,6 @@ pub fn diagnose(
         param: fit.param,
         kind,
         channel,
-        magnitude,
-        explained,
         onset_s: history[start].t_s,
         onset_index: start,
         fitted_k: fitted.y,
@@ -543,7 +536,7 @@ pub fn diagnose(
 }
 
 /// Label kind, channel, magnitude and a sentence for a fitted family.
-pub fn describe(
+pub(crate) fn describe(
     shadow: &ShadowModel,
     fam: Family,
     param: f64,

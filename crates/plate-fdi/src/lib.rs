@@ -4,16 +4,16 @@
 //! what the camera sees differ by noise, slow model error and, when
 //! something breaks, a fault's signature. [`ShadowModel`] is that twin,
 //! [`Detector`] turns the residual into alarms (design stated in
-//! [`detector`]), [`isolate`] names the fault, and `score` compares alarms
+//! [`detector`]), the private `isolate` module names the fault, and `score` compares alarms
 //! with ground-truth labels. No I/O: the runner feeds frames and commands.
 
 pub mod alarm;
 pub mod detector;
-pub mod isolate;
+mod isolate;
 pub mod score;
 pub mod shadow;
 
 pub use alarm::{Alarm, AlarmEvent, parse_alarm_lines};
-pub use detector::{Detector, DetectorConfig, Status};
+pub use detector::{Detector, DetectorConfig, DetectorPhase, Status};
 pub use score::{FaultScore, ScoreReport, ScoreSummary, score};
 pub use shadow::{ShadowError, ShadowModel};

@@ -79,8 +79,8 @@ pub struct Counters {
 pub struct StatusLine {
     /// Camera clock time of the last event, s.
     pub t_s: f64,
-    /// The detector's phase (`warmup`, `monitor`, `confirm`, `alarm`).
-    pub phase: &'static str,
+    /// The detector's phase (prints `warmup`, `monitor`, `confirm`, `alarm`).
+    pub phase: plate_fdi::DetectorPhase,
     /// The counters.
     pub counters: Counters,
     /// Largest CUSUM statistic, standard deviations.

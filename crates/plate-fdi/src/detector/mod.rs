@@ -33,7 +33,7 @@
 //!   it for `h` given the rate over all 32 statistics at the frame rate.
 //! - **Isolation.** `isolation_wait_s` after the test fires, the residual
 //!   since the CUSUM's onset estimate is matched against the fault
-//!   signatures of [`crate::isolate`]; the raise names the best one.
+//!   signatures of `crate::isolate`; the raise names the best one.
 //! - **Adoption and clearing.** A raised fault becomes part of the twin
 //!   (its fitted effect is added to the state, and its forcing acts from
 //!   then on), so the residual is white again and the same tests watch for
@@ -46,120 +46,41 @@
 //!   frame exactly at all 16 points, as frozen frames do when the flags are
 //!   missing) are skipped; the `ffc_settle_s` after an FFC only re-estimate
 //!   `c` (a step over `max_ffc_step_k` is a camera bias that started under
-//!   the shutter, and is raised as one). No usable frame for `dropout_after_s` raises `camera_dropout`,
-//!   cleared by the next frame; the twin runs open loop meanwhile.
+//!   the shutter, and is raised as one). No usable frame for
+//!   `dropout_after_s` raises `camera_dropout`, cleared by the next frame;
+//!   the twin runs open loop meanwhile.
+//!
+//! # Parts
+//!
+//! [`DetectorConfig`] (`config`) holds every tuning constant; the
+//! `whiten` module the online noise and allowances, `cusum` the 32
+//! statistics, `ffc` the frozen-frame rules and the offset step across an
+//! FFC, `adopted` the faults the twin has taken in. This module runs them
+//! frame by frame.
+
+mod adopted;
+mod config;
+mod cusum;
+mod ffc;
+mod whiten;
 
 use std::collections::VecDeque;
+use std::fmt;
 
 use plate_model::{FaultKind, N_PATCHES};
 use plate_solver::{N_INPUTS, ReducedState};
 
+pub use config::{DetectorConfig, siegmund_arl0};
+
 use crate::alarm::{Alarm, AlarmEvent};
-use crate::isolate::{ActiveFault, Family, Sample, describe, diagnose};
+use crate::isolate::{ActiveFault, Family, Sample, diagnose};
 use crate::shadow::ShadowModel;
+use adopted::AdoptedFaults;
+use cusum::CusumBank;
+use ffc::{FfcStep, FfcTracker, FfcVerdict};
+use whiten::Whitener;
 
-/// Frame flag bits (spec/recording.md, rig-protocol.md).
-const FLAG_FFC_IN_PROGRESS: u16 = 2;
-const FLAG_FFC_FINISHED: u16 = 4;
-
-/// The detector's tuning, with documented defaults.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DetectorConfig {
-    /// From the first frame, time during which the offsets converge and no
-    /// alarm is raised, s.
-    pub warmup_s: f64,
-    /// Time constant of the per-point offset filter during warm-up, s.
-    pub warmup_time_constant_s: f64,
-    /// Time constant of the per-point offset filter afterwards, s.
-    pub bias_time_constant_s: f64,
-    /// Model-error allowance added in quadrature to the camera noise, K.
-    pub model_error_k: f64,
-    /// Dynamic model-error allowance: this fraction of how far the twin's
-    /// prediction has moved from its own 60-s running mean (a calibrated
-    /// model is least accurate in transients), added in quadrature.
-    pub dynamic_error_fraction: f64,
-    /// Floor of the estimated camera noise, K.
-    pub min_noise_k: f64,
-    /// CUSUM reference k, in standard deviations.
-    pub cusum_drift: f64,
-    /// CUSUM threshold h, in standard deviations.
-    pub cusum_threshold: f64,
-    /// Largest offset step a flat-field correction makes, K; a larger step
-    /// across an FFC is a camera bias that started under the shutter.
-    pub max_ffc_step_k: f64,
-    /// Largest spread across the 16 points of an FFC's step for it to be
-    /// read as a camera offset (bias) rather than the plate moving, K.
-    pub max_ffc_spread_k: f64,
-    /// Smallest common image offset reported as `camera_bias`, K; smaller
-    /// ones are absorbed as drift.
-    pub min_bias_k: f64,
-    /// How long the data must prefer another kind for an adopted module
-    /// fault before it is reported as reclassified, s.
-    pub reclassify_after_s: f64,
-    /// Time from the test firing to the (isolated) raise, s.
-    pub isolation_wait_s: f64,
-    /// Time after an FFC used only to re-estimate the camera offset, s.
-    pub ffc_settle_s: f64,
-    /// No usable frame for this long is a camera dropout, s.
-    pub dropout_after_s: f64,
-    /// History kept for isolation, s.
-    pub history_s: f64,
-}
-
-impl Default for DetectorConfig {
-    fn default() -> Self {
-        Self {
-            warmup_s: 60.0,
-            warmup_time_constant_s: 5.0,
-            bias_time_constant_s: 60.0,
-            model_error_k: 0.03,
-            dynamic_error_fraction: 0.1,
-            min_noise_k: 0.01,
-            cusum_drift: 0.5,
-            cusum_threshold: Self::threshold_for(1.0 / 100.0, 8.7, 0.5),
-            min_bias_k: 0.3,
-            max_ffc_step_k: 0.5,
-            max_ffc_spread_k: 0.15,
-            reclassify_after_s: 10.0,
-            isolation_wait_s: 6.0,
-            ffc_settle_s: 1.5,
-            dropout_after_s: 2.0,
-            history_s: 240.0,
-        }
-    }
-}
-
-impl DetectorConfig {
-    /// The default tuning with the CUSUM threshold set for
-    /// `false_alarms_per_hour` over the 32 statistics at `frame_rate_hz`,
-    /// for white residuals (Siegmund's approximation).
-    pub fn for_false_alarm_rate(false_alarms_per_hour: f64, frame_rate_hz: f64) -> Self {
-        let d = Self::default();
-        Self {
-            cusum_threshold: Self::threshold_for(false_alarms_per_hour, frame_rate_hz, d.cusum_drift),
-            ..d
-        }
-    }
-
-    /// h such that 32 CUSUMs with reference `k` at `rate_hz` give
-    /// `per_hour` false alarms an hour on white unit residuals.
-    pub fn threshold_for(per_hour: f64, rate_hz: f64, k: f64) -> f64 {
-        let frames_per_hour = 3600.0 * rate_hz;
-        let arl0 = (2.0 * N_PATCHES as f64) * frames_per_hour / per_hour.max(1e-12);
-        let arl = |h: f64| {
-            let b = 2.0 * k * (h + 1.166);
-            (b.exp() - b - 1.0) / (2.0 * k * k)
-        };
-        // arl is increasing in h: bisect.
-        let (mut lo, mut hi) = (0.0_f64, 200.0_f64);
-        for _ in 0..100 {
-            let mid = 0.5 * (lo + hi);
-            if arl(mid) < arl0 { lo = mid } else { hi = mid }
-        }
-        hi
-    }
-}
-
+/// What the detector does with the next usable frame.
 #[derive(Debug, Clone)]
 enum Phase {
     Warmup,
@@ -168,10 +89,41 @@ enum Phase {
 }
 
 /// What the detector is doing, for status lines.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DetectorPhase {
+    /// The offsets converge; no alarm is raised.
+    Warmup,
+    /// Watching, no fault adopted.
+    Monitor,
+    /// A test fired; waiting to isolate the change.
+    Confirm,
+    /// Watching with at least one fault raised and adopted.
+    Alarm,
+}
+
+impl DetectorPhase {
+    /// The word status lines print: "warmup", "monitor", "confirm" or "alarm".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Warmup => "warmup",
+            Self::Monitor => "monitor",
+            Self::Confirm => "confirm",
+            Self::Alarm => "alarm",
+        }
+    }
+}
+
+impl fmt::Display for DetectorPhase {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// What the detector is doing, for status lines.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Status {
-    /// "warmup", "monitor", "confirm" or "alarm".
-    pub phase: &'static str,
+    /// Warm-up, monitoring, confirming a change, or alarm (a fault adopted).
+    pub phase: DetectorPhase,
     /// Time of the last frame, s.
     pub t_s: f64,
     /// Frames processed (usable ones).
@@ -190,39 +142,23 @@ pub struct Status {
 pub struct Detector {
     shadow: ShadowModel,
     cfg: DetectorConfig,
+    /// The twin's healthy state (None until the first frame).
     z: Option<ReducedState>,
+    /// Inputs and module heats of the commands in force.
     w: [f64; N_INPUTS],
     powers_w: [f64; N_PATCHES],
     t_model_s: f64,
+    /// Command segments since the last frame: (duration s, module heat W).
     segments: Vec<(f64, [f64; N_PATCHES])>,
     t_first_s: Option<f64>,
     t_last_frame_s: Option<f64>,
-    last_values: Option<[f64; N_PATCHES]>,
-    repeats: u32,
-    prev_resid: Option<[f64; N_PATCHES]>,
-    noise_var: [f64; N_PATCHES],
+    /// Slow per-point output offsets, K.
     bias_k: [f64; N_PATCHES],
-    camera_offset_k: f64,
-    fast_resid: [f64; N_PATCHES],
-    in_ffc: bool,
-    pre_ffc_resid: [f64; N_PATCHES],
-    settle_until_s: Option<f64>,
-    settle_sum: [f64; N_PATCHES],
-    settle_n: u32,
-    /// Until then a common offset is taken for a misjudged FFC step, not a bias, s.
-    ffc_uncertain_until_s: f64,
-    cusum_pos: [f64; N_PATCHES],
-    cusum_neg: [f64; N_PATCHES],
-    cusum_start_pos: [f64; N_PATCHES],
-    cusum_start_neg: [f64; N_PATCHES],
-    running_mean: [f64; N_PATCHES],
-    slow_prediction_c: Option<[f64; N_PATCHES]>,
+    whitener: Whitener,
+    ffc: FfcTracker,
+    cusums: CusumBank,
     phase: Phase,
-    active: Vec<ActiveFault>,
-    /// Modal state of what ended faults left in the plate (decaying freely),
-    /// beside the healthy state `z`.
-    q_remnant: Vec<f64>,
-    fault_decay: (u64, Vec<f64>, Vec<f64>),
+    adopted: AdoptedFaults,
     dropout: bool,
     history: VecDeque<Sample>,
     frames: u64,
@@ -235,9 +171,9 @@ impl Detector {
     /// A detector for `shadow` with tuning `cfg`. Commands start at 0.
     pub fn new(shadow: ShadowModel, cfg: DetectorConfig) -> Self {
         let w = shadow.inputs(&[0; N_PATCHES]);
-        let var0 = (0.05_f64).powi(2);
         Self {
             shadow,
+            whitener: Whitener::new(&cfg),
             cfg,
             z: None,
             w,
@@ -246,29 +182,11 @@ impl Detector {
             segments: Vec::new(),
             t_first_s: None,
             t_last_frame_s: None,
-            last_values: None,
-            repeats: 0,
-            prev_resid: None,
-            noise_var: [var0; N_PATCHES],
             bias_k: [0.0; N_PATCHES],
-            camera_offset_k: 0.0,
-            fast_resid: [0.0; N_PATCHES],
-            in_ffc: false,
-            pre_ffc_resid: [0.0; N_PATCHES],
-            settle_until_s: None,
-            settle_sum: [0.0; N_PATCHES],
-            settle_n: 0,
-            ffc_uncertain_until_s: f64::NEG_INFINITY,
-            cusum_pos: [0.0; N_PATCHES],
-            cusum_neg: [0.0; N_PATCHES],
-            cusum_start_pos: [0.0; N_PATCHES],
-            cusum_start_neg: [0.0; N_PATCHES],
-            running_mean: [0.0; N_PATCHES],
-            slow_prediction_c: None,
+            ffc: FfcTracker::new(),
+            cusums: CusumBank::default(),
             phase: Phase::Warmup,
-            active: Vec::new(),
-            q_remnant: Vec::new(),
-            fault_decay: (0, Vec::new(), Vec::new()),
+            adopted: AdoptedFaults::default(),
             dropout: false,
             history: VecDeque::new(),
             frames: 0,
@@ -305,87 +223,19 @@ impl Detector {
             if dt > 0.0 {
                 self.shadow.step(z, dt, &self.w);
                 self.segments.push((dt, self.powers_w));
-                if !self.q_remnant.is_empty() || !self.active.is_empty() {
-                    self.step_faults(dt);
+                if !self.adopted.is_idle() {
+                    self.adopted.step(&self.shadow, dt, &self.powers_w, &self.last_model_c);
                 }
             }
         }
         self.t_model_s = self.t_model_s.max(t_s);
     }
 
-    /// Steps the adopted faults' modal state exactly over `dt_s` with the
-    /// module heats now in force.
-    fn step_faults(&mut self, dt_s: f64) {
-        let lambda = self.shadow.model().rates_per_s();
-        if self.fault_decay.0 != dt_s.to_bits() {
-            self.fault_decay = (
-                dt_s.to_bits(),
-                lambda.iter().map(|&l| (-l * dt_s).exp()).collect(),
-                lambda
-                    .iter()
-                    .map(|&l| if l * dt_s < 1e-12 { dt_s } else { -(-l * dt_s).exp_m1() / l })
-                    .collect(),
-            );
-        }
-        let r = lambda.len();
-        if self.q_remnant.len() != r {
-            self.q_remnant = vec![0.0; r];
-        }
-        let excess: [f64; N_PATCHES] =
-            std::array::from_fn(|p| self.last_model_c[p] - self.shadow.ambient_c());
-        let (_, d, ph) = &self.fault_decay;
-        let mut fu = vec![0.0; r];
-        for a in &mut self.active {
-            if let Some(m) = &mut a.module {
-                let b = self.shadow.patch_modal(m.patch);
-                let heat = self.powers_w[m.patch];
-                for i in 0..r {
-                    m.q_g[i] = d[i] * m.q_g[i] + ph[i] * b[i] * heat;
-                    m.q_s[i] = d[i] * m.q_s[i] + ph[i] * b[i];
-                }
-                continue;
-            }
-            fu.fill(0.0);
-            a.add_forcing(&self.shadow, &self.powers_w, &excess, &mut fu);
-            for i in 0..r {
-                a.q_unit[i] = d[i] * a.q_unit[i] + ph[i] * fu[i];
-            }
-        }
-        for i in 0..r {
-            self.q_remnant[i] *= d[i];
-        }
-    }
-
-    /// Point responses of a modal state, K.
-    fn modal_outputs(&self, q: &[f64]) -> [f64; N_PATCHES] {
-        let mut y = [0.0; N_PATCHES];
-        for (i, &qi) in q.iter().enumerate() {
-            if qi != 0.0 {
-                for (yo, c) in y.iter_mut().zip(self.shadow.model().mode_outputs(i)) {
-                    *yo += c * qi;
-                }
-            }
-        }
-        y
-    }
-
-    /// An adopted fault's effect at the points now, per unit parameter, K.
-    fn unit_outputs(&self, a: &ActiveFault) -> [f64; N_PATCHES] {
-        if a.family == Family::Bias { [1.0; N_PATCHES] } else { self.modal_outputs(&a.q_unit) }
-    }
-
     /// The twin's point temperatures now: healthy state plus adopted faults, deg C.
     fn model_outputs(&self) -> [f64; N_PATCHES] {
         let Some(z) = &self.z else { return [f64::NAN; N_PATCHES] };
         let y = self.shadow.outputs_c(z);
-        let mut q = self.q_remnant.clone();
-        q.resize(self.shadow.dim(), 0.0);
-        for a in &self.active {
-            a.add_modal_effect(&mut q);
-        }
-        let dy = self.modal_outputs(&q);
-        let off: f64 = self.active.iter().map(ActiveFault::output_offset_k).sum();
-        std::array::from_fn(|i| y[i] + dy[i] + off)
+        self.adopted.outputs_c(&self.shadow, &y)
     }
 
     /// The applied commands changed at `t_s` (times never go backwards;
@@ -437,194 +287,68 @@ impl Detector {
             return out;
         }
         if self.z.is_none() {
-            // Joining a running rig: start from the steady plate that reads
-            // these 16 values, not a uniform one (less to forget).
-            self.z = Some(self.shadow.steady_state_for(points_c).0);
-            self.t_model_s = t_s;
-            self.t_first_s = Some(t_s);
-            let z = self.z.as_ref().expect("just set");
-            let y0 = self.shadow.outputs_c(z);
-            self.bias_k = std::array::from_fn(|i| points_c[i] - y0[i]);
+            self.join(t_s, points_c);
         }
         self.advance_model(t_s);
-        let dt_frame = self.t_last_frame_s.map_or(1.0 / 8.7, |t| (t_s - t).clamp(0.01, 1.0));
+        let dt_frame = self.t_last_frame_s.map_or(1.0 / self.cfg.nominal_frame_rate_hz, |t| {
+            (t_s - t).clamp(self.cfg.min_frame_interval_s, self.cfg.max_frame_interval_s)
+        });
         self.t_last_frame_s = Some(t_s);
         let segments = std::mem::take(&mut self.segments);
         let yhat = self.model_outputs();
         self.last_model_c = yhat;
 
-        // Frozen frames: flagged, or the same 16 values as the last frame.
-        let same = self.last_values.is_some_and(|v| v == *points_c);
-        self.repeats = if same { self.repeats + 1 } else { 0 };
-        self.last_values = Some(*points_c);
-        // (Exact repeats prove a freeze only when the camera is noisy.)
-        let noisy = self.noise_var.iter().sum::<f64>() / 16.0 > 0.02 * 0.02;
-        let frozen = flags & FLAG_FFC_IN_PROGRESS != 0 || (noisy && self.repeats >= 2);
-        if frozen {
-            if !self.in_ffc {
-                self.in_ffc = true;
-                self.pre_ffc_resid = self.fast_resid;
-            }
+        let noisy = self.whitener.noisy(&self.cfg);
+        if self.ffc.is_frozen(&self.cfg, points_c, flags, noisy) {
+            self.ffc.freeze(&self.whitener.fast_resid);
             self.push_history(t_s, false, [0.0; N_PATCHES], yhat, segments);
             self.last_residual = [f64::NAN; N_PATCHES];
             return out;
         }
-        if self.in_ffc || flags & FLAG_FFC_FINISHED != 0 {
-            if !self.in_ffc {
-                self.pre_ffc_resid = self.fast_resid;
-            }
-            self.in_ffc = false;
-            self.settle_until_s = Some(t_s + self.cfg.ffc_settle_s);
-            self.settle_sum = [0.0; N_PATCHES];
-            self.settle_n = 0;
-            self.prev_resid = None;
+        if self.ffc.thaw(&self.cfg, t_s, flags, &self.whitener.fast_resid) {
+            self.whitener.break_differences();
         }
-        let offset: [f64; N_PATCHES] = std::array::from_fn(|i| self.bias_k[i] + self.camera_offset_k);
+        let offset: [f64; N_PATCHES] = std::array::from_fn(|i| self.bias_k[i] + self.ffc.camera_offset_k);
         let resid: [f64; N_PATCHES] = std::array::from_fn(|i| points_c[i] - yhat[i] - offset[i]);
         self.last_predicted = std::array::from_fn(|i| yhat[i] + offset[i]);
         self.last_residual = resid;
 
-        if let Some(until) = self.settle_until_s {
-            for i in 0..N_PATCHES {
-                self.settle_sum[i] += resid[i];
-            }
-            self.settle_n += 1;
-            if t_s >= until {
-                let n = self.settle_n as f64;
-                let step =
-                    (0..N_PATCHES).map(|i| self.settle_sum[i] / n - self.pre_ffc_resid[i]).sum::<f64>()
-                        / 16.0;
-                self.fast_resid = std::array::from_fn(|i| self.settle_sum[i] / n - step);
-                self.settle_until_s = None;
-                let ending = self
-                    .active
-                    .iter()
-                    .position(|a| a.family == Family::Bias && (step + a.param).abs() < 0.5 * a.param.abs());
-                // A true offset step moves every point alike; a plate that
-                // was changing under the shutter (a fault just ended, say)
-                // moves them unevenly.
-                let spread = ((0..N_PATCHES)
-                    .map(|i| (self.settle_sum[i] / n - self.pre_ffc_resid[i] - step).powi(2))
-                    .sum::<f64>()
-                    / N_PATCHES as f64)
-                    .sqrt();
-                let clean = spread <= self.cfg.max_ffc_spread_k && matches!(self.phase, Phase::Monitor);
-                if step.abs() <= self.cfg.max_ffc_step_k {
-                    self.camera_offset_k += step;
-                } else if let (true, Some(j)) = (clean, ending) {
-                    // An adopted bias ended under the shutter.
-                    let ended = self.active.remove(j);
-                    self.camera_offset_k += step + ended.param;
-                    self.reset_cusums();
-                    out.push(Alarm {
-                        t: t_s,
-                        event: AlarmEvent::Clear,
-                        kind: ended.kind,
-                        channel: ended.channel,
-                        score: step.abs() / self.cfg.max_ffc_step_k,
-                        message: format!(
-                            "the image offset went back by {step:+.2} K across a flat-field correction"
-                        ),
-                    });
-                } else if clean && self.active.is_empty() {
-                    // Far more than a flat-field correction shifts: a camera
-                    // bias that started under the shutter.
-                    out.push(self.raise_bias_at_ffc(t_s, step, n));
-                } else {
-                    // Not a clean step: take it as the FFC's, and take common
-                    // offsets found in the next minute for a misjudged step.
-                    self.camera_offset_k += step;
-                    self.ffc_uncertain_until_s = t_s + 60.0;
-                }
+        if self.ffc.settling() {
+            if let Some(step) = self.ffc.settle(t_s, &resid) {
+                out.extend(self.after_ffc(t_s, &step));
             }
             self.push_history(t_s, false, resid, yhat, segments);
             return out;
         }
 
-        // Noise from frame-to-frame differences (white noise: var(diff) = 2 sigma^2).
-        if let Some(prev) = self.prev_resid {
-            let a = 1.0 - (-dt_frame / 60.0_f64).exp();
-            for i in 0..N_PATCHES {
-                let d = resid[i] - prev[i];
-                self.noise_var[i] += a * (0.5 * d * d - self.noise_var[i]);
-            }
-        }
-        self.prev_resid = Some(resid);
-        let a_fast = 1.0 - (-dt_frame / 1.0_f64).exp();
-        let a_mean = 1.0 - (-dt_frame / 3.0_f64).exp();
-        let a_slow = 1.0 - (-dt_frame / 60.0_f64).exp();
-        let slow = self.slow_prediction_c.get_or_insert(yhat);
-        for i in 0..N_PATCHES {
-            slow[i] += a_slow * (yhat[i] - slow[i]);
-        }
-        let slow = *slow;
-        let sd: [f64; N_PATCHES] = std::array::from_fn(|i| {
-            let noise = self.noise_var[i].sqrt().max(self.cfg.min_noise_k);
-            let dynamic = self.cfg.dynamic_error_fraction * (yhat[i] - slow[i]);
-            (noise * noise + self.cfg.model_error_k * self.cfg.model_error_k + dynamic * dynamic).sqrt()
-        });
-        for i in 0..N_PATCHES {
-            self.fast_resid[i] += a_fast * (resid[i] - self.fast_resid[i]);
-            self.running_mean[i] += a_mean * (resid[i] / sd[i] - self.running_mean[i]);
-        }
+        let sd = self.whitener.update(&self.cfg, &resid, &yhat, dt_frame);
         self.frames += 1;
         self.push_history(t_s, true, resid, yhat, segments);
 
         let t0 = self.t_first_s.unwrap_or(t_s);
-        let k = self.cfg.cusum_drift;
         match self.phase.clone() {
             Phase::Warmup => {
                 self.adapt_bias(&resid, self.cfg.warmup_time_constant_s, dt_frame);
                 if t_s - t0 >= self.cfg.warmup_s {
                     self.phase = Phase::Monitor;
-                    self.reset_cusums();
+                    self.cusums.reset();
                 }
             }
             Phase::Monitor => {
                 // Refine the adopted faults' parameters: least squares over
                 // every usable frame since each onset.
                 let inv_var: [f64; N_PATCHES] = std::array::from_fn(|i| 1.0 / (sd[i] * sd[i]));
-                out.extend(self.refine_module_faults(t_s, &resid, &inv_var));
-                let units: Vec<[f64; N_PATCHES]> = self.active.iter().map(|a| self.unit_outputs(a)).collect();
-                for (a, u) in self.active.iter_mut().zip(&units) {
-                    if a.module.is_some() {
-                        continue;
-                    }
-                    for i in 0..N_PATCHES {
-                        a.ls_num += (resid[i] + a.param * u[i]) * u[i] * inv_var[i];
-                        a.ls_den += u[i] * u[i] * inv_var[i];
-                    }
-                    if a.ls_den > 0.0 {
-                        a.param = a.ls_num / a.ls_den;
-                    }
-                }
-                let mut fired: Option<(f64, f64)> = None; // (onset, score)
-                for i in 0..N_PATCHES {
-                    let e = resid[i] / sd[i];
-                    if self.cusum_pos[i] == 0.0 {
-                        self.cusum_start_pos[i] = t_s;
-                    }
-                    if self.cusum_neg[i] == 0.0 {
-                        self.cusum_start_neg[i] = t_s;
-                    }
-                    self.cusum_pos[i] = (self.cusum_pos[i] + e - k).max(0.0);
-                    self.cusum_neg[i] = (self.cusum_neg[i] - e - k).max(0.0);
-                    for (s, start) in [
-                        (self.cusum_pos[i], self.cusum_start_pos[i]),
-                        (self.cusum_neg[i], self.cusum_start_neg[i]),
-                    ] {
-                        if s > self.cfg.cusum_threshold && fired.is_none_or(|f| s > f.1) {
-                            fired = Some((start, s));
-                        }
-                    }
-                }
-                match fired {
-                    Some((onset, score)) => {
+                out.extend(self.adopted.refine_modules(&self.shadow, &self.cfg, t_s, &resid, &inv_var));
+                self.adopted.refine_params(&self.shadow, &resid, &inv_var);
+                let e: [f64; N_PATCHES] = std::array::from_fn(|i| resid[i] / sd[i]);
+                match self.cusums.update(t_s, &e, self.cfg.cusum_drift, self.cfg.cusum_threshold) {
+                    Some(fired) => {
                         // Undo what the offsets learnt since the onset.
-                        if let Some(s) = self.history.iter().find(|s| s.t_s >= onset) {
+                        if let Some(s) = self.history.iter().find(|s| s.t_s >= fired.onset_s) {
                             self.bias_k = s.bias_k;
                         }
-                        self.phase = Phase::Confirm { trigger_s: t_s, onset_s: onset, score };
+                        self.phase =
+                            Phase::Confirm { trigger_s: t_s, onset_s: fired.onset_s, score: fired.score };
                     }
                     None => self.adapt_bias(&resid, self.cfg.bias_time_constant_s, dt_frame),
                 }
@@ -638,6 +362,57 @@ impl Detector {
         out
     }
 
+    /// Joining a running rig: start from the steady plate that reads these
+    /// 16 values, not a uniform one (less to forget).
+    fn join(&mut self, t_s: f64, points_c: &[f64; N_PATCHES]) {
+        let z = self.shadow.steady_state_for(points_c).0;
+        let y0 = self.shadow.outputs_c(&z);
+        self.bias_k = std::array::from_fn(|i| points_c[i] - y0[i]);
+        self.z = Some(z);
+        self.t_model_s = t_s;
+        self.t_first_s = Some(t_s);
+    }
+
+    /// The settle window after an FFC is over: what its offset step was
+    /// (the FFC step rules of [`ffc::classify`]), acted on.
+    fn after_ffc(&mut self, t_s: f64, step: &FfcStep) -> Option<Alarm> {
+        self.whitener.fast_resid = step.fast_resid_k;
+        let monitoring = matches!(self.phase, Phase::Monitor);
+        let s = step.step_k;
+        match ffc::classify(&self.cfg, step, monitoring, &self.adopted.active) {
+            FfcVerdict::Offset => {
+                self.ffc.camera_offset_k += s;
+                None
+            }
+            FfcVerdict::BiasEnded(j) => {
+                // An adopted bias ended under the shutter.
+                let ended = self.adopted.active.remove(j);
+                self.ffc.camera_offset_k += s + ended.param;
+                self.cusums.reset();
+                Some(Alarm {
+                    t: t_s,
+                    event: AlarmEvent::Clear,
+                    kind: ended.kind,
+                    channel: ended.channel,
+                    score: s.abs() / self.cfg.max_ffc_step_k,
+                    message: format!(
+                        "the image offset went back by {s:+.2} K across a flat-field correction"
+                    ),
+                })
+            }
+            // Far more than a flat-field correction shifts: a camera bias
+            // that started under the shutter.
+            FfcVerdict::BiasStarted => Some(self.raise_bias_at_ffc(t_s, s, step.frames)),
+            FfcVerdict::Uncertain => {
+                // Not a clean step: take it as the FFC's, and take common
+                // offsets found soon after for a misjudged step.
+                self.ffc.camera_offset_k += s;
+                self.ffc.uncertain_until_s = t_s + self.cfg.ffc_uncertain_s;
+                None
+            }
+        }
+    }
+
     /// Explains the change since `onset_s` and adopts it: a new fault is
     /// raised and becomes part of the twin; the end of an adopted fault
     /// clears it. Either way the residual history is re-referenced to the
@@ -646,40 +421,34 @@ impl Detector {
         let inv_var: [f64; N_PATCHES] = std::array::from_fn(|i| 1.0 / (sd[i] * sd[i]));
         let history: Vec<Sample> = self.history.iter().cloned().collect();
         self.phase = Phase::Monitor;
-        self.reset_cusums();
-        let d = diagnose(&self.shadow, &history, onset_s, &self.active, &inv_var)?;
+        self.cusums.reset();
+        let d = diagnose(&self.shadow, &history, onset_s, &self.adopted.active, &inv_var)?;
         // A common offset too small to be a camera fault (the spec's biases
         // are a kelvin or more) is drift: the offsets take it, no alarm.
         let minor_bias = d.family == Family::Bias
-            && (d.param.abs() < self.cfg.min_bias_k || t_s < self.ffc_uncertain_until_s);
+            && (d.param.abs() < self.cfg.min_bias_k || t_s < self.ffc.uncertain_until_s);
         // The twin takes the change in: state, offsets, and the residuals
         // since the onset (so the next diagnosis starts from a clean slate).
-        if self.q_remnant.is_empty() {
-            self.q_remnant = vec![0.0; self.shadow.dim()];
-        }
+        self.adopted.start_remnant(self.shadow.dim());
         for (s, f) in self.history.iter_mut().skip(d.onset_index).zip(&d.fitted_k) {
             for i in 0..N_PATCHES {
                 s.residual_k[i] -= f[i];
             }
         }
         for i in 0..N_PATCHES {
-            self.fast_resid[i] -= d.fitted_k.last().map_or(0.0, |f| f[i]);
+            self.whitener.fast_resid[i] -= d.fitted_k.last().map_or(0.0, |f| f[i]);
         }
-        self.running_mean = [0.0; N_PATCHES];
+        self.whitener.running_mean = [0.0; N_PATCHES];
         let message = format!("{} (onset about t = {:.1} s)", d.message, d.onset_s);
         if minor_bias {
-            self.camera_offset_k += d.param;
+            self.ffc.camera_offset_k += d.param;
             return None;
         }
         match d.family {
             Family::End(j) => {
                 // What the fault did until it ended stays in the plate and
                 // decays; its offset (a bias) leaves the prediction with it.
-                let ended = self.active.remove(j);
-                ended.add_modal_effect(&mut self.q_remnant);
-                for (q, s) in self.q_remnant.iter_mut().zip(&d.modal_state) {
-                    *q += s;
-                }
+                let ended = self.adopted.end(j, &d.modal_state);
                 Some(Alarm {
                     t: t_s,
                     event: AlarmEvent::Clear,
@@ -689,9 +458,8 @@ impl Detector {
                     message,
                 })
             }
-            family => {
-                debug_assert_eq!(family, d.family);
-                self.active.push(d.adopt(t_s));
+            _ => {
+                self.adopted.active.push(d.adopt(t_s));
                 Some(Alarm {
                     t: t_s,
                     event: AlarmEvent::Raise,
@@ -704,95 +472,12 @@ impl Detector {
         }
     }
 
-    /// Refines each adopted module fault with the new frame and, when the
-    /// data have come to prefer another explanation of the same module
-    /// (stuck rather than degraded, open rather than degraded...) for
-    /// `reclassify_after_s`, reports it: a clear of the old kind and a
-    /// raise of the new one.
-    fn refine_module_faults(
-        &mut self,
-        t_s: f64,
-        resid: &[f64; N_PATCHES],
-        inv_var: &[f64; N_PATCHES],
-    ) -> Vec<Alarm> {
-        let mut out = Vec::new();
-        let wait = self.cfg.reclassify_after_s;
-        for idx in 0..self.active.len() {
-            let Some(m) = &self.active[idx].module else { continue };
-            let g = self.modal_outputs(&m.q_g);
-            let s_out = self.modal_outputs(&m.q_s);
-            let a = &mut self.active[idx];
-            let contribution: [f64; N_PATCHES] = match a.family {
-                Family::Stuck(_) => std::array::from_fn(|i| a.param * s_out[i] - g[i]),
-                _ => std::array::from_fn(|i| a.param * g[i]),
-            };
-            let r0: [f64; N_PATCHES] = std::array::from_fn(|i| resid[i] + contribution[i]);
-            let Some(m) = a.module.as_mut() else { continue };
-            m.add(&r0, &g, &s_out, inv_var);
-            let rr = m.sums[0].max(f64::MIN_POSITIVE);
-            let gain = m.gain();
-            let stuck = m.stuck();
-            let p = m.patch;
-            // Keep the current family unless the other is clearly better.
-            let (family, param) = match (a.family, gain, stuck) {
-                (Family::Gain(_), Some((_, rg)), Some((sa, rs))) if rs < rg - 0.02 * rr => {
-                    (Family::Stuck(p), sa)
-                }
-                (Family::Gain(_), None, Some((sa, _))) => (Family::Stuck(p), sa),
-                (Family::Gain(_), Some((th, _)), _) => (Family::Gain(p), th),
-                (Family::Stuck(_), Some((th, rg)), Some((_, rs))) if rg < rs - 0.02 * rr => {
-                    (Family::Gain(p), th)
-                }
-                (Family::Stuck(_), _, Some((sa, _))) => (Family::Stuck(p), sa),
-                (f, _, _) => (f, a.param),
-            };
-            a.family = family;
-            a.param = param;
-            let (kind, channel, _, message) = describe(&self.shadow, family, param, &[]);
-            let m = a.module.as_mut().expect("module fault");
-            if kind == a.kind {
-                m.pending = None;
-                continue;
-            }
-            let since = match m.pending {
-                Some((k, since)) if k == kind => since,
-                _ => {
-                    m.pending = Some((kind, t_s));
-                    t_s
-                }
-            };
-            if t_s - since >= wait {
-                let old = a.kind;
-                out.push(Alarm {
-                    t: t_s,
-                    event: AlarmEvent::Clear,
-                    kind: old,
-                    channel: a.channel,
-                    score: 0.0,
-                    message: format!("reclassified as {}", kind.as_str()),
-                });
-                out.push(Alarm {
-                    t: t_s,
-                    event: AlarmEvent::Raise,
-                    kind,
-                    channel,
-                    score: 0.0,
-                    message: format!("{message} (reclassified from {} with more data)", old.as_str()),
-                });
-                a.kind = kind;
-                a.channel = channel;
-                m.pending = None;
-            }
-        }
-        out
-    }
-
     /// Adopts a common offset `step_k` found across an FFC as a camera
     /// bias, from `n` settle frames' evidence, and raises it.
     fn raise_bias_at_ffc(&mut self, t_s: f64, step_k: f64, n: f64) -> Alarm {
         let r = self.shadow.dim();
-        let w: f64 = self.noise_var.iter().map(|v| 1.0 / v.max(1e-12)).sum();
-        self.active.push(ActiveFault {
+        let w: f64 = self.whitener.noise_var().iter().map(|v| 1.0 / v.max(1e-12)).sum();
+        self.adopted.active.push(ActiveFault {
             kind: FaultKind::CameraBias,
             channel: -1,
             family: Family::Bias,
@@ -803,7 +488,7 @@ impl Detector {
             ls_den: w * n,
             module: None,
         });
-        self.reset_cusums();
+        self.cusums.reset();
         Alarm {
             t: t_s,
             event: AlarmEvent::Raise,
@@ -822,15 +507,6 @@ impl Detector {
         for i in 0..N_PATCHES {
             self.bias_k[i] += a * resid[i];
         }
-    }
-
-    fn reset_cusums(&mut self) {
-        self.cusum_pos = [0.0; N_PATCHES];
-        self.cusum_neg = [0.0; N_PATCHES];
-    }
-
-    fn max_abs_running_mean(&self) -> f64 {
-        self.running_mean.iter().fold(0.0_f64, |m, v| m.max(v.abs()))
     }
 
     fn push_history(
@@ -857,20 +533,18 @@ impl Detector {
     /// What the detector is doing now.
     pub fn status(&self) -> Status {
         let phase = match self.phase {
-            Phase::Warmup => "warmup",
-            Phase::Monitor if self.active.is_empty() => "monitor",
-            Phase::Monitor => "alarm",
-            Phase::Confirm { .. } => "confirm",
+            Phase::Warmup => DetectorPhase::Warmup,
+            Phase::Monitor if self.adopted.active.is_empty() => DetectorPhase::Monitor,
+            Phase::Monitor => DetectorPhase::Alarm,
+            Phase::Confirm { .. } => DetectorPhase::Confirm,
         };
-        let max_cusum = self.cusum_pos.iter().chain(&self.cusum_neg).fold(0.0_f64, |m, v| m.max(*v));
-        let noise_k = self.noise_var.iter().map(|v| v.sqrt()).sum::<f64>() / N_PATCHES as f64;
         Status {
             phase,
             t_s: self.t_last_frame_s.unwrap_or(0.0),
             frames: self.frames,
-            max_whitened: self.max_abs_running_mean(),
-            max_cusum,
-            noise_k,
+            max_whitened: self.whitener.max_abs_running_mean(),
+            max_cusum: self.cusums.max(),
+            noise_k: self.whitener.mean_noise_k(),
             camera_dropout: self.dropout,
         }
     }
