@@ -49,9 +49,26 @@ pub struct DetectorConfig {
     pub cusum_drift: f64,
     /// CUSUM threshold h, in standard deviations.
     pub cusum_threshold: f64,
-    /// Largest offset step a flat-field correction makes, K; a larger step
-    /// across an FFC is a camera bias that started under the shutter.
+    /// Largest offset step a flat-field correction makes, K. A Lepton's
+    /// FFC moves the offset typically by a few tenths of a kelvin, at times
+    /// by most of a kelvin (docs/design.md): 1 K. A larger step across an
+    /// FFC is a camera bias that started under the shutter; a bias that
+    /// starts under the shutter within the bound is taken for the FFC's
+    /// step (the two cannot be told apart). The session's learned bound
+    /// can widen it, never narrow it.
     pub max_ffc_step_k: f64,
+    /// What the measured step across an FFC can be off by, K, added to the
+    /// bound: the settle window's noise and the fast residual's before
+    /// (0.05 K of noise: about 0.01 K on the 16 points' mean) and the model
+    /// error over the FFC's second.
+    pub ffc_step_error_k: f64,
+    /// FFC steps the session must have shown before its own spread is
+    /// used for the bound.
+    pub ffc_learn_after: usize,
+    /// The learned bound: this many times the RMS of the session's FFC
+    /// steps so far, when that exceeds `max_ffc_step_k` (a camera whose
+    /// FFCs step more than the default in everyday use).
+    pub ffc_learn_factor: f64,
     /// Largest spread across the 16 points of an FFC's step for it to be
     /// read as a camera offset (bias) rather than the plate moving, K.
     pub max_ffc_spread_k: f64,
@@ -117,7 +134,10 @@ impl Default for DetectorConfig {
                 cusum_drift,
             ),
             min_bias_k: 0.3,
-            max_ffc_step_k: 0.5,
+            max_ffc_step_k: 1.0,
+            ffc_step_error_k: 0.1,
+            ffc_learn_after: 5,
+            ffc_learn_factor: 3.0,
             max_ffc_spread_k: 0.15,
             ffc_uncertain_s: 60.0,
             bias_end_fraction: 0.5,

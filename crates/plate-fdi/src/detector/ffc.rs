@@ -29,6 +29,8 @@ pub(crate) struct FfcTracker {
     pub(crate) camera_offset_k: f64,
     /// Until then a common offset is taken for a misjudged FFC step, not a bias, s.
     pub(crate) uncertain_until_s: f64,
+    /// The session's FFC steps read as the camera's, K.
+    steps_k: Vec<f64>,
 }
 
 /// The offset step measured across one FFC.
@@ -72,7 +74,25 @@ impl FfcTracker {
             settle_n: 0,
             camera_offset_k: 0.0,
             uncertain_until_s: f64::NEG_INFINITY,
+            steps_k: Vec::new(),
         }
+    }
+
+    /// An FFC's step read as the camera's offset step, K.
+    pub(crate) fn record_step(&mut self, step_k: f64) {
+        self.steps_k.push(step_k);
+    }
+
+    /// The largest offset step an FFC of this session is taken to make,
+    /// K: `max_ffc_step_k`, or once `ffc_learn_after` steps have been seen,
+    /// `ffc_learn_factor` times their RMS if that is larger.
+    pub(crate) fn step_bound_k(&self, cfg: &DetectorConfig) -> f64 {
+        let n = self.steps_k.len();
+        if n == 0 || n < cfg.ffc_learn_after {
+            return cfg.max_ffc_step_k;
+        }
+        let rms = (self.steps_k.iter().map(|s| s * s).sum::<f64>() / n as f64).sqrt();
+        cfg.max_ffc_step_k.max(cfg.ffc_learn_factor * rms)
     }
 
     /// Whether this frame is frozen: flagged "FFC in progress", or (on a
@@ -158,17 +178,20 @@ impl FfcTracker {
     }
 }
 
-/// The FFC step rules: what `step` was, given whether the detector is
+/// The FFC step rules: what `step` was, given the largest step an FFC
+/// makes `bound_k` ([`FfcTracker::step_bound_k`]; the measured step may
+/// exceed it by `ffc_step_error_k`), whether the detector is
 /// `monitoring` (not warming up or confirming a change) and the faults
 /// the twin has adopted.
 pub(crate) fn classify(
     cfg: &DetectorConfig,
     step: &FfcStep,
+    bound_k: f64,
     monitoring: bool,
     active: &[ActiveFault],
 ) -> FfcVerdict {
     let s = step.step_k;
-    if s.abs() <= cfg.max_ffc_step_k {
+    if s.abs() <= bound_k + cfg.ffc_step_error_k {
         return FfcVerdict::Offset;
     }
     let clean = step.spread_k <= cfg.max_ffc_spread_k && monitoring;
@@ -209,20 +232,23 @@ mod tests {
     fn step_rules() {
         let cfg = DetectorConfig::default();
         let max = cfg.max_ffc_step_k;
-        // Within the FFC range: the camera offset, whatever else holds.
-        assert_eq!(classify(&cfg, &step(max, 1.0), false, &[bias(1.0)]), FfcVerdict::Offset);
-        assert_eq!(classify(&cfg, &step(-0.9 * max, 0.0), true, &[]), FfcVerdict::Offset);
+        // Within the FFC range (and the step's error): the camera offset,
+        // whatever else holds.
+        assert_eq!(classify(&cfg, &step(max, 1.0), max, false, &[bias(1.0)]), FfcVerdict::Offset);
+        let measured = max + 0.9 * cfg.ffc_step_error_k;
+        assert_eq!(classify(&cfg, &step(-measured, 0.0), max, true, &[]), FfcVerdict::Offset);
+        assert_eq!(classify(&cfg, &step(-0.9 * max, 0.0), max, true, &[]), FfcVerdict::Offset);
         // Larger and clean, nothing adopted: a bias started under the shutter.
-        assert_eq!(classify(&cfg, &step(1.5 * max, 0.0), true, &[]), FfcVerdict::BiasStarted);
+        assert_eq!(classify(&cfg, &step(1.5 * max, 0.0), max, true, &[]), FfcVerdict::BiasStarted);
         // ... unless the points moved unevenly or a change is being confirmed.
         let uneven = 2.0 * cfg.max_ffc_spread_k;
-        assert_eq!(classify(&cfg, &step(1.5 * max, uneven), true, &[]), FfcVerdict::Uncertain);
-        assert_eq!(classify(&cfg, &step(1.5 * max, 0.0), false, &[]), FfcVerdict::Uncertain);
+        assert_eq!(classify(&cfg, &step(1.5 * max, uneven), max, true, &[]), FfcVerdict::Uncertain);
+        assert_eq!(classify(&cfg, &step(1.5 * max, 0.0), max, false, &[]), FfcVerdict::Uncertain);
         // Undoing an adopted bias: it ended; a step that does not undo it is
         // not clear enough to read with a fault adopted.
         let adopted = [bias(1.0)];
-        assert_eq!(classify(&cfg, &step(-1.1, 0.0), true, &adopted), FfcVerdict::BiasEnded(0));
-        assert_eq!(classify(&cfg, &step(1.1, 0.0), true, &adopted), FfcVerdict::Uncertain);
+        assert_eq!(classify(&cfg, &step(-1.3, 0.0), max, true, &adopted), FfcVerdict::BiasEnded(0));
+        assert_eq!(classify(&cfg, &step(1.3, 0.0), max, true, &adopted), FfcVerdict::Uncertain);
     }
 
     #[test]
@@ -249,5 +275,26 @@ mod tests {
         // No FFC, no settle.
         assert!(!f.thaw(&cfg, 20.0, 0, &[0.0; N_PATCHES]));
         assert!(f.thaw(&cfg, 21.0, FLAG_FFC_FINISHED, &[0.0; N_PATCHES]));
+    }
+
+    /// The bound is the configured 1 K until enough FFCs have passed, then
+    /// widens to the session's spread when that is larger, never narrows.
+    #[test]
+    fn the_step_bound_learns_the_sessions_spread() {
+        let cfg = DetectorConfig::default();
+        assert_eq!(cfg.max_ffc_step_k, 1.0);
+        let mut small = FfcTracker::new();
+        let mut large = FfcTracker::new();
+        for i in 0..cfg.ffc_learn_after {
+            assert_eq!(large.step_bound_k(&cfg), 1.0, "after {i} steps");
+            small.record_step(if i % 2 == 0 { 0.1 } else { -0.1 });
+            large.record_step(if i % 2 == 0 { 0.9 } else { -0.9 });
+        }
+        assert_eq!(small.step_bound_k(&cfg), 1.0);
+        assert!((large.step_bound_k(&cfg) - 3.0 * 0.9).abs() < 1e-12, "{}", large.step_bound_k(&cfg));
+        // Under a learned bound of 2.7 K a 2.5 K step is the FFC's.
+        let b = large.step_bound_k(&cfg);
+        assert_eq!(classify(&cfg, &step(2.5, 0.0), b, true, &[]), FfcVerdict::Offset);
+        assert_eq!(classify(&cfg, &step(3.0, 0.0), b, true, &[]), FfcVerdict::BiasStarted);
     }
 }

@@ -45,8 +45,14 @@
 //! - **Camera.** Frames flagged "FFC in progress" (or repeating the previous
 //!   frame exactly at all 16 points, as frozen frames do when the flags are
 //!   missing) are skipped; the `ffc_settle_s` after an FFC only re-estimate
-//!   `c` (a step over `max_ffc_step_k` is a camera bias that started under
-//!   the shutter, and is raised as one). No usable frame for
+//!   `c`. A step over the bound (`max_ffc_step_k`, 1 K: a Lepton's FFC
+//!   moves the offset by a few tenths of a kelvin, at times most of one;
+//!   widened to `ffc_learn_factor` times the RMS of the session's steps
+//!   once `ffc_learn_after` have passed, if that is larger; the measured
+//!   step may exceed it by `ffc_step_error_k`) is a camera bias
+//!   that started under the shutter, and is raised as one; a bias that
+//!   starts under the shutter within the bound is read as the FFC's step,
+//!   as nothing in the data tells the two apart. No usable frame for
 //!   `dropout_after_s` raises `camera_dropout`, cleared by the next frame;
 //!   the twin runs open loop meanwhile.
 //!
@@ -379,9 +385,11 @@ impl Detector {
         self.whitener.fast_resid = step.fast_resid_k;
         let monitoring = matches!(self.phase, Phase::Monitor);
         let s = step.step_k;
-        match ffc::classify(&self.cfg, step, monitoring, &self.adopted.active) {
+        let bound_k = self.ffc.step_bound_k(&self.cfg);
+        match ffc::classify(&self.cfg, step, bound_k, monitoring, &self.adopted.active) {
             FfcVerdict::Offset => {
                 self.ffc.camera_offset_k += s;
+                self.ffc.record_step(s);
                 None
             }
             FfcVerdict::BiasEnded(j) => {
@@ -394,7 +402,7 @@ impl Detector {
                     event: AlarmEvent::Clear,
                     kind: ended.kind,
                     channel: ended.channel,
-                    score: s.abs() / self.cfg.max_ffc_step_k,
+                    score: s.abs() / bound_k,
                     message: format!(
                         "the image offset went back by {s:+.2} K across a flat-field correction"
                     ),
@@ -402,7 +410,7 @@ impl Detector {
             }
             // Far more than a flat-field correction shifts: a camera bias
             // that started under the shutter.
-            FfcVerdict::BiasStarted => Some(self.raise_bias_at_ffc(t_s, s, step.frames)),
+            FfcVerdict::BiasStarted => Some(self.raise_bias_at_ffc(t_s, s, step.frames, bound_k)),
             FfcVerdict::Uncertain => {
                 // Not a clean step: take it as the FFC's, and take common
                 // offsets found soon after for a misjudged step.
@@ -473,8 +481,9 @@ impl Detector {
     }
 
     /// Adopts a common offset `step_k` found across an FFC as a camera
-    /// bias, from `n` settle frames' evidence, and raises it.
-    fn raise_bias_at_ffc(&mut self, t_s: f64, step_k: f64, n: f64) -> Alarm {
+    /// bias, from `n` settle frames' evidence, and raises it (`bound_k`:
+    /// the largest step an FFC is taken to make).
+    fn raise_bias_at_ffc(&mut self, t_s: f64, step_k: f64, n: f64, bound_k: f64) -> Alarm {
         let r = self.shadow.dim();
         let w: f64 = self.whitener.noise_var().iter().map(|v| 1.0 / v.max(1e-12)).sum();
         self.adopted.active.push(ActiveFault {
@@ -494,10 +503,9 @@ impl Detector {
             event: AlarmEvent::Raise,
             kind: FaultKind::CameraBias,
             channel: -1,
-            score: step_k.abs() / self.cfg.max_ffc_step_k,
+            score: step_k.abs() / bound_k,
             message: format!(
-                "the whole image reads {step_k:+.2} K off across a flat-field correction (more than the {:.2} K an FFC shifts)",
-                self.cfg.max_ffc_step_k
+                "the whole image reads {step_k:+.2} K off across a flat-field correction (more than the {bound_k:.2} K an FFC shifts)"
             ),
         }
     }
