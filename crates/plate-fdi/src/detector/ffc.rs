@@ -9,10 +9,10 @@ use plate_model::N_PATCHES;
 use super::config::DetectorConfig;
 use crate::isolate::{ActiveFault, Family};
 
-/// Frame flag bits (spec/recording.md, rig-protocol.md).
-pub(crate) const FLAG_FFC_IN_PROGRESS: u16 = 2;
-/// See [`FLAG_FFC_IN_PROGRESS`].
-pub(crate) const FLAG_FFC_FINISHED: u16 = 4;
+// Frame flag bits (spec/recording.md, rig-protocol.md).
+pub(crate) use plate_model::frame_flags::{
+    FFC_FINISHED as FLAG_FFC_FINISHED, FFC_IN_PROGRESS as FLAG_FFC_IN_PROGRESS,
+};
 
 /// The camera's offset and the FFC in progress.
 #[derive(Debug, Clone)]
