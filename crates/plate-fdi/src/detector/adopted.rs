@@ -306,7 +306,8 @@ mod tests {
         a.step(&sh, 7.0, &powers, &model_c);
         a.step(&sh, 7.0, &powers, &model_c);
         b.step(&sh, 14.0, &powers, &model_c);
-        let (ma, mb) = (a.active[0].module.as_ref().unwrap(), b.active[0].module.as_ref().unwrap());
+        let ma = a.active[0].module.as_ref().expect("a module fault");
+        let mb = b.active[0].module.as_ref().expect("a module fault");
         let scale = mb.q_g.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
         assert!(scale > 0.0);
         for i in 0..r {
