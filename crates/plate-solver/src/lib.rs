@@ -17,21 +17,31 @@
 //! The crate does no I/O, never prints, and runs on the caller's threads:
 //! parallelism is passed in ([`faer::Par`]), never chosen here.
 
+// Modules in dependency order (each uses only those above it):
+// error; operator; factor (shifted Cholesky); responses (the
+// UnitResponses table); basis (reduced basis and its options); reduced
+// (ReducedModel: modes and time loop); stepper (full-order steppers and
+// the reduced one behind the Stepper trait); multi_rhs (unit_responses);
+// error_bound (ReducedModel::error_bound, against the full model).
+mod basis;
 mod error;
+mod error_bound;
 mod factor;
+mod multi_rhs;
 mod operator;
 mod reduced;
 mod responses;
 mod stepper;
 
+pub use basis::ReducedParams;
 pub use error::SolverError;
+pub use error_bound::{ErrorBound, ErrorBoundParams};
 pub use faer::Par;
+pub use multi_rhs::{unit_responses, unit_responses_with};
 pub use operator::{Functional, HeatFlows, INPUT_AMBIENT, INPUT_SINK, N_INPUTS, Operator, apply_functional};
-pub use reduced::{
-    ErrorBound, ErrorBoundParams, ReducedInfo, ReducedModel, ReducedParams, ReducedState, ReducedStepper,
-};
-pub use responses::{UnitResponses, unit_responses, unit_responses_with};
+pub use reduced::{ReducedInfo, ReducedModel, ReducedState};
+pub use responses::UnitResponses;
 pub use stepper::{
-    BackwardEuler, Bdf2, CrankNicolson, ExplicitEuler, Method, Stepper, StepperParams, make_stepper,
-    make_stepper_with,
+    BackwardEuler, Bdf2, CrankNicolson, ExplicitEuler, Method, ReducedStepper, Stepper, StepperParams,
+    make_stepper, make_stepper_with,
 };
