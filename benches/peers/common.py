@@ -14,27 +14,35 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-CENTRES_M = (0.0125, 0.0375, 0.0625, 0.0875)
-CHECK_TIMES_S = (60.0, 300.0, 600.0)
+# The problem's one definition is scenarios/plate16.toml, read by
+# validation/plate16/plate16.py.
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation" / "plate16"))
+import plate16  # noqa: E402
+
+PLATE16 = plate16.load()
+CENTRES_M = PLATE16["centres_m"]
+CHECK_TIMES_S = PLATE16["check_times_s"]
 
 
 @dataclass
 class Params:
-    lx: float = 0.1
-    ly: float = 0.1
-    d: float = 0.003
-    k: float = 167.0
-    rho: float = 2700.0
-    c: float = 896.0
-    h: float = 15.0
-    t_amb: float = 25.0
-    t_init: float = 25.0
-    patch: float = 0.015
-    powers: list = field(default_factory=lambda: [0.5] * 8 + [-0.3] * 8)
+    lx: float = PLATE16["lx"]
+    ly: float = PLATE16["ly"]
+    d: float = PLATE16["d"]
+    k: float = PLATE16["k"]
+    rho: float = PLATE16["rho"]
+    c: float = PLATE16["c"]
+    h: float = PLATE16["h"]
+    t_amb: float = PLATE16["t_amb"]
+    t_init: float = PLATE16["t_init"]
+    patch: float = PLATE16["patch"]
+    powers: list = field(default_factory=lambda: list(PLATE16["powers"]))
 
     def centres(self) -> np.ndarray:
         return np.array([(CENTRES_M[p % 4], CENTRES_M[p // 4]) for p in range(16)])
@@ -78,11 +86,11 @@ def parser(desc: str) -> argparse.ArgumentParser:
     ap.add_argument("--nx", type=int, default=80)
     ap.add_argument("--ny", type=int, default=80)
     ap.add_argument("--dt", type=float, default=None, help="time step, s")
-    ap.add_argument("--t-end", type=float, default=600.0)
+    ap.add_argument("--t-end", type=float, default=PLATE16["t_end_s"])
     ap.add_argument("--output-every", type=float, default=1.0,
                     help="record the 16 patch-centre values every this many seconds")
-    ap.add_argument("--h", type=float, default=15.0)
-    ap.add_argument("--k", type=float, default=167.0)
+    ap.add_argument("--h", type=float, default=PLATE16["h"])
+    ap.add_argument("--k", type=float, default=PLATE16["k"])
     ap.add_argument("--powers", type=str, default=None, help="16 comma-separated powers, W")
     ap.add_argument("--reference", type=str, default=None,
                     help="reference.json (validation/plate16) to compare the check times against")

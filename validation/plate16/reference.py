@@ -53,24 +53,28 @@ from pathlib import Path
 
 import numpy as np
 
-CENTRES_M = (0.0125, 0.0375, 0.0625, 0.0875)
-DEFAULT_POWERS = [0.5] * 8 + [-0.3] * 8
+import plate16
+
+# The problem's one definition is scenarios/plate16.toml (see plate16.py).
+PLATE16 = plate16.load()
+CENTRES_M = PLATE16["centres_m"]
+DEFAULT_POWERS = list(PLATE16["powers"])
 
 
 @dataclass
 class Problem:
     """plate16 parameters, SI units, temperatures in deg C."""
 
-    lx: float = 0.1
-    ly: float = 0.1
-    d: float = 0.003
-    k: float = 167.0
-    rho: float = 2700.0
-    c: float = 896.0
-    h: float = 15.0
-    t_amb: float = 25.0
-    t_init: float = 25.0
-    patch: float = 0.015
+    lx: float = PLATE16["lx"]
+    ly: float = PLATE16["ly"]
+    d: float = PLATE16["d"]
+    k: float = PLATE16["k"]
+    rho: float = PLATE16["rho"]
+    c: float = PLATE16["c"]
+    h: float = PLATE16["h"]
+    t_amb: float = PLATE16["t_amb"]
+    t_init: float = PLATE16["t_init"]
+    patch: float = PLATE16["patch"]
     powers: list = field(default_factory=lambda: list(DEFAULT_POWERS))
 
     def centres(self) -> np.ndarray:
@@ -177,11 +181,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("reference.json"))
     ap.add_argument("--M", type=int, default=800, help="modes per axis")
-    ap.add_argument("--h", type=float, default=15.0, help="loss to ambient, W/(m^2 K)")
-    ap.add_argument("--k", type=float, default=167.0, help="conductivity, W/(m K)")
+    ap.add_argument("--h", type=float, default=PLATE16["h"], help="loss to ambient, W/(m^2 K)")
+    ap.add_argument("--k", type=float, default=PLATE16["k"], help="conductivity, W/(m K)")
     ap.add_argument("--powers", type=str, default=None, help="16 comma-separated powers, W")
-    ap.add_argument("--t-init", type=float, default=25.0)
-    ap.add_argument("--times", type=str, default="60,300,600")
+    ap.add_argument("--t-init", type=float, default=PLATE16["t_init"])
+    ap.add_argument("--times", type=str, default=",".join(f"{t:g}" for t in PLATE16["check_times_s"]))
     ap.add_argument("--frame-dt", type=float, default=0.115)
     ap.add_argument("--frames", type=int, default=5218, help="camera times k*frame-dt, k < frames")
     ap.add_argument("--grid", type=int, default=80, help="n x n cell-average field")
