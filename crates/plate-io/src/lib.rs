@@ -3,6 +3,11 @@
 //! - [`recording`]: the HDF5 recording format of `spec/recording.md`
 //!   (camera frames, actuator commands, labels, the twin's field), with a
 //!   streaming [`RecordingWriter`] and a validating [`RecordingReader`].
+//! - [`scenario`]: scenario files (TOML, with an optional parameter file
+//!   merged under them and `key.path=value` overrides on top, every value
+//!   checked, errors naming file, line and key: [`load_scenario`]),
+//!   parameter files ([`load_params`], [`write_params`]) and the CSV
+//!   tables they refer to.
 //!
 //! This crate does I/O only; the model types it stores come from
 //! `plate_model`.
