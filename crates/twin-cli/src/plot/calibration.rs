@@ -11,7 +11,18 @@
 //!   shows its systematic pattern, e.g. a loss misplaced between the face
 //!   and the patches).
 
-use super::*;
+use anyhow::{Context, Result, bail};
+use plate_io::recording::{CameraMeta, RecordingReader};
+use plate_model::N_PATCHES;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+use super::axes::*;
+use super::colors::*;
+use super::maps::{HeatMap, camera_marks, draw_heatmap};
+use super::options::{PlotOptions, check_options, create_out_dir, figure_context};
+use super::series::*;
+use super::text::*;
 use plate_calib::calibrate::{CalibrationReport, FittedSeries, WindowSeries};
 
 const MEASURED_COLOR: RGBColor = TEMPERATURE_COLOR;
