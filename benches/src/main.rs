@@ -17,6 +17,7 @@ mod peers;
 mod prbs;
 mod reference;
 mod report;
+mod solver_timing;
 mod stencil;
 mod timing;
 mod twin;
@@ -45,6 +46,7 @@ pub struct Ctx {
 const USAGE: &str = "\
 usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
        plate-benches --micro [--quick]
+       plate-benches --solver-timing [--quick]
 
   --quick      fewer repetitions (2 in process, 1 per subprocess instead of 5 and 3)
   --cases      run only these cases (default all; the file then holds only them)
@@ -52,6 +54,8 @@ usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
   --no-build   use target/release/twin as it is (default: cargo build --release -p twin-cli first)
   --micro      only case 2's in-process loops (reduced model, dedicated stencil), printed per
                frame; no peers, no report
+  --solver-timing  only the solver's own timings (Crank-Nicolson 80x80 next to a plain faer
+               Cholesky solve; the reduced model's 30-minute loop on 40x40 and 80x80), printed
 
 The twin binary is taken from $CARGO_TARGET_DIR/release (default target/release).
 
@@ -63,16 +67,18 @@ struct Args {
     out: Option<PathBuf>,
     build: bool,
     micro: bool,
+    solver_timing: bool,
 }
 
 fn parse_args() -> Res<Args> {
-    let mut a = Args { quick: false, cases: vec![1, 2, 3, 4, 5], out: None, build: true, micro: false };
+    let mut a = Args { quick: false, cases: vec![1, 2, 3, 4, 5], out: None, build: true, micro: false, solver_timing: false };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
         match arg.as_str() {
             "--quick" => a.quick = true,
             "--no-build" => a.build = false,
             "--micro" => a.micro = true,
+            "--solver-timing" => a.solver_timing = true,
             "--cases" => {
                 let v = it.next().ok_or("--cases needs a list, e.g. 1,3")?;
                 a.cases = v
@@ -141,6 +147,10 @@ fn run() -> Res<()> {
     if args.micro {
         let ctx = Ctx { root, python: PathBuf::new(), twin: PathBuf::new(), reps, sub_reps: 1 };
         return camera_rate::micro(&ctx);
+    }
+    if args.solver_timing {
+        let ctx = Ctx { root, python: PathBuf::new(), twin: PathBuf::new(), reps, sub_reps: 1 };
+        return solver_timing::run(&ctx);
     }
     let python = root.join(".venv/bin/python");
     if !python.exists() {
