@@ -71,7 +71,14 @@ struct Args {
 }
 
 fn parse_args() -> Res<Args> {
-    let mut a = Args { quick: false, cases: vec![1, 2, 3, 4, 5], out: None, build: true, micro: false, solver_timing: false };
+    let mut a = Args {
+        quick: false,
+        cases: vec![1, 2, 3, 4, 5],
+        out: None,
+        build: true,
+        micro: false,
+        solver_timing: false,
+    };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
         match arg.as_str() {

@@ -70,7 +70,8 @@ fn crank_nicolson_80x80(ctx: &Ctx) -> Res<()> {
     let m = SparseColMat::<usize, f64>::try_new_from_triplets(k.nrows(), k.ncols(), &trip)
         .map_err(|e| format!("faer matrix: {e:?}"))?;
     let sym = SymbolicLlt::try_new(m.symbolic(), Side::Lower).map_err(|e| format!("faer symbolic: {e:?}"))?;
-    let llt = Llt::try_new_with_symbolic(sym, m.as_ref(), Side::Lower).map_err(|e| format!("faer llt: {e:?}"))?;
+    let llt =
+        Llt::try_new_with_symbolic(sym, m.as_ref(), Side::Lower).map_err(|e| format!("faer llt: {e:?}"))?;
     let mut x = s.clone();
 
     let steps = 6000;
@@ -110,7 +111,8 @@ fn reduced_30_minutes(ctx: &Ctx) -> Res<()> {
     for n in [40usize, 80] {
         let rig = RigParams::default();
         let op = Operator::new(&rig, &Grid::new(&rig.plate, n, n))?;
-        let outs: Vec<_> = rig.patches.centres(&rig.plate).iter().map(|c| op.point_functional(c[0], c[1])).collect();
+        let outs: Vec<_> =
+            rig.patches.centres(&rig.plate).iter().map(|c| op.point_functional(c[0], c[1])).collect();
         let c = Clock::start();
         let (m, info) = ReducedModel::build(&op, &outs, &ReducedParams::default())?;
         let build = c.secs();
