@@ -86,9 +86,11 @@ pub fn plot_recording(path: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>> {
 
 #[cfg(test)]
 mod tests {
+    use super::points::read_setpoints;
     use super::*;
+    use plate_io::recording::FLAG_FFC_IN_PROGRESS;
     use plate_io::recording::{CameraMeta, RecordingMeta, RecordingWriter, celsius_to_counts};
-    use plate_model::Fault;
+    use plate_model::{Fault, FaultKind, N_PATCHES};
 
     /// A 2 s recording of a 20 x 15 camera at 10 Hz with a warm spot, one
     /// FFC, two labels and, if asked, a 10 x 8 field and `/controller`.
