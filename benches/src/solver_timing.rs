@@ -1,18 +1,31 @@
-//! Timings (not tests: run with `--ignored --nocapture`; they never gate CI).
-//! Ratios are measured side by side in one run, best of several rounds.
-// Tests may unwrap: a failure is a test failure with its message.
-#![allow(clippy::unwrap_used)]
-mod common;
+//! `--solver-timing`: the solver's own timings (moved here from
+//! crates/plate-solver/tests/timing.rs, where they were ignored tests):
+//! Crank-Nicolson on plate16 at 80 x 80 next to a plain faer sparse
+//! Cholesky solve of the same matrix, and the reduced model's time loop
+//! over 30 minutes at camera rate. Best of several rounds, on this
+//! thread's CPU time, so that other jobs on shared cores inflate them
+//! less. Printed only; they never gate anything.
 
 use std::time::Instant;
 
-/// CPU time of this thread, s (from /proc/thread-self/schedstat, ns), so
-/// that other jobs on the shared cores do not inflate the numbers; falls
-/// back to wall time.
+use faer::linalg::solvers::SolveCore;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Conj, MatMut, Side};
+use plate_model::{Grid, RigParams};
+use plate_solver::{CrankNicolson, Operator, ReducedModel, ReducedParams, Stepper, StepperParams};
+
+use crate::twin::{inputs_at, operator, scenario};
+use crate::{Ctx, Res};
+
+/// CPU time of this thread, s (from /proc/thread-self/schedstat, ns);
+/// falls back to wall time.
 struct Clock(Option<u64>, Instant);
+
 fn cpu_ns() -> Option<u64> {
     std::fs::read_to_string("/proc/thread-self/schedstat").ok()?.split_whitespace().next()?.parse().ok()
 }
+
 impl Clock {
     fn start() -> Self {
         Clock(cpu_ns(), Instant::now())
@@ -25,27 +38,24 @@ impl Clock {
     }
 }
 
-use common::*;
-use faer::linalg::solvers::SolveCore;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::{SparseColMat, Triplet};
-use faer::{Conj, MatMut, Side};
-use plate_solver::{CrankNicolson, Stepper, StepperParams};
+/// Both timings.
+pub fn run(ctx: &Ctx) -> Res<()> {
+    crank_nicolson_80x80(ctx)?;
+    reduced_30_minutes(ctx)
+}
 
 /// Crank-Nicolson on plate16 at 80x80, dt = 0.1 s, 600 s: time per step,
 /// next to a plain faer sparse Cholesky solve of the same matrix.
-#[test]
-#[ignore]
-fn time_crank_nicolson_plate16_80x80() {
-    let rig = plate16_rig();
-    let op = operator(&rig, 80, 80);
+fn crank_nicolson_80x80(ctx: &Ctx) -> Res<()> {
+    let sc = scenario(&ctx.root.join("scenarios/plate16.toml"), &[])?;
+    let op = operator(&sc, 80)?;
     let dt = 0.1;
-    let mut cn = CrankNicolson::new(&op, &StepperParams::default()).unwrap();
-    let w = plate16_inputs();
+    let mut cn = CrankNicolson::new(&op, &StepperParams::default())?;
+    let w = inputs_at(&sc, &op, 0.0);
     let mut s = vec![0.0; op.n_states()];
-    op.source_into(&w, &mut s).unwrap();
+    op.source_into(&w, &mut s)?;
     let t0 = Instant::now();
-    cn.prepare(dt).unwrap();
+    cn.prepare(dt)?;
     let fact = t0.elapsed();
 
     // The same matrix 2C/dt + K through faer's high-level API.
@@ -57,19 +67,21 @@ fn time_crank_nicolson_plate16_80x80() {
         }
         trip.push(Triplet::new(j, j, 2.0 / dt * op.capacity_j_per_k()[j]));
     }
-    let m = SparseColMat::<usize, f64>::try_new_from_triplets(k.nrows(), k.ncols(), &trip).unwrap();
-    let sym = SymbolicLlt::try_new(m.symbolic(), Side::Lower).unwrap();
-    let llt = Llt::try_new_with_symbolic(sym, m.as_ref(), Side::Lower).unwrap();
+    let m = SparseColMat::<usize, f64>::try_new_from_triplets(k.nrows(), k.ncols(), &trip)
+        .map_err(|e| format!("faer matrix: {e:?}"))?;
+    let sym = SymbolicLlt::try_new(m.symbolic(), Side::Lower).map_err(|e| format!("faer symbolic: {e:?}"))?;
+    let llt =
+        Llt::try_new_with_symbolic(sym, m.as_ref(), Side::Lower).map_err(|e| format!("faer llt: {e:?}"))?;
     let mut x = s.clone();
 
     let steps = 6000;
     let (mut best_cn, mut best_faer) = (f64::INFINITY, f64::INFINITY);
     let mut t = op.initial_state();
-    for _round in 0..3 {
+    for _round in 0..ctx.reps.max(1) {
         t = op.initial_state();
         let c = Clock::start();
         for _ in 0..steps {
-            cn.step(&mut t, dt, &s).unwrap();
+            cn.step(&mut t, dt, &s)?;
         }
         best_cn = best_cn.min(c.secs() / steps as f64);
         let c = Clock::start();
@@ -80,29 +92,29 @@ fn time_crank_nicolson_plate16_80x80() {
     }
     let mean = t.iter().sum::<f64>() / t.len() as f64;
     println!(
-        "CN 80x80 dt 0.1 s x 6000 steps: {:.1} us/step (best of 3; factorization {:.1} ms, factor {:?}); \
+        "CN 80x80 dt 0.1 s x 6000 steps: {:.1} us/step (best of {}; factorization {:.1} ms, factor {:?}); \
          faer Llt solve alone: {:.1} us; mean T at 600 s {mean:.6}",
         best_cn * 1e6,
+        ctx.reps.max(1),
         fact.as_secs_f64() * 1e3,
         cn.factor_structure(),
         best_faer * 1e6
     );
+    Ok(())
 }
 
-/// The reduced model's time loop: 16 patch-centre outputs, 30 minutes at
-/// 8.7 Hz (15,660 steps), inputs changing at every frame (the worst case:
-/// the forcing is recomputed every step) and held for 20 frames.
-#[test]
-#[ignore]
-fn time_reduced_model_30_minutes() {
-    use plate_model::RigParams;
-    use plate_solver::{ReducedModel, ReducedParams};
+/// The reduced model's time loop: 16 patch-centre outputs of the default
+/// rig, 30 minutes at 8.7 Hz (15,660 steps), inputs changing at every
+/// frame (the worst case: the forcing is recomputed every step) and held
+/// for 20 frames.
+fn reduced_30_minutes(ctx: &Ctx) -> Res<()> {
     for n in [40usize, 80] {
         let rig = RigParams::default();
-        let op = operator(&rig, n, n);
-        let outs = centre_probes(&rig, &op);
+        let op = Operator::new(&rig, &Grid::new(&rig.plate, n, n))?;
+        let outs: Vec<_> =
+            rig.patches.centres(&rig.plate).iter().map(|c| op.point_functional(c[0], c[1])).collect();
         let c = Clock::start();
-        let (m, info) = ReducedModel::build(&op, &outs, &ReducedParams::default()).unwrap();
+        let (m, info) = ReducedModel::build(&op, &outs, &ReducedParams::default())?;
         let build = c.secs();
         let steps = 15_660;
         let dt = 1.0 / 8.7;
@@ -119,11 +131,11 @@ fn time_reduced_model_30_minutes() {
         let mut acc = 0.0;
         for (label, hold) in [("every frame", 1usize), ("every 20 frames", 20)] {
             let mut best = f64::INFINITY;
-            for _ in 0..5 {
-                let mut z = m.init(&op.initial_state()).unwrap();
+            for _ in 0..ctx.reps.max(1) {
+                let mut z = m.init(&op.initial_state())?;
                 let c = Clock::start();
                 for k in 0..steps {
-                    m.step(&mut z, dt, &ws[k / hold * hold]).unwrap();
+                    m.step(&mut z, dt, &ws[k / hold * hold])?;
                     m.outputs(&z, &mut y);
                     acc += y[k % 16];
                 }
@@ -138,6 +150,9 @@ fn time_reduced_model_30_minutes() {
                 1800.0 / best
             );
         }
-        assert!(acc.is_finite());
+        if !acc.is_finite() {
+            return Err(format!("reduced {n}x{n}: the outputs are not finite").into());
+        }
     }
+    Ok(())
 }
