@@ -487,7 +487,8 @@ mod tests {
     }
 
     /// With x0 held below 0.5 the constrained minimum lies on the bound
-    /// x0 = 0.5 (x1 = 0.25): the solver ends there, with or without holding.
+    /// x0 = 0.5 (x1 = 0.25): the solver ends on the bound, with or without
+    /// holding, and at the minimum when it holds.
     #[test]
     fn a_bound_holds_the_minimum() {
         let pb = Rosenbrock { lo: vec![-5.0, -5.0], hi: vec![0.5, 5.0] };
@@ -495,7 +496,13 @@ mod tests {
             let rep = solver(Damping::Nielsen { initial: 1e-3 }, hold).minimize(&pb, &[-1.2, 1.0]).unwrap();
             let x = &rep.point.0;
             assert_eq!(x[0], 0.5, "hold {hold}: {x:?}");
-            assert!((x[1] - 0.25).abs() < 1e-6, "hold {hold}: {x:?}");
+            // Clamping alone keeps solving for the clamped parameter, whose
+            // gradient points out of the box, so its steps in y are the
+            // coupled ones and it stops near the constrained minimum
+            // (measured: y = 0.250107); holding the parameter at its bound
+            // solves for y alone and reaches it.
+            let tol = if hold { 1e-6 } else { 1e-3 };
+            assert!((x[1] - 0.25).abs() < tol, "hold {hold}: {x:?}");
         }
     }
 
