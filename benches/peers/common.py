@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,27 +24,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation" / "plate16"))
 import plate16  # noqa: E402
 
-PLATE16 = plate16.load()
-CENTRES_M = PLATE16["centres_m"]
+PLATE16 = plate16.PLATE16
 CHECK_TIMES_S = PLATE16["check_times_s"]
 
 
-@dataclass
-class Params:
-    lx: float = PLATE16["lx"]
-    ly: float = PLATE16["ly"]
-    d: float = PLATE16["d"]
-    k: float = PLATE16["k"]
-    rho: float = PLATE16["rho"]
-    c: float = PLATE16["c"]
-    h: float = PLATE16["h"]
-    t_amb: float = PLATE16["t_amb"]
-    t_init: float = PLATE16["t_init"]
-    patch: float = PLATE16["patch"]
-    powers: list = field(default_factory=lambda: list(PLATE16["powers"]))
-
-    def centres(self) -> np.ndarray:
-        return np.array([(CENTRES_M[p % 4], CENTRES_M[p // 4]) for p in range(16)])
+class Params(plate16.Plate16):
+    """plate16's parameters (plate16.py), as the peers take them."""
 
 
 def overlap_1d(a0, a1, b0, b1):

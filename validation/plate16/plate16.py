@@ -15,7 +15,10 @@ written once here with the Rust code they follow:
 from __future__ import annotations
 
 import tomllib
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "plate16.toml"
@@ -60,3 +63,29 @@ def load(path: Path = SCENARIO) -> dict:
         "check_times_s": tuple(float(t) for t in s["run"]["field_times_s"]),
         "t_end_s": float(s["run"]["duration_s"]),
     }
+
+
+PLATE16 = load()
+
+
+@dataclass
+class Plate16:
+    """plate16's parameters as fields (defaults from the TOML), SI units,
+    temperatures in deg C; the reference solution and the peers extend it."""
+
+    lx: float = PLATE16["lx"]
+    ly: float = PLATE16["ly"]
+    d: float = PLATE16["d"]
+    k: float = PLATE16["k"]
+    rho: float = PLATE16["rho"]
+    c: float = PLATE16["c"]
+    h: float = PLATE16["h"]
+    t_amb: float = PLATE16["t_amb"]
+    t_init: float = PLATE16["t_init"]
+    patch: float = PLATE16["patch"]
+    powers: list = field(default_factory=lambda: list(PLATE16["powers"]))
+
+    def centres(self) -> np.ndarray:
+        """(16, 2) patch centres, patch p = 4*row + col at (x_col, y_row)."""
+        c = PLATE16["centres_m"]
+        return np.array([(c[p % 4], c[p // 4]) for p in range(N_PATCHES)])

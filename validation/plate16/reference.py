@@ -48,7 +48,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -56,30 +56,12 @@ import numpy as np
 import plate16
 
 # The problem's one definition is scenarios/plate16.toml (see plate16.py).
-PLATE16 = plate16.load()
-CENTRES_M = PLATE16["centres_m"]
+PLATE16 = plate16.PLATE16
 DEFAULT_POWERS = list(PLATE16["powers"])
 
 
-@dataclass
-class Problem:
+class Problem(plate16.Plate16):
     """plate16 parameters, SI units, temperatures in deg C."""
-
-    lx: float = PLATE16["lx"]
-    ly: float = PLATE16["ly"]
-    d: float = PLATE16["d"]
-    k: float = PLATE16["k"]
-    rho: float = PLATE16["rho"]
-    c: float = PLATE16["c"]
-    h: float = PLATE16["h"]
-    t_amb: float = PLATE16["t_amb"]
-    t_init: float = PLATE16["t_init"]
-    patch: float = PLATE16["patch"]
-    powers: list = field(default_factory=lambda: list(DEFAULT_POWERS))
-
-    def centres(self) -> np.ndarray:
-        """(16, 2) patch centres, patch p = 4*row + col at (x_col, y_row)."""
-        return np.array([(CENTRES_M[p % 4], CENTRES_M[p // 4]) for p in range(16)])
 
     def mean_closed_form(self, t):
         """Plate mean: T_amb + (T0-T_amb) e^{-bt} + sum P/(h A) (1 - e^{-bt})."""
