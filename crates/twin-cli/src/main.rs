@@ -22,6 +22,7 @@ use clap::Parser;
 use cli::{Cli, Command};
 
 fn main() -> std::process::ExitCode {
+    ignore_file_size_signal();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(a) => run::run(a),
@@ -57,10 +58,23 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+/// A write past the file-size limit (`ulimit -f`) then fails with EFBIG,
+/// which the recording writer handles (the file closed with every row so
+/// far, an error naming it), instead of SIGXFSZ killing the process
+/// mid-write. Python does the same at start-up.
+#[allow(unsafe_code)] // the workspace's one: nix has no safe way to set SIG_IGN
+fn ignore_file_size_signal() {
+    use nix::sys::signal::{SigHandler, Signal, signal};
+    // SAFETY: SIG_IGN installs no handler code; nothing else sets SIGXFSZ.
+    if let Err(e) = unsafe { signal(Signal::SIGXFSZ, SigHandler::SigIgn) } {
+        log::debug!("SIGXFSZ not ignored: {e}");
+    }
+}
+
 /// The error and its causes, "a: b: c", leaving out a cause whose text the
 /// message already holds (the library errors name their source in their
 /// own message, as one sentence, and also return it as `source()`).
-fn error_chain(e: &anyhow::Error) -> String {
+pub(crate) fn error_chain(e: &anyhow::Error) -> String {
     let mut msg = String::new();
     for cause in e.chain() {
         let c = cause.to_string();

@@ -76,7 +76,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             Ok(rep) => print_report(rep),
             Err(e) => {
                 failed += 1;
-                eprintln!("error: {e:#}");
+                eprintln!("error: {}", crate::error_chain(e));
             }
         }
     }

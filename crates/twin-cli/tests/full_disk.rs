@@ -124,7 +124,22 @@ fn check_error(stderr: &[u8], out: &Path, limit: &str) -> String {
     assert!(err.contains(&out.display().to_string()), "the error names the file: {err}");
     assert!(err.contains("recording stopped") && err.contains(limit), "{err}");
     assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.matches("recording stopped").count(), 1, "the cause is said once: {err}");
     err
+}
+
+#[test]
+fn a_file_size_limit_below_the_first_write_is_an_error_not_a_signal() {
+    // With SIGXFSZ at its default, the first HDF5 write past a 1-byte limit
+    // kills the process (exit 153) with nothing said.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tiny.h5");
+    let sc = root().join("scenarios/paper-step.toml");
+    let a = twin_with_fsize(1).args(["run", "-q"]).arg(&sc).arg("-o").arg(&out).assert().failure();
+    let output = a.get_output();
+    assert_eq!(output.status.code(), Some(1), "an error exit, not a signal: {:?}", output.status);
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(err.contains(&out.display().to_string()), "the error names the file: {err}");
 }
 
 #[test]
