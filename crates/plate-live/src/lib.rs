@@ -137,8 +137,26 @@ pub fn build_detector(
     nx: usize,
     ny: usize,
 ) -> Result<Detector, LiveError> {
+    build_detector_with(rig, mapping, nx, ny, DetectorConfig::default())
+}
+
+/// [`build_detector`] with a tuning of the caller's (a camera whose FFC
+/// steps exceed the default bound, say).
+pub fn build_detector_with(
+    rig: &RigParams,
+    mapping: &CameraMapping,
+    nx: usize,
+    ny: usize,
+    config: DetectorConfig,
+) -> Result<Detector, LiveError> {
+    if !(config.max_ffc_step_k.is_finite() && config.max_ffc_step_k >= 0.0) {
+        return Err(LiveError::Usage(format!(
+            "the largest FFC offset step must be a finite number of kelvin >= 0, not {}",
+            config.max_ffc_step_k
+        )));
+    }
     let shadow = ShadowModel::new(rig, mapping, nx, ny)?;
-    Ok(Detector::new(shadow, DetectorConfig::default()))
+    Ok(Detector::new(shadow, config))
 }
 
 /// Recording metadata of a session: the rig's geometry, the mapping, `source`

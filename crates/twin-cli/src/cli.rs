@@ -294,6 +294,11 @@ pub struct LiveArgs {
     /// Shadow model grid.
     #[arg(long, default_value = "24x24", value_name = "NXxNY")]
     pub grid: String,
+    /// Largest camera offset step a flat-field correction may make without an alarm, K
+    /// (a Lepton's FFC moves it by a few tenths, at times most of a kelvin). The session
+    /// widens it to 3x the RMS of its own FFC steps once five have passed.
+    #[arg(long, default_value_t = plate_fdi::DetectorConfig::default().max_ffc_step_k, value_name = "K")]
+    pub max_ffc_step_k: f64,
     /// Alarm lines (JSON), `-` for stdout.
     #[arg(long, default_value = "-", value_name = "PATH")]
     pub alarms: String,

@@ -57,7 +57,7 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
         let mapping = file_mapping
             .or(params_mapping)
             .unwrap_or_else(|| plate_live::mapping_from_meta(&rec.meta().camera));
-        let det = plate_live::build_detector(&rig, &mapping, nx, ny)?;
+        let det = plate_live::build_detector_with(&rig, &mapping, nx, ny, detector_config(&args))?;
         let pixels = det.shadow().point_pixels();
         let dropout_s = det.config().dropout_after_s;
         let recorder = match &args.record {
@@ -94,7 +94,7 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
                 CameraMapping::default()
             }
         };
-        let det = plate_live::build_detector(&rig, &mapping, nx, ny)?;
+        let det = plate_live::build_detector_with(&rig, &mapping, nx, ny, detector_config(&args))?;
         let opts = LiveOptions {
             camera_addr: camera.to_string(),
             image_size: (mapping.width, mapping.height),
@@ -274,4 +274,9 @@ fn init_logger() {
     if log::set_logger(&LOGGER).is_ok() {
         log::set_max_level(level);
     }
+}
+
+/// The detector's tuning: the defaults with the command line's settings.
+fn detector_config(args: &LiveArgs) -> plate_fdi::DetectorConfig {
+    plate_fdi::DetectorConfig { max_ffc_step_k: args.max_ffc_step_k, ..Default::default() }
 }

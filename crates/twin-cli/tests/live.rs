@@ -198,3 +198,63 @@ fn option_errors_name_the_problem() {
                 .and(predicate::str::contains("panicked").not()),
         );
 }
+
+/// 180 s fault-free under the PI at ambient + 8 K with three FFCs whose
+/// offset steps are drawn with a 0.5 K standard deviation (seed 3: steps
+/// of 0.57, -0.64 and 0.41 K, as the recording's camera_ffc labels say).
+const FFC_SCENARIO: &str = r#"
+name = "ffc-bound-test"
+[grid]
+nx = 12
+ny = 12
+[solver]
+method = "crank_nicolson"
+dt_s = 0.25
+[camera]
+noise_std_k = 0.05
+ffc_interval_s = 0.0
+ffc_times_s = [80.0, 115.0, 150.0]
+ffc_offset_step_std_k = 0.5
+[run]
+duration_s = 180.0
+seed = 3
+[controller]
+setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
+"#;
+
+/// The FFC bound is the user's setting: the same fault-free replay raises
+/// no alarm with the default 1 K bound, and camera_bias alarms at the FFC
+/// steps with `--max-ffc-step-k 0.2`; a bound that is not a number of
+/// kelvin is refused by name.
+#[test]
+fn the_ffc_step_bound_is_a_setting() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc = dir.path().join("ffc.toml");
+    std::fs::write(&sc, FFC_SCENARIO).unwrap();
+    let rec = dir.path().join("ffc.h5");
+    twin().args(["run", "-q"]).arg(&sc).arg("-o").arg(&rec).assert().success();
+    let alarms = |bound: &str| {
+        let out = dir.path().join(format!("alarms-{bound}.jsonl"));
+        twin()
+            .args(["live", "--grid", "12x12", "--max-ffc-step-k", bound, "--alarms"])
+            .arg(&out)
+            .arg("--replay")
+            .arg(&rec)
+            .assert()
+            .success();
+        let text = std::fs::read_to_string(&out).unwrap();
+        text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()).collect::<Vec<_>>()
+    };
+    let default = alarms("1.0");
+    assert!(default.is_empty(), "no alarm for FFC steps under 1 K: {default:?}");
+    let tight = alarms("0.2");
+    let raised: Vec<_> =
+        tight.iter().filter(|a| a["event"] == "raise" && a["kind"] == "camera_bias").collect();
+    assert!(!raised.is_empty(), "FFC steps above a 0.2 K bound read as a camera bias: {tight:?}");
+    twin()
+        .args(["live", "--max-ffc-step-k", "NaN", "--alarms", "/dev/null", "--replay"])
+        .arg(&rec)
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("FFC offset step").and(predicate::str::contains("NaN")));
+}
