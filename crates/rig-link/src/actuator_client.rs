@@ -25,7 +25,7 @@ use crate::actuator_wire::{
     parse_host_line, parse_rig_line,
 };
 use crate::backoff::{Backoff, StopSignal};
-use crate::camera_client::connect;
+use crate::tcp::connect;
 use std::io::{self, Read, Write};
 use std::net::{Shutdown, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
@@ -371,6 +371,15 @@ impl Link {
                         }
                     };
                     let _ = tx.send(ev);
+                }
+                // On Unix a TCP read timeout is EAGAIN (WouldBlock); ETIMEDOUT is the
+                // kernel giving up on the peer (keepalive, user timeout: src/tcp.rs).
+                Err(LineReadError::Io(e))
+                    if cfg!(unix)
+                        && e.kind() == io::ErrorKind::TimedOut
+                        && matches!(self.transport, Transport::Tcp(_)) =>
+                {
+                    break format!("the peer stopped answering TCP probes (gone without closing): {e}");
                 }
                 // Reads time out on purpose, to look at the stop flag, the writer and the silence.
                 Err(LineReadError::Io(e))

@@ -9,9 +9,10 @@
 
 use crate::backoff::{Backoff, StopSignal};
 use crate::camera_wire::{FrameError, WireFrame, read_frame};
+use crate::tcp::connect;
 use std::collections::VecDeque;
 use std::io::{self, BufReader};
-use std::net::{Shutdown, TcpStream, ToSocketAddrs};
+use std::net::{Shutdown, TcpStream};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -207,17 +208,6 @@ impl Drop for CameraClient {
 }
 
 /// Connects to the first address `addr` resolves to that answers.
-pub(crate) fn connect(addr: &str, timeout: Duration) -> io::Result<TcpStream> {
-    let mut last = io::Error::new(io::ErrorKind::NotFound, "address resolved to nothing");
-    for a in addr.to_socket_addrs()? {
-        match TcpStream::connect_timeout(&a, timeout) {
-            Ok(s) => return Ok(s),
-            Err(e) => last = e,
-        }
-    }
-    Err(last)
-}
-
 fn run(sh: &Shared) {
     let addr = sh.addr.as_str();
     let mut backoff = Backoff::new(sh.opts.backoff_min, sh.opts.backoff_max);

@@ -105,3 +105,5 @@ pub mod camera_client;
 pub mod camera_wire;
 pub mod firmware;
 pub mod server;
+mod tcp;
+pub use tcp::{KEEPALIVE_IDLE, KEEPALIVE_INTERVAL, KEEPALIVE_PROBES, USER_TIMEOUT};
