@@ -1,5 +1,6 @@
 //! ARCHITECTURE.md's "Dependencies point one way" line against the Cargo
-//! manifests: every workspace dependency edge of `crates/*/Cargo.toml`
+//! manifests: every workspace dependency edge of the members' manifests
+//! (`crates/*/Cargo.toml`, `benches/Cargo.toml`)
 //! (normal and dev) must be in the line, and every edge of the line in a
 //! manifest. The line names crates without their `plate-`/`twin-` prefix
 //! and lists, per crate, its direct workspace dependencies, `(tests)`
@@ -20,11 +21,30 @@ fn short(name: &str) -> &str {
     name.strip_prefix("plate-").or_else(|| name.strip_prefix("twin-")).unwrap_or(name)
 }
 
+/// The manifests of the workspace's members (`workspace.members` of the
+/// root Cargo.toml: directories, or `dir/*` for each directory under one).
+fn member_manifests(root: &Path) -> Vec<PathBuf> {
+    let text = std::fs::read_to_string(root.join("Cargo.toml")).expect("the root Cargo.toml is readable");
+    let table: toml::Table = toml::from_str(&text).expect("the root Cargo.toml parses");
+    let members = table["workspace"]["members"].as_array().expect("workspace.members is a list");
+    let mut out = Vec::new();
+    for m in members.iter().map(|m| m.as_str().expect("a member is a string")) {
+        match m.strip_suffix("/*") {
+            Some(dir) => {
+                for entry in std::fs::read_dir(root.join(dir)).unwrap_or_else(|e| panic!("{dir}/: {e}")) {
+                    out.push(entry.expect("a directory entry").path().join("Cargo.toml"));
+                }
+            }
+            None => out.push(root.join(m).join("Cargo.toml")),
+        }
+    }
+    out
+}
+
 /// Workspace crates by package name, and their edges from the manifests.
 fn manifest_edges(root: &Path) -> (BTreeSet<String>, BTreeSet<Edge>) {
     let mut manifests = BTreeMap::new();
-    for entry in std::fs::read_dir(root.join("crates")).expect("crates/ is readable") {
-        let path = entry.expect("a directory entry").path().join("Cargo.toml");
+    for path in member_manifests(root) {
         let Ok(text) = std::fs::read_to_string(&path) else { continue };
         let table: toml::Table = toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let name =
@@ -90,11 +110,11 @@ fn differences(line: &str, root: &Path) -> Vec<String> {
     let mut out = Vec::new();
     for c in crates.difference(&line_crates) {
         out.push(format!(
-            "crate `{c}` (crates/*/Cargo.toml) has no clause in ARCHITECTURE.md's dependency line"
+            "crate `{c}` (a workspace member) has no clause in ARCHITECTURE.md's dependency line"
         ));
     }
     for c in line_crates.difference(&crates) {
-        out.push(format!("ARCHITECTURE.md's dependency line names `{c}`, which is no crate under crates/"));
+        out.push(format!("ARCHITECTURE.md's dependency line names `{c}`, which is no workspace member"));
     }
     for (a, b, dev) in edges.difference(&line_edges) {
         out.push(format!(
