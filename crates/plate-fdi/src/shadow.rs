@@ -4,7 +4,7 @@
 
 use plate_model::{
     ActuatorModel, CameraMapping, Grid, N_INPUTS, N_PATCHES, PixelFootprints, RigParams,
-    disturbance_footprint, module_heat,
+    disturbance_footprint, disturbance_heat_w, module_heat,
 };
 use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError};
 
@@ -71,7 +71,7 @@ impl ShadowModel {
         for p in 0..N_PATCHES as i32 {
             source.fill(0.0);
             for (i, area_m2) in grid.overlap_cells(&disturbance_footprint(rig, p)) {
-                source[i] = -area_m2;
+                source[i] = disturbance_heat_w(1.0, area_m2, 1.0);
             }
             disturbance_modal.push(model.project_source(&source)?);
         }

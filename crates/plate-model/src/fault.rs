@@ -146,6 +146,15 @@ pub fn disturbance_footprint(rig: &RigParams, channel: i32) -> Rect {
     }
 }
 
+/// The heat a [`FaultKind::Disturbance`] of `magnitude_w_per_m2_k` (an
+/// extra loss coefficient) takes from `area_m2` of plate that is
+/// `excess_k` above ambient, W: negative, a loss. The simulator applies it
+/// per cell; the shadow model's disturbance signature is its value per unit
+/// magnitude and excess over the footprint.
+pub fn disturbance_heat_w(magnitude_w_per_m2_k: f64, area_m2: f64, excess_k: f64) -> f64 {
+    -magnitude_w_per_m2_k * area_m2 * excess_k
+}
+
 fn minus_one() -> i32 {
     -1
 }

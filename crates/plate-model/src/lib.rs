@@ -18,7 +18,7 @@ pub use actuators::{
 };
 pub use camera::{CameraMapping, CameraParams, PixelFootprints, frame_flags};
 pub use control::{PiController, PiParams, Setpoint};
-pub use fault::{Fault, FaultKind, UnknownFaultKind, disturbance_footprint};
+pub use fault::{Fault, FaultKind, UnknownFaultKind, disturbance_footprint, disturbance_heat_w};
 pub use geometry::{Grid, PlateGeometry, Rect};
 pub use inputs::{InputSpec, TableRow};
 pub use rig::{

@@ -21,7 +21,7 @@ use camera::{CameraSim, Frame};
 use plate_model::inputs::to_pwm_counts;
 use plate_model::{
     ActuatorModel, Fault, FaultKind, Grid, Method, N_INPUTS, N_PATCHES, PerPatch, PiController, RigParams,
-    Scenario, Sink, disturbance_footprint, effective_commands, module_heat,
+    Scenario, Sink, disturbance_footprint, disturbance_heat_w, effective_commands, module_heat,
 };
 use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper};
 use std::ops::ControlFlow;
@@ -600,7 +600,7 @@ impl Simulation {
                     for (f, cells) in &self.disturbances {
                         if f.active_at(t_mid) {
                             for &(i, area) in cells {
-                                source[i] -= f.magnitude * area * (self.state[i] - ambient);
+                                source[i] += disturbance_heat_w(f.magnitude, area, self.state[i] - ambient);
                             }
                         }
                     }

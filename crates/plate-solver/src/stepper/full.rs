@@ -55,17 +55,17 @@ macro_rules! impl_stepper {
     };
 }
 
-/// Backward Euler: (C/dt + K) T1 = C/dt T0 + s. First order, L-stable.
+/// What the implicit steppers share: the shifted Cholesky of a C/dt + K,
+/// the capacities C, the number of states.
 #[derive(Debug)]
-pub struct BackwardEuler {
+struct Implicit {
     chol: ShiftedCholesky,
     capacity: Arc<Vec<f64>>,
     n: usize,
 }
 
-impl BackwardEuler {
-    /// A backward Euler stepper on `op`.
-    pub fn new(op: &Operator, params: &StepperParams) -> Result<Self, SolverError> {
+impl Implicit {
+    fn new(op: &Operator, params: &StepperParams) -> Result<Self, SolverError> {
         Ok(Self {
             chol: ShiftedCholesky::new(op, params.factor_cache_entries, params.par)?,
             capacity: op.capacity_arc(),
@@ -73,10 +73,29 @@ impl BackwardEuler {
         })
     }
 
+    /// Loads the backward Euler right-hand side C/dt T0 + s of each column
+    /// and returns the shift 1/dt.
+    fn load_backward_euler(&mut self, states: &[f64], ncols: usize, dt: f64, sources: &[f64]) -> f64 {
+        let (a, n, cap) = (1.0 / dt, self.n, &self.capacity);
+        self.chol.load(ncols, |i, c| a * cap[i] * states[c * n + i] + sources[c * n + i]);
+        a
+    }
+}
+
+/// Backward Euler: (C/dt + K) T1 = C/dt T0 + s. First order, L-stable.
+#[derive(Debug)]
+pub struct BackwardEuler(Implicit);
+
+impl BackwardEuler {
+    /// A backward Euler stepper on `op`.
+    pub fn new(op: &Operator, params: &StepperParams) -> Result<Self, SolverError> {
+        Implicit::new(op, params).map(Self)
+    }
+
     /// Number of numeric factorizations done so far (one per distinct dt
     /// while it stays in the cache).
     pub fn factorizations(&self) -> u64 {
-        self.chol.factorizations()
+        self.0.chol.factorizations()
     }
 }
 
@@ -89,13 +108,12 @@ impl BlockStep for BackwardEuler {
         sources: &[f64],
     ) -> Result<(), SolverError> {
         check_dt(dt)?;
-        check_block(self.n, states, ncols, sources)?;
-        let a = 1.0 / dt;
-        let n = self.n;
-        let cap = &self.capacity;
-        self.chol.load(ncols, |i, c| a * cap[i] * states[c * n + i] + sources[c * n + i]);
-        self.chol.solve_loaded(a)?;
-        self.chol.unload(|i, c, x| states[c * n + i] = x);
+        let m = &mut self.0;
+        check_block(m.n, states, ncols, sources)?;
+        let a = m.load_backward_euler(states, ncols, dt, sources);
+        m.chol.solve_loaded(a)?;
+        let n = m.n;
+        m.chol.unload(|i, c, x| states[c * n + i] = x);
         Ok(())
     }
 
@@ -108,36 +126,28 @@ impl_stepper!(BackwardEuler, Method::BackwardEuler);
 /// Implemented as T1 = -T0 + M^-1 (4C/dt T0 + 2 s) with M = 2C/dt + K, so a
 /// step is one diagonal scaling and one solve: no product with K.
 #[derive(Debug)]
-pub struct CrankNicolson {
-    chol: ShiftedCholesky,
-    capacity: Arc<Vec<f64>>,
-    n: usize,
-}
+pub struct CrankNicolson(Implicit);
 
 impl CrankNicolson {
     /// A Crank-Nicolson stepper on `op`.
     pub fn new(op: &Operator, params: &StepperParams) -> Result<Self, SolverError> {
-        Ok(Self {
-            chol: ShiftedCholesky::new(op, params.factor_cache_entries, params.par)?,
-            capacity: op.capacity_arc(),
-            n: op.n_states(),
-        })
+        Implicit::new(op, params).map(Self)
     }
 
     /// Factors the matrix for `dt_s` ahead of time (so the first step is
     /// as fast as the others, e.g. before timing).
     pub fn prepare(&mut self, dt_s: f64) -> Result<(), SolverError> {
-        self.chol.prepare(2.0 / check_dt(dt_s)?)
+        self.0.chol.prepare(2.0 / check_dt(dt_s)?)
     }
 
     /// Number of numeric factorizations done so far.
     pub fn factorizations(&self) -> u64 {
-        self.chol.factorizations()
+        self.0.chol.factorizations()
     }
 
     /// Entries of the Cholesky factor and whether it is supernodal.
     pub fn factor_structure(&self) -> (usize, bool) {
-        self.chol.structure()
+        self.0.chol.structure()
     }
 }
 
@@ -150,13 +160,14 @@ impl BlockStep for CrankNicolson {
         sources: &[f64],
     ) -> Result<(), SolverError> {
         check_dt(dt)?;
-        check_block(self.n, states, ncols, sources)?;
-        let n = self.n;
+        let m = &mut self.0;
+        check_block(m.n, states, ncols, sources)?;
+        let n = m.n;
         let a = 2.0 / dt;
-        let cap = &self.capacity;
-        self.chol.load(ncols, |i, c| 2.0 * (a * cap[i] * states[c * n + i] + sources[c * n + i]));
-        self.chol.solve_loaded(a)?;
-        self.chol.unload(|i, c, x| {
+        let cap = &m.capacity;
+        m.chol.load(ncols, |i, c| 2.0 * (a * cap[i] * states[c * n + i] + sources[c * n + i]));
+        m.chol.solve_loaded(a)?;
+        m.chol.unload(|i, c, x| {
             let t = &mut states[c * n + i];
             *t = x - *t;
         });
@@ -187,9 +198,7 @@ impl_stepper!(CrankNicolson, Method::CrankNicolson);
 /// frames) keep the global error second order in dt.
 #[derive(Debug)]
 pub struct Bdf2 {
-    chol: ShiftedCholesky,
-    capacity: Arc<Vec<f64>>,
-    n: usize,
+    m: Implicit,
     max_ratio: f64,
     /// T_{n-1} and T_n as returned by the last call, per column.
     prev: Vec<f64>,
@@ -211,9 +220,7 @@ impl Bdf2 {
             });
         }
         Ok(Self {
-            chol: ShiftedCholesky::new(op, params.factor_cache_entries, params.par)?,
-            capacity: op.capacity_arc(),
-            n: op.n_states(),
+            m: Implicit::new(op, params)?,
             max_ratio,
             prev: Vec::new(),
             last: Vec::new(),
@@ -225,7 +232,7 @@ impl Bdf2 {
 
     /// Number of numeric factorizations done so far.
     pub fn factorizations(&self) -> u64 {
-        self.chol.factorizations()
+        self.m.chol.factorizations()
     }
 }
 
@@ -238,42 +245,37 @@ impl BlockStep for Bdf2 {
         sources: &[f64],
     ) -> Result<(), SolverError> {
         check_dt(dt)?;
-        check_block(self.n, states, ncols, sources)?;
-        let n = self.n;
+        check_block(self.m.n, states, ncols, sources)?;
+        let n = self.m.n;
         let history_ok =
             self.ncols == ncols && self.last.as_slice() == &*states && self.last_source == sources;
         let omega = match self.last_dt {
             Some(prev_dt) if history_ok => Some(dt / prev_dt).filter(|&w| w <= self.max_ratio),
             _ => None,
         };
-        let cap = &self.capacity;
         self.prev.resize(n * ncols, 0.0);
         let a = match omega {
-            None => {
-                // Backward Euler start.
-                let a = 1.0 / dt;
-                self.chol.load(ncols, |i, c| a * cap[i] * states[c * n + i] + sources[c * n + i]);
-                a
-            }
+            // Backward Euler start.
+            None => self.m.load_backward_euler(states, ncols, dt, sources),
             Some(om) => {
                 let a0 = (1.0 + 2.0 * om) / (1.0 + om);
                 let a1 = 1.0 + om;
                 let a2 = om * om / (1.0 + om);
                 let inv = 1.0 / dt;
-                let prev = &self.prev;
-                self.chol.load(ncols, |i, c| {
+                let (prev, cap) = (&self.prev, &self.m.capacity);
+                self.m.chol.load(ncols, |i, c| {
                     let j = c * n + i;
                     inv * cap[i] * (a1 * states[j] - a2 * prev[j]) + sources[j]
                 });
                 a0 * inv
             }
         };
-        if let Err(e) = self.chol.solve_loaded(a) {
+        if let Err(e) = self.m.chol.solve_loaded(a) {
             self.reset_block();
             return Err(e);
         }
         self.prev.copy_from_slice(states);
-        self.chol.unload(|i, c, x| states[c * n + i] = x);
+        self.m.chol.unload(|i, c, x| states[c * n + i] = x);
         self.last.resize(n * ncols, 0.0);
         self.last.copy_from_slice(states);
         self.last_source.resize(n * ncols, 0.0);
