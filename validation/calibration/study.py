@@ -72,12 +72,14 @@ def rig_toml(t):
     return s + "\n"
 
 
-def scenario(t, i, excitation, grid, duration_s):
+def scenario(t, i, excitation, grid, duration_s, method="reduced", dt_s=None, ffc_step_std_k=0.05):
     amp, off = (2000.0, 2000.0) if excitation == "heat" else (4000.0, 0.0)
+    solver = f'[solver]\nmethod = "{method}"\n' + (f"dt_s = {dt_s}\n" if dt_s else "")
     return (f'name = "calibration-{i}"\n{rig_toml(t)}'
             f"[grid]\nnx = {grid}\nny = {grid}\n\n"
-            '[solver]\nmethod = "reduced"\n\n'
-            "[camera]\nnoise_std_k = 0.05\nffc_interval_s = 180.0\nframe_jitter_s = 0.004\n\n"
+            f"{solver}\n"
+            "[camera]\nnoise_std_k = 0.05\nffc_interval_s = 180.0\nframe_jitter_s = 0.004\n"
+            f"ffc_offset_step_std_k = {ffc_step_std_k}\n\n"
             f"[run]\nduration_s = {duration_s}\nseed = {3000 + i}\n\n"
             f'[[inputs]]\nkind = "prbs"\namplitude_counts = {amp}\noffset_counts = {off}\n'
             f"bit_period_s = 3.0\nt_start_s = 2.0\nseed = {7000 + i}\n")
@@ -108,7 +110,12 @@ def main():
                     help="default: heat, zero with --dynamic")
     ap.add_argument("--dynamic", action="store_true")
     ap.add_argument("--truth-grid", type=int, default=80)
-    ap.add_argument("--grid", default="40x40")
+    ap.add_argument("--truth-method", default="reduced",
+                    help="the truth's time scheme (reduced, bdf2, crank_nicolson, ...)")
+    ap.add_argument("--truth-dt", type=float, default=None, help="the truth's largest step, s")
+    ap.add_argument("--ffc-step-std", type=float, default=0.05,
+                    help="std of the camera's offset step at each FFC, K")
+    ap.add_argument("--grid", default="40x40", help="fit grid, or `default` for the CLI's own choice")
     ap.add_argument("--duration", type=float, default=1200.0)
     ap.add_argument("--twin", default=str(ROOT / "target/release/twin"))
     ap.add_argument("--seed", type=int, default=2027)
@@ -126,11 +133,14 @@ def main():
         rng = random.Random(a.seed * 1000 + i)
         t = draw_truth(rng, a.dynamic)
         sc, rec = work / f"cal-{i}.toml", work / f"cal-{i}.h5"
-        sc.write_text(scenario(t, i, excitation, a.truth_grid, a.duration))
+        sc.write_text(scenario(t, i, excitation, a.truth_grid, a.duration,
+                               a.truth_method, a.truth_dt, a.ffc_step_std))
         _, sim_s = run([a.twin, "run", sc, "-o", rec, "--quiet"])
         truth_params = work / f"truth-{i}.toml"
         truth_params.write_text(rig_toml(t))
-        common = ["--window", FIT_WINDOW, "--validate", VALIDATE, "--grid", a.grid, "--pixels", a.pixels]
+        common = ["--window", FIT_WINDOW, "--validate", VALIDATE, "--pixels", a.pixels]
+        if a.grid != "default":
+            common += ["--grid", a.grid]
         rep_path, fitted = work / f"report-{i}.json", work / f"fitted-{i}.toml"
         _, cal_s = run([a.twin, "calibrate", rec, *common, "--fit", fit,
                         "-o", fitted, "--report", rep_path])
@@ -227,7 +237,8 @@ def write_results(a, excitation, fit, datasets):
         fit_stats["plain_worst_validation_minus_ceiling"] = gap("plain_validation_fit_percent",
                                                                 "ceiling_validation_fit_percent")
     setup = {"datasets": len(datasets), "pixels": a.pixels, "excitation": excitation, "fit": fit,
-             "grid": a.grid, "truth_grid": a.truth_grid, "duration_s": a.duration,
+             "grid": a.grid, "truth_grid": a.truth_grid, "truth_method": a.truth_method,
+             "truth_dt_s": a.truth_dt, "ffc_step_std_k": a.ffc_step_std, "duration_s": a.duration,
              "window_s": FIT_WINDOW, "validate_s": VALIDATE, "seed": a.seed, "dynamic": a.dynamic,
              "machine_cores": os.cpu_count()}
     out = {"setup": setup, "summary": summary, "fit": fit_stats, "datasets": datasets}
@@ -236,8 +247,10 @@ def write_results(a, excitation, fit, datasets):
     lines = [f"# Calibration study ({a.out})", "",
              f"`python3 validation/calibration/study.py {' '.join(shown_args())}` (release `twin` of this tree)",
              "",
-             f"{len(datasets)} recordings: truth on {a.truth_grid} x {a.truth_grid} (reduced model), "
-             f"{a.duration:.0f} s at 8.7 Hz, 0.05 K noise, FFC every 180 s, 4 ms jitter, "
+             f"{len(datasets)} recordings: truth on {a.truth_grid} x {a.truth_grid} ({a.truth_method}"
+             + (f", steps <= {a.truth_dt} s" if a.truth_dt else "") + "), "
+             f"{a.duration:.0f} s at 8.7 Hz, 0.05 K noise, FFC every 180 s (offset steps of std "
+             f"{a.ffc_step_std} K), 4 ms jitter, "
              f"PRBS {'0..4000' if excitation == 'heat' else '+/-4000'} counts (3 s bits) on all channels; "
              f"parameters drawn per dataset (k 120..200, gains 0.5..1.5 W, g_p 100..400, h 5..20"
              + (", cooling gains 0.7..0.9 of heating, lumped sink" if a.dynamic else "") + "). "

@@ -60,9 +60,10 @@ pub struct CalibrateArgs {
     /// Grid of the fitted model.
     #[arg(long, value_name = "NXxNY")]
     pub grid: Option<String>,
-    /// Pixels to fit: points (the 16 measurement points) or all (also every
-    /// pixel wholly on the plate, averaged in 4 x 4 blocks).
-    #[arg(long, value_name = "points|all", default_value = "points", value_parser = ["points", "all"])]
+    /// Pixels to fit: all (the 16 measurement points and every pixel wholly on
+    /// the plate, averaged in 4 x 4 blocks: h and the g_p separate) or points
+    /// (the 16 alone: faster, but h and the g_p trade off).
+    #[arg(long, value_name = "all|points", default_value = "all", value_parser = ["all", "points"])]
     pub pixels: String,
     /// The same as `--pixels all` (the flag's earlier spelling).
     #[arg(long, hide = true)]

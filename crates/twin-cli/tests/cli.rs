@@ -200,6 +200,9 @@ fn calibrate_recovers_conductivity_from_a_recording_and_run_accepts_the_fit() {
         serde_json::from_str(&std::fs::read_to_string(&report).expect("report")).expect("json");
     let k = r["parameters"]["conductivity_w_per_m_k"]["value"].as_f64().expect("k");
     assert!((k - 150.0).abs() < 3.0, "fitted k {k}, truth 150");
+    // By default every pixel on the plate is fitted, not only the 16 points.
+    let outputs = r["outputs"].as_u64().expect("outputs");
+    assert!(outputs > 100, "the default fits the plate's pixel blocks too: {outputs} outputs");
     let scen = dir.path().join("s.toml");
     std::fs::write(&scen, "params_file = \"fitted.toml\"\n[run]\nduration_s = 5.0\n").expect("write");
     twin().arg("run").arg(&scen).arg("-q").arg("-o").arg(dir.path().join("o.h5")).assert().success();
