@@ -72,13 +72,14 @@ def rig_toml(t):
     return s + "\n"
 
 
-def scenario(t, i, excitation, grid, duration_s, method="reduced", dt_s=None, ffc_step_std_k=0.05):
+def scenario(t, i, excitation, grid, duration_s, method="reduced", dt_s=None, ffc_step_std_k=0.05,
+             jitter_s=0.004):
     amp, off = (2000.0, 2000.0) if excitation == "heat" else (4000.0, 0.0)
     solver = f'[solver]\nmethod = "{method}"\n' + (f"dt_s = {dt_s}\n" if dt_s else "")
     return (f'name = "calibration-{i}"\n{rig_toml(t)}'
             f"[grid]\nnx = {grid}\nny = {grid}\n\n"
             f"{solver}\n"
-            "[camera]\nnoise_std_k = 0.05\nffc_interval_s = 180.0\nframe_jitter_s = 0.004\n"
+            f"[camera]\nnoise_std_k = 0.05\nffc_interval_s = 180.0\nframe_jitter_s = {jitter_s}\n"
             f"ffc_offset_step_std_k = {ffc_step_std_k}\n\n"
             f"[run]\nduration_s = {duration_s}\nseed = {3000 + i}\n\n"
             f'[[inputs]]\nkind = "prbs"\namplitude_counts = {amp}\noffset_counts = {off}\n'
@@ -113,6 +114,9 @@ def main():
     ap.add_argument("--truth-method", default="reduced",
                     help="the truth's time scheme (reduced, bdf2, crank_nicolson, ...)")
     ap.add_argument("--truth-dt", type=float, default=None, help="the truth's largest step, s")
+    ap.add_argument("--jitter", type=float, default=0.004,
+                    help="frame-time jitter of the truth, s (with a full-order truth every jittered "
+                         "frame interval is a new step size, hence a new factorization: 6x slower)")
     ap.add_argument("--ffc-step-std", type=float, default=0.05,
                     help="std of the camera's offset step at each FFC, K")
     ap.add_argument("--grid", default="40x40", help="fit grid, or `default` for the CLI's own choice")
@@ -134,7 +138,7 @@ def main():
         t = draw_truth(rng, a.dynamic)
         sc, rec = work / f"cal-{i}.toml", work / f"cal-{i}.h5"
         sc.write_text(scenario(t, i, excitation, a.truth_grid, a.duration,
-                               a.truth_method, a.truth_dt, a.ffc_step_std))
+                               a.truth_method, a.truth_dt, a.ffc_step_std, a.jitter))
         _, sim_s = run([a.twin, "run", sc, "-o", rec, "--quiet"])
         truth_params = work / f"truth-{i}.toml"
         truth_params.write_text(rig_toml(t))
@@ -238,7 +242,8 @@ def write_results(a, excitation, fit, datasets):
                                                                 "ceiling_validation_fit_percent")
     setup = {"datasets": len(datasets), "pixels": a.pixels, "excitation": excitation, "fit": fit,
              "grid": a.grid, "truth_grid": a.truth_grid, "truth_method": a.truth_method,
-             "truth_dt_s": a.truth_dt, "ffc_step_std_k": a.ffc_step_std, "duration_s": a.duration,
+             "truth_dt_s": a.truth_dt, "ffc_step_std_k": a.ffc_step_std, "jitter_s": a.jitter,
+             "duration_s": a.duration,
              "window_s": FIT_WINDOW, "validate_s": VALIDATE, "seed": a.seed, "dynamic": a.dynamic,
              "machine_cores": os.cpu_count()}
     out = {"setup": setup, "summary": summary, "fit": fit_stats, "datasets": datasets}
@@ -250,7 +255,7 @@ def write_results(a, excitation, fit, datasets):
              f"{len(datasets)} recordings: truth on {a.truth_grid} x {a.truth_grid} ({a.truth_method}"
              + (f", steps <= {a.truth_dt} s" if a.truth_dt else "") + "), "
              f"{a.duration:.0f} s at 8.7 Hz, 0.05 K noise, FFC every 180 s (offset steps of std "
-             f"{a.ffc_step_std} K), 4 ms jitter, "
+             f"{a.ffc_step_std} K), {1000 * a.jitter:.0f} ms jitter, "
              f"PRBS {'0..4000' if excitation == 'heat' else '+/-4000'} counts (3 s bits) on all channels; "
              f"parameters drawn per dataset (k 120..200, gains 0.5..1.5 W, g_p 100..400, h 5..20"
              + (", cooling gains 0.7..0.9 of heating, lumped sink" if a.dynamic else "") + "). "

@@ -119,11 +119,16 @@ impl Shared {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    fn push(&self, ev: CameraEvent) {
+    fn push(&self, mut ev: CameraEvent) {
         let mut st = self.state();
-        if let CameraEvent::Frame(_) = ev {
+        if let CameraEvent::Frame(newer) = &mut ev {
             if let Some(pos) = st.queue.iter().position(|e| matches!(e, CameraEvent::Frame(_))) {
-                st.queue.remove(pos);
+                // The replaced frame is counted as superseded; the ids the camera
+                // host skipped before it pass to the newer frame, so that every
+                // gap reaches the consumer.
+                if let Some(CameraEvent::Frame(older)) = st.queue.remove(pos) {
+                    newer.ids_skipped = newer.ids_skipped.saturating_add(older.ids_skipped);
+                }
                 st.stats.superseded += 1;
             }
         } else if st.queue.len() >= MAX_STATUS_EVENTS

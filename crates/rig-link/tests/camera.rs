@@ -310,18 +310,17 @@ fn client_counts_frame_id_gaps_across_the_wrap() {
     // m-1 after 5 is behind (more than 2^31 ahead); 2 after 2 is a repeat.
     assert_eq!(s.ids_skipped, 3 + 3);
     assert_eq!(s.ids_backwards, 2);
-    // Whatever frames the consumer gets, each carries the gap before it on the wire.
-    let mut seen = 0;
+    // Whatever frames the consumer gets, together they carry every gap on the
+    // wire: a frame replaced unread passes its gap on to the newer one.
+    let (mut seen, mut skipped) = (0, 0);
     while let Some(ev) = c.recv_timeout(Duration::from_millis(20)) {
         if let CameraEvent::Frame(rf) = ev {
-            let expected = plan.iter().rev().find(|p| p.0 == rf.frame.frame_id).unwrap().1;
-            if rf.frame.frame_id != 2 {
-                assert_eq!(rf.ids_skipped, expected, "frame {}", rf.frame.frame_id);
-            }
+            skipped += u64::from(rf.ids_skipped);
             seen += 1;
         }
     }
     assert!(seen >= 1);
+    assert_eq!(skipped, s.ids_skipped, "gaps lost with superseded frames");
     drop(server);
 }
 
@@ -340,17 +339,20 @@ fn slow_consumer_gets_the_newest_frame_not_a_backlog() {
     }
     // Each frame reaches the client thread before the next is published (so the server
     // skips none), while the consumer reads nothing.
+    // Every other id is missing on the wire (a camera host that dropped them).
     let n = 50u64;
-    for id in 0..n {
-        server.publish(&frame(id as u32, 80, 60));
-        wait_stats(&c, "the frame just published", |s| s.frames == id + 1);
+    for k in 0..n {
+        server.publish(&frame(2 * k as u32, 80, 60));
+        wait_stats(&c, "the frame just published", |s| s.frames == k + 1);
     }
     assert_eq!(server.frames_skipped(), 0);
     assert_eq!(c.stats().superseded, n - 1, "all but the newest were replaced unread");
     match c.recv_timeout(Duration::from_secs(1)) {
         Some(CameraEvent::Frame(rf)) => {
-            assert_eq!(rf.frame.frame_id, n as u32 - 1);
+            assert_eq!(rf.frame.frame_id, 2 * (n as u32 - 1));
             assert_eq!(rf.connection, 1);
+            // Lost ids: the n - 1 superseded frames and the n - 1 never sent.
+            assert_eq!(u64::from(rf.ids_skipped), n - 1, "the gaps before the superseded frames");
         }
         other => panic!("expected the newest frame, got {other:?}"),
     }
