@@ -49,9 +49,11 @@ pub struct ReceivedFrame {
     pub frame: WireFrame,
     /// When the client finished reading it (its own monotonic clock).
     pub received: Instant,
-    /// Frame ids missing between the previous frame of this connection and this one
-    /// (wrap-aware); 0 if consecutive, for the first frame of a connection, and for an
-    /// id that is not ahead of the previous one (counted in [`CameraStats::ids_backwards`]).
+    /// Frame ids missing between the previous frame received and this one, across a
+    /// reconnect too (the frames an outage cost, when the camera host's ids continue),
+    /// wrap-aware; 0 if consecutive, for the first frame ever, and for an id that is not
+    /// ahead of the previous one (a restarted host; counted in [`CameraStats::ids_backwards`]).
+    /// A frame replaced unread passes its own count on to the next (see `superseded`).
     pub ids_skipped: u32,
     /// Number of the connection it came on (1 for the first; +1 per reconnect).
     pub connection: u64,
@@ -218,6 +220,9 @@ fn run(sh: &Shared) {
     let mut backoff = Backoff::new(sh.opts.backoff_min, sh.opts.backoff_max);
     let mut connection = 0u64;
     let mut failed_connects = 0u32;
+    // Kept across reconnects: a camera host whose ids continue says how many
+    // frames the outage cost (one that restarted goes back, and counts none).
+    let mut last_id: Option<u32> = None;
     while !sh.stop.is_stopped() {
         let opened = connect(addr, sh.opts.connect_timeout).and_then(|s| {
             s.set_read_timeout(Some(sh.opts.read_timeout))?;
@@ -232,7 +237,7 @@ fn run(sh: &Shared) {
             Ok((stream, clone)) => {
                 failed_connects = 0;
                 connection += 1;
-                match serve(sh, stream, clone, connection) {
+                match serve(sh, stream, clone, connection, &mut last_id) {
                     None => return, // stopped
                     Some((reason, got_frames)) => {
                         if got_frames {
@@ -263,7 +268,13 @@ fn run(sh: &Shared) {
 /// Reads one connection until it fails. Returns `None` when stopped, otherwise what
 /// went wrong and whether any valid frame arrived.
 /// `clone` is a second handle to the socket, kept so that shutdown can unblock the read.
-fn serve(sh: &Shared, stream: TcpStream, clone: TcpStream, connection: u64) -> Option<(String, bool)> {
+fn serve(
+    sh: &Shared,
+    stream: TcpStream,
+    clone: TcpStream,
+    connection: u64,
+    last_id: &mut Option<u32>,
+) -> Option<(String, bool)> {
     let addr = sh.addr.as_str();
     {
         let mut slot = sh.stream.lock().unwrap_or_else(|e| e.into_inner());
@@ -281,7 +292,6 @@ fn serve(sh: &Shared, stream: TcpStream, clone: TcpStream, connection: u64) -> O
     sh.push(CameraEvent::Connected { connection });
 
     let mut reader = BufReader::with_capacity(1 << 16, stream);
-    let mut last_id: Option<u32> = None;
     let mut got_frames = false;
     let outcome = loop {
         match read_frame(&mut reader) {
@@ -289,7 +299,7 @@ fn serve(sh: &Shared, stream: TcpStream, clone: TcpStream, connection: u64) -> O
                 got_frames = true;
                 let received = Instant::now();
                 let mut backwards = false;
-                let ids_skipped = match last_id {
+                let ids_skipped = match *last_id {
                     None => 0,
                     Some(prev) => {
                         let d = frame.frame_id.wrapping_sub(prev);
@@ -309,7 +319,7 @@ fn serve(sh: &Shared, stream: TcpStream, clone: TcpStream, connection: u64) -> O
                         last_id
                     );
                 }
-                last_id = Some(frame.frame_id);
+                *last_id = Some(frame.frame_id);
                 {
                     let mut st = sh.state();
                     st.stats.frames += 1;
