@@ -13,8 +13,8 @@ Invariants checked at the end, each printed with its figure:
   all zeros (the exit STOP, confirmed and recorded);
 - memory bounded: RSS of `twin live` sampled every second; its growth over
   the second half of the session is reported;
-- no frame lost without being counted: frame ids seen in the recording,
-  their gaps, and the runner's own counters (dropped, superseded).
+- no frame lost without being counted: the frame ids missing from the
+  recording equal the runner's own counts (dropped + superseded).
 
 Usage: python3 validation/soak/soak.py [--hours 24] [--speed 40] [--seed 1]
        [--twin target/release/twin] [--out results]
@@ -212,7 +212,8 @@ async def soak(a):
            "rss_growth_second_half_mib": round((half[-1] - half[0]) / 1024, 1) if len(half) > 1 else None,
            "last_status": last, "stderr_tail": stderr_lines[-15:]}
     ok = (checks["exit_code"] == 0 and not interrupted and not checks["panicked"] and checks["recording_opens"]
-          and checks["last_actuators_row_zero"] and counters.get("dropped", -1) >= gaps)
+          and checks["last_actuators_row_zero"]
+          and counters.get("dropped", -1) + counters.get("superseded", -1) == gaps)
     out["ok"] = ok
     (HERE / f"{a.out}.json").write_text(json.dumps(out, indent=1) + "\n")
     md = [f"# Soak ({a.out})", "",
