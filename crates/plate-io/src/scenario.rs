@@ -184,6 +184,12 @@ pub fn load_scenario(path: &Path, overrides: &[String]) -> Result<Scenario, Scen
             *rows = load_table(&dir.join(&*file))?;
         }
     }
+    // A designed controller's file, relative to the scenario (parsed by plate-control).
+    if let Some(ctl) = &mut scenario.controller
+        && let Some(f) = &ctl.file
+    {
+        ctl.file_text = Some(read(&dir.join(f))?);
+    }
     let errors = scenario.validate();
     if errors.is_empty() {
         return Ok(scenario);

@@ -70,6 +70,9 @@ pub enum LiveError {
     /// Options that do not fit together or do not fit the data.
     #[error("{0}")]
     Usage(String),
+    /// The scenario's controller could not be built.
+    #[error(transparent)]
+    Control(#[from] plate_control::ControlError),
 }
 
 /// How a session ended.

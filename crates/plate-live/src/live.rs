@@ -70,7 +70,7 @@ pub use crate::camera::{CLOCK_JUMP_S, CameraSide, FRAME_BACKLOG};
 use crate::pipeline::{Event, FrameInput};
 use crate::{Control, LiveError, Outcome, Pipeline};
 use plate_model::inputs::to_pwm_counts;
-use plate_model::{InputSpec, N_PATCHES, PiController, PiParams, Scenario};
+use plate_model::{Controller, InputSpec, N_PATCHES, Scenario};
 use rig_link::actuator_client::{ActuatorClient, LinkOptions, RigEvent, TapClient, Transport};
 use rig_link::actuator_wire::RigLine;
 use rig_link::camera_client::CameraEvent;
@@ -137,28 +137,27 @@ impl PendingCommands {
 }
 
 /// The scenario's commands as the simulator computes them: its inputs at
-/// time `t_s` plus the PI controller's output on the measured points
-/// (`plate_model`'s [`InputSpec::add_counts`], [`PiController::update`],
+/// time `t_s` plus the controller's output on the measured points
+/// (`plate_model`'s [`InputSpec::add_counts`], the scenario's
+/// [`Controller`] built by [`plate_control::build_controller`],
 /// [`to_pwm_counts`]).
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct ScenarioDriver {
     inputs: Vec<InputSpec>,
-    pi: Option<PiParams>,
-    controller: Option<PiController>,
+    controller: Option<Box<dyn Controller>>,
     ambient_c: f64,
     duration_s: f64,
 }
 
 impl ScenarioDriver {
     /// The driver of `scenario`'s inputs and controller.
-    pub fn new(scenario: &Scenario) -> Self {
-        Self {
+    pub fn new(scenario: &Scenario) -> Result<Self, LiveError> {
+        Ok(Self {
             inputs: scenario.inputs.clone(),
-            pi: scenario.controller.clone(),
-            controller: scenario.controller.clone().map(PiController::new),
+            controller: plate_control::build_controller(scenario)?,
             ambient_c: scenario.losses.ambient_c,
             duration_s: scenario.run.duration_s,
-        }
+        })
     }
 
     /// The scenario's duration, s.
@@ -168,17 +167,19 @@ impl ScenarioDriver {
 
     /// Restarts the controller from rest (after the runner held the rig at 0).
     pub fn restart(&mut self) {
-        self.controller = self.pi.clone().map(PiController::new);
+        if let Some(c) = &mut self.controller {
+            c.restart();
+        }
     }
 
-    /// The commands at session time `t_s` given the frame's points.
-    pub fn commands(&mut self, t_s: f64, points_c: &[f64; N_PATCHES]) -> [i16; N_PATCHES] {
+    /// The commands at session time `t_s` given the frame's points and flags.
+    pub fn commands(&mut self, t_s: f64, points_c: &[f64; N_PATCHES], flags: u16) -> [i16; N_PATCHES] {
         let mut counts = [0.0; N_PATCHES];
         for inp in &self.inputs {
             inp.add_counts(t_s, &mut counts);
         }
         if let Some(ctl) = &mut self.controller {
-            let u = ctl.update(t_s, &points_c.map(Some), self.ambient_c);
+            let u = ctl.update(t_s, &points_c.map(Some), flags, self.ambient_c);
             counts.iter_mut().zip(u).for_each(|(c, u)| *c += u);
         }
         to_pwm_counts(&counts)
@@ -361,7 +362,7 @@ pub fn run_active(
     pipe: &mut Pipeline,
     ctl: &mut Control<'_>,
 ) -> Result<Outcome, LiveError> {
-    let driver = Driver::new(transport, ScenarioDriver::new(scenario));
+    let driver = Driver::new(transport, ScenarioDriver::new(scenario)?);
     run_loop(opts, Commands::Active(Box::new(driver)), pipe, ctl)
 }
 
@@ -514,7 +515,7 @@ fn on_frame(
     opts: &LiveOptions,
     ctl: &Control<'_>,
 ) -> Result<Option<Outcome>, LiveError> {
-    let (t, points) = (f.t_s, f.points_c);
+    let (t, points, flags) = (f.t_s, f.points_c, f.flags);
     pending.release(t, pipe)?;
     pipe.handle(Event::Frame(f))?;
     // The session's first frame is at 0: `t` is the time since it.
@@ -532,7 +533,7 @@ fn on_frame(
             d.scenario.restart();
             log::warn!("camera frames again at t = {t:.2} s: resuming control");
         }
-        d.wanted = d.scenario.commands(elapsed, &points);
+        d.wanted = d.scenario.commands(elapsed, &points, flags);
     }
     if ctl.duration_s.is_some_and(|dur| elapsed >= dur) {
         return Ok(Some(Outcome::DurationReached));

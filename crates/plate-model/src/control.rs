@@ -1,6 +1,9 @@
 //! The PHELP paper's decentralized PI controller: one PI per channel, on
 //! the camera point over its patch, output in duty percent (counts / 40),
-//! clamped to +/-100 % with conditional-integration anti-windup.
+//! clamped to +/-100 % with conditional-integration anti-windup; and the
+//! [`Controller`] trait every closed-loop controller (this PI, the
+//! model-based ones of plate-control) runs behind in the simulator, the
+//! emulator and the live runner.
 
 use crate::rig::PerPatch;
 use crate::{N_PATCHES, PWM_FULL_COUNTS};
@@ -33,10 +36,54 @@ pub struct Setpoint {
     pub channels: Option<Vec<usize>>,
 }
 
-/// The controller section of a scenario (`[controller]`).
+/// Which controller a scenario runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// The decentralized PI of this module (gains in the section).
+    #[default]
+    Pi,
+    /// LQR with integral action and a Kalman filter (plate-control; gains in `file`).
+    Lqi,
+    /// Model predictive control (plate-control; design in `file`).
+    Mpc,
+}
+
+impl ControllerKind {
+    fn is_pi(&self) -> bool {
+        *self == Self::Pi
+    }
+}
+
+impl std::fmt::Display for ControllerKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Pi => "pi",
+            Self::Lqi => "lqi",
+            Self::Mpc => "mpc",
+        })
+    }
+}
+
+/// The controller section of a scenario (`[controller]`): the kind, the
+/// setpoints (every kind), and the PI's gains or the designed controller's file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PiParams {
+    /// Which controller runs (default the PI).
+    #[serde(default, skip_serializing_if = "ControllerKind::is_pi")]
+    pub kind: ControllerKind,
+    /// The controller file of `twin control design` (kinds lqi, mpc),
+    /// relative to the scenario file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
+    /// The text of `file`, read by the scenario loader (not a key).
+    #[serde(skip)]
+    pub file_text: Option<String>,
+    /// Accept a controller file designed for other rig parameters (a
+    /// robustness study); the grid and the camera period must still match.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub allow_other_params: bool,
     /// Proportional gain, % duty per K (default: the paper's).
     #[serde(default = "paper_kp")]
     pub kp_percent_per_k: PerPatch,
@@ -48,6 +95,38 @@ pub struct PiParams {
     pub limit_percent: f64,
     /// Setpoint schedule; a channel is left uncontrolled (0) before its first setpoint.
     pub setpoints: Vec<Setpoint>,
+}
+
+/// A closed-loop controller run at every camera frame (or solver step
+/// without a camera) by the simulator, the emulator and the live runner.
+pub trait Controller: Send + std::fmt::Debug {
+    /// One update at `t_s` with the measured point temperatures (None: no
+    /// frame, a dropout) and the frame's flags ([`crate::frame_flags`]);
+    /// returns the commands in counts (not yet rounded).
+    fn update(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        flags: u16,
+        ambient_c: f64,
+    ) -> [f64; N_PATCHES];
+    /// The targets at `t_s` (None: not controlled yet).
+    fn setpoints_c(&self, t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES];
+    /// Back to rest (after the runner held the rig or handed it elsewhere).
+    fn restart(&mut self);
+}
+
+/// The targets of a setpoint schedule at `t_s` (None: not controlled yet).
+pub fn setpoints_at(setpoints: &[Setpoint], t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES] {
+    let mut sp = [None; N_PATCHES];
+    for s in setpoints.iter().filter(|s| s.t_s <= t_s) {
+        let v = s.value_c.unwrap_or(ambient_c + s.offset_k.unwrap_or(0.0));
+        match &s.channels {
+            Some(chs) => chs.iter().filter(|&&c| c < N_PATCHES).for_each(|&c| sp[c] = Some(v)),
+            None => sp = [Some(v); N_PATCHES],
+        }
+    }
+    sp
 }
 
 fn paper_kp() -> PerPatch {
@@ -80,15 +159,7 @@ impl PiController {
 
     /// The targets at `t_s` (None: not controlled yet).
     pub fn setpoints_c(&self, t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES] {
-        let mut sp = [None; N_PATCHES];
-        for s in self.params.setpoints.iter().filter(|s| s.t_s <= t_s) {
-            let v = s.value_c.unwrap_or(ambient_c + s.offset_k.unwrap_or(0.0));
-            match &s.channels {
-                Some(chs) => chs.iter().filter(|&&c| c < N_PATCHES).for_each(|&c| sp[c] = Some(v)),
-                None => sp = [Some(v); N_PATCHES],
-            }
-        }
-        sp
+        setpoints_at(&self.params.setpoints, t_s, ambient_c)
     }
 
     /// One controller update at time `t_s` with the measured point
@@ -127,12 +198,34 @@ impl PiController {
     }
 }
 
+impl Controller for PiController {
+    fn update(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        _flags: u16,
+        ambient_c: f64,
+    ) -> [f64; N_PATCHES] {
+        PiController::update(self, t_s, measured_c, ambient_c)
+    }
+    fn setpoints_c(&self, t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES] {
+        PiController::setpoints_c(self, t_s, ambient_c)
+    }
+    fn restart(&mut self) {
+        *self = PiController::new(self.params.clone());
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn params() -> PiParams {
         PiParams {
+            kind: ControllerKind::Pi,
+            file: None,
+            file_text: None,
+            allow_other_params: false,
             kp_percent_per_k: PerPatch::All(10.0),
             ki_percent_per_k_s: PerPatch::All(1.0),
             limit_percent: 100.0,

@@ -17,7 +17,7 @@ pub use actuators::{
     INPUT_AMBIENT, INPUT_SINK, ModuleOutput, N_INPUTS, effective_commands, input_vector, module_heat,
 };
 pub use camera::{CameraMapping, CameraParams, PixelFootprints, frame_flags};
-pub use control::{PiController, PiParams, Setpoint};
+pub use control::{Controller, ControllerKind, PiController, PiParams, Setpoint, setpoints_at};
 pub use fault::{Fault, FaultKind, UnknownFaultKind, disturbance_footprint};
 pub use geometry::{Grid, PlateGeometry, Rect};
 pub use inputs::{InputSpec, TableRow};

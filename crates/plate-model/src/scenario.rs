@@ -282,6 +282,19 @@ impl Scenario {
             validate_input(&mut c, &format!("inputs[{k}]"), inp);
         }
         if let Some(pi) = &self.controller {
+            match (pi.kind, &pi.file) {
+                (crate::ControllerKind::Pi, Some(f)) => c.fail(
+                    "controller.file",
+                    format!("\"{f}\" with kind = \"pi\""),
+                    "no file for the PI (its gains are keys of [controller]); kind = \"lqi\" or \"mpc\" for a designed controller",
+                ),
+                (k, None) if k != crate::ControllerKind::Pi => c.fail(
+                    "controller.file",
+                    "none",
+                    format!("the controller file of `twin control design --kind {k}`"),
+                ),
+                _ => {}
+            }
             c.per_patch("controller.kp_percent_per_k", &pi.kp_percent_per_k, Checker::non_negative);
             c.per_patch("controller.ki_percent_per_k_s", &pi.ki_percent_per_k_s, Checker::non_negative);
             c.positive("controller.limit_percent", pi.limit_percent);

@@ -20,8 +20,8 @@ pub mod camera;
 use camera::{CameraSim, Frame};
 use plate_model::inputs::to_pwm_counts;
 use plate_model::{
-    ActuatorModel, Fault, FaultKind, Grid, Method, N_INPUTS, N_PATCHES, PerPatch, PiController, RigParams,
-    Scenario, Sink, disturbance_footprint, effective_commands, module_heat,
+    ActuatorModel, Controller, Fault, FaultKind, Grid, Method, N_INPUTS, N_PATCHES, PerPatch, RigParams, Scenario,
+    Sink, disturbance_footprint, effective_commands, module_heat,
 };
 use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper};
 use std::ops::ControlFlow;
@@ -62,6 +62,9 @@ pub enum SimError {
     /// The solver failed.
     #[error(transparent)]
     Solver(#[from] SolverError),
+    /// The scenario's controller could not be built (its file, its design).
+    #[error(transparent)]
+    Control(#[from] plate_control::ControlError),
     /// The reduced method cannot represent this scenario.
     #[error("solver.method = \"reduced\" needs a linear model: {0}; use crank_nicolson or bdf2")]
     NotLinear(&'static str),
@@ -122,7 +125,7 @@ pub struct Simulation {
     state_fresh: bool,
     t_s: f64,
     camera: Option<CameraSim>,
-    controller: Option<PiController>,
+    controller: Option<Box<dyn Controller>>,
     faults: Vec<Fault>,
     disturbances: Vec<(Fault, Vec<(usize, f64)>)>,
     point_functionals: Vec<Vec<(usize, f64)>>,
@@ -138,6 +141,8 @@ pub struct Simulation {
     /// Command changes made between events, not yet handed to a recorder.
     pending_commands: Vec<(f64, [i16; N_PATCHES])>,
     measured: [Option<f64>; N_PATCHES],
+    /// Flags of the last frame (0 without one).
+    measured_flags: u16,
     last_controller: [f64; N_PATCHES],
     summary: RunSummary,
     tracking_sum: f64,
@@ -223,7 +228,7 @@ impl Simulation {
             state_fresh: true,
             t_s: 0.0,
             camera,
-            controller: scenario.controller.clone().map(PiController::new),
+            controller: plate_control::build_controller(scenario)?,
             faults,
             disturbances,
             point_functionals,
@@ -236,6 +241,7 @@ impl Simulation {
             external: None,
             pending_commands: Vec::new(),
             measured: [None; N_PATCHES],
+            measured_flags: 0,
             last_controller: [0.0; N_PATCHES],
             summary: RunSummary {
                 simulated_s: 0.0,
@@ -311,7 +317,9 @@ impl Simulation {
         let cmd = match self.external {
             Some(c) => c,
             None if was_external => {
-                self.controller = self.scenario.controller.clone().map(PiController::new);
+                if let Some(c) = &mut self.controller {
+                    c.restart();
+                }
                 self.last_controller = [0.0; N_PATCHES];
                 self.scenario_commands(self.t_s)
             }
@@ -505,10 +513,12 @@ impl Simulation {
                     .mapping()
                     .point_pixels(&self.rig.plate, &self.rig.patches.centres(&self.rig.plate));
                 self.measured = std::array::from_fn(|p| Some(frame.pixel_c(width, pts[p].0, pts[p].1)));
+                self.measured_flags = frame.flags;
                 self.summary.frames += 1;
                 rec.frame(&frame).map_err(rec_err)?;
             } else {
                 self.measured = [None; N_PATCHES];
+                self.measured_flags = 0;
             }
         }
         let points = self.points_c();
@@ -524,7 +534,7 @@ impl Simulation {
                 let ambient = self.rig.losses.ambient_c;
                 if let Some(ctl) = &mut self.controller {
                     if frame_due || self.camera.is_none() {
-                        let u = ctl.update(t, &self.measured, ambient);
+                        let u = ctl.update(t, &self.measured, self.measured_flags, ambient);
                         self.last_controller = u;
                     }
                     for (c, sp) in ctl.setpoints_c(t, ambient).iter().enumerate() {

@@ -36,6 +36,8 @@ pub enum Command {
     Score(ScoreArgs),
     /// Shadow a rig (passive or active) or replay a recording through the fault detector.
     Live(LiveArgs),
+    /// Design a model-based controller from the twin, or compare controllers on a scenario.
+    Control(crate::control::ControlArgs),
 }
 
 /// `twin calibrate`.

@@ -6,6 +6,7 @@ mod stdout;
 
 mod calibrate;
 mod cli;
+mod control;
 mod emulate;
 mod identify;
 mod info;
@@ -32,6 +33,7 @@ fn main() -> std::process::ExitCode {
         Command::Emulate(a) => emulate::emulate(a),
         Command::Score(a) => score::run(a),
         Command::Live(a) => live::live(a),
+        Command::Control(a) => control::control(a),
         Command::Info(a) => info::describe(&a.recording).map(|s| out!("{s}")),
         Command::Plot(a) => {
             let out = a.output.unwrap_or_else(|| {

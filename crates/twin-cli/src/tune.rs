@@ -112,6 +112,10 @@ pub fn tune(a: TuneArgs) -> anyhow::Result<()> {
         );
     }
     let pi = PiParams {
+        kind: plate_model::ControllerKind::Pi,
+        file: None,
+        file_text: None,
+        allow_other_params: false,
         kp_percent_per_k: PerPatch::Each(kp.to_vec()),
         ki_percent_per_k_s: PerPatch::Each(ki.to_vec()),
         limit_percent: 100.0,

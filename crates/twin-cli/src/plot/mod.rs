@@ -26,6 +26,7 @@
 mod axes;
 pub mod calibration;
 mod colors;
+pub mod control;
 mod maps;
 mod options;
 mod points;

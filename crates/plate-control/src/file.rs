@@ -1,0 +1,186 @@
+//! The controller file of `twin control design`: what the design was
+//! (kind, weights, noise), what it was designed for (grid, camera period,
+//! a digest of the rig parameters) and the designed matrices, so that a
+//! run needs no redesign and a file is checked against the scenario it
+//! is run in.
+
+use faer::Mat;
+use plate_model::{ControllerKind, N_PATCHES, RigParams, Scenario};
+use serde::{Deserialize, Serialize};
+
+use crate::ControlError;
+use crate::design::DesignOptions;
+use crate::plant::DiscretePlant;
+
+/// A designed controller, as written to TOML.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerFile {
+    /// `lqi` (or `mpc`).
+    pub kind: ControllerKind,
+    /// What it was designed with.
+    pub design: DesignOptions,
+    /// The plant it was designed for.
+    pub plant: PlantSection,
+    /// The Kalman filter's gain.
+    pub kalman: KalmanSection,
+    /// The LQI's gains.
+    pub lqi: LqiSection,
+}
+
+/// `[plant]`: the sampled reduced model and what it is valid for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSection {
+    /// Grid cells along x of the design.
+    pub grid_nx: usize,
+    /// Grid cells along y of the design.
+    pub grid_ny: usize,
+    /// Sampling (camera) period, s.
+    pub dt_s: f64,
+    /// FNV-1a digest of the rig parameters (their TOML).
+    pub params_digest: String,
+    /// Modal rates of the kept modes, 1/s.
+    pub rates_per_s: Vec<f64>,
+    /// B, one row per mode, per W.
+    pub b_u: Vec<Vec<f64>>,
+    /// C, one row per point.
+    pub c_points: Vec<Vec<f64>>,
+    /// Points at rest, deg C.
+    pub y_rest_c: Vec<f64>,
+    /// Non-uniformity weight matrix, one row per mode.
+    pub q_uniformity: Vec<Vec<f64>>,
+    /// Heating gain per module, W.
+    pub gain_heat_w: Vec<f64>,
+    /// Cooling gain per module, W.
+    pub gain_cool_w: Vec<f64>,
+}
+
+/// `[kalman]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KalmanSection {
+    /// Steady-state gain, one row per state (modes, then 16 disturbances).
+    pub gain: Vec<Vec<f64>>,
+}
+
+/// `[lqi]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LqiSection {
+    /// Gain on the modes, one row per patch.
+    pub k_x: Vec<Vec<f64>>,
+    /// Gain on the integrated errors, one row per patch.
+    pub k_i: Vec<Vec<f64>>,
+}
+
+/// FNV-1a (64 bit) of the rig parameters' TOML: equal parameters, equal digest.
+pub fn params_digest(rig: &RigParams) -> String {
+    let text = toml::to_string(rig).unwrap_or_default();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+pub(crate) fn rows(m: &Mat<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows()).map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect()).collect()
+}
+
+/// A matrix from `rows`, checked to be `nr x nc` with finite entries.
+pub(crate) fn matrix(key: &str, rows: &[Vec<f64>], nr: usize, nc: usize) -> Result<Mat<f64>, ControlError> {
+    let bad = |found: String| ControlError::File { key: key.into(), found, allowed: format!("{nr} x {nc} finite numbers") };
+    if rows.len() != nr {
+        return Err(bad(format!("{} rows", rows.len())));
+    }
+    if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != nc) {
+        return Err(bad(format!("row {i} of {} entries", r.len())));
+    }
+    if let Some(v) = rows.iter().flatten().find(|v| !v.is_finite()) {
+        return Err(bad(format!("the entry {v}")));
+    }
+    Ok(Mat::from_fn(nr, nc, |i, j| rows[i][j]))
+}
+
+fn array16(key: &str, v: &[f64]) -> Result<[f64; N_PATCHES], ControlError> {
+    if v.len() != N_PATCHES || v.iter().any(|x| !x.is_finite()) {
+        return Err(ControlError::File {
+            key: key.into(),
+            found: format!("{} entries", v.len()),
+            allowed: "16 finite numbers".into(),
+        });
+    }
+    Ok(std::array::from_fn(|p| v[p]))
+}
+
+impl ControllerFile {
+    /// Parses a controller file's text (`what` names it in errors).
+    pub fn parse(text: &str) -> Result<Self, ControlError> {
+        let f: Self = toml::from_str(text).map_err(|e| ControlError::Parse(e.to_string()))?;
+        f.design.validate()?;
+        Ok(f)
+    }
+
+    /// The file as TOML.
+    pub fn to_toml(&self) -> Result<String, ControlError> {
+        toml::to_string(self).map_err(|e| ControlError::Parse(e.to_string()))
+    }
+
+    /// Checks the file against the scenario it is to run in: grid, camera
+    /// period and (unless `allow_other_params`) the rig parameters.
+    pub fn check_against(&self, scenario: &Scenario, allow_other_params: bool) -> Result<(), ControlError> {
+        let p = &self.plant;
+        if (p.grid_nx, p.grid_ny) != (scenario.grid.nx, scenario.grid.ny) {
+            return Err(ControlError::File {
+                key: "plant.grid_nx".into(),
+                found: format!("a design for a {} x {} grid", p.grid_nx, p.grid_ny),
+                allowed: format!("the scenario's grid, {} x {}", scenario.grid.nx, scenario.grid.ny),
+            });
+        }
+        let dt = 1.0 / scenario.camera.frame_rate_hz;
+        if (p.dt_s - dt).abs() > 1e-9 * dt {
+            return Err(ControlError::File {
+                key: "plant.dt_s".into(),
+                found: format!("{} s", p.dt_s),
+                allowed: format!("the scenario's camera period, {dt} s"),
+            });
+        }
+        let digest = params_digest(&scenario.rig());
+        if !allow_other_params && p.params_digest != digest {
+            return Err(ControlError::File {
+                key: "plant.params_digest".into(),
+                found: format!("{} (a design for other rig parameters)", p.params_digest),
+                allowed: format!(
+                    "the scenario's parameters, digest {digest}; redesign for them, or set controller.allow_other_params = true"
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// The plant the file holds.
+    pub fn plant(&self) -> Result<DiscretePlant, ControlError> {
+        let p = &self.plant;
+        let r = p.rates_per_s.len();
+        if r == 0 || p.rates_per_s.iter().any(|l| !(l.is_finite() && *l > 0.0)) || !(p.dt_s > 0.0) {
+            return Err(ControlError::File {
+                key: "plant.rates_per_s".into(),
+                found: format!("{r} rates, dt {}", p.dt_s),
+                allowed: "at least one positive finite rate and a positive dt_s".into(),
+            });
+        }
+        Ok(DiscretePlant {
+            dt_s: p.dt_s,
+            rates_per_s: p.rates_per_s.clone(),
+            decay: p.rates_per_s.iter().map(|l| (-l * p.dt_s).exp()).collect(),
+            b_u: matrix("plant.b_u", &p.b_u, r, N_PATCHES)?,
+            c_points: matrix("plant.c_points", &p.c_points, N_PATCHES, r)?,
+            y_rest_c: array16("plant.y_rest_c", &p.y_rest_c)?,
+            q_uniformity: matrix("plant.q_uniformity", &p.q_uniformity, r, r)?,
+            gain_heat_w: array16("plant.gain_heat_w", &p.gain_heat_w)?,
+            gain_cool_w: array16("plant.gain_cool_w", &p.gain_cool_w)?,
+        })
+    }
+}

@@ -1,0 +1,183 @@
+//! A steady-state Kalman filter on the [`DiscretePlant`], fed by the 16
+//! points, estimating the modal field and a per-patch input disturbance
+//! (W, a random walk): what the model gets wrong at steady state (a gain,
+//! a local loss, a warming sink under the patches) shows up there, which
+//! makes the estimate offset-free.
+//!
+//! The camera's flat-field corrections are handled from the frame flags:
+//! while an FFC is in progress the frame repeats an old image, so the
+//! filter only predicts; on the first frame after it (flag FFC_FINISHED,
+//! or the first live frame after a freeze) the common offset step of the
+//! image is taken as the mean innovation over the 16 points and removed
+//! from every later measurement, so the step never reaches the field
+//! estimate. A dropout (no frame) is a prediction without an update.
+
+use faer::Mat;
+use faer::prelude::*;
+use plate_model::{N_PATCHES, frame_flags};
+
+use crate::ControlError;
+use crate::dare::solve_dare;
+use crate::plant::DiscretePlant;
+
+/// Noise levels the gain is designed for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KalmanNoise {
+    /// Measurement noise of each point, K (standard deviation).
+    pub measurement_k: f64,
+    /// Unmodelled input noise on each patch, W (standard deviation per sample).
+    pub input_w: f64,
+    /// Drift rate of the input disturbance, W per sqrt(s).
+    pub disturbance_w_per_sqrt_s: f64,
+}
+
+/// The steady-state gain L, (r + 16) x 16: z+ = z- + L (y - C z-), for the
+/// state z = [dx; d] (modes, input disturbance).
+pub fn design_gain(plant: &DiscretePlant, noise: &KalmanNoise) -> Result<Mat<f64>, ControlError> {
+    let r = plant.n_states();
+    let n = r + N_PATCHES;
+    let a = augmented_a(plant);
+    let c = Mat::from_fn(N_PATCHES, n, |o, j| if j < r { plant.c_points[(o, j)] } else { 0.0 });
+    let su2 = noise.input_w * noise.input_w;
+    let sd2 = noise.disturbance_w_per_sqrt_s.powi(2) * plant.dt_s;
+    let bbt = &plant.b_u * plant.b_u.transpose();
+    let q = Mat::from_fn(n, n, |i, j| match (i < r, j < r) {
+        (true, true) => su2 * bbt[(i, j)] + if i == j { 1e-12 } else { 0.0 },
+        (false, false) if i == j => sd2,
+        _ => 0.0,
+    });
+    let rm = Mat::from_fn(N_PATCHES, N_PATCHES, |i, j| if i == j { noise.measurement_k.powi(2) } else { 0.0 });
+    // The filter's Riccati equation is the dual (A', C') of the regulator's.
+    let sol = solve_dare(&a.transpose().to_owned(), &c.transpose().to_owned(), &q, &rm)?;
+    let p = sol.x;
+    let s = &c * &p * c.transpose() + &rm;
+    // L = P C' S^-1 = (S^-1 C P)' (S, P symmetric).
+    Ok(s.partial_piv_lu().solve(&c * &p).transpose().to_owned())
+}
+
+/// [A B; 0 I]: the modes driven by command plus disturbance.
+pub(crate) fn augmented_a(plant: &DiscretePlant) -> Mat<f64> {
+    let r = plant.n_states();
+    Mat::from_fn(r + N_PATCHES, r + N_PATCHES, |i, j| match (i < r, j < r) {
+        (true, true) => {
+            if i == j {
+                plant.decay[i]
+            } else {
+                0.0
+            }
+        }
+        (true, false) => plant.b_u[(i, j - r)],
+        (false, false) if i == j => 1.0,
+        _ => 0.0,
+    })
+}
+
+/// The running filter.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    plant: DiscretePlant,
+    gain: Mat<f64>,
+    /// [dx; d].
+    z: Vec<f64>,
+    /// Common offset of the image since the first frame (FFC steps), K.
+    offset_k: f64,
+    /// A frozen (FFC) frame was seen and no live one since.
+    after_freeze: bool,
+}
+
+impl Estimator {
+    /// A filter at the plant's rest state.
+    pub fn new(plant: DiscretePlant, gain: Mat<f64>) -> Result<Self, ControlError> {
+        let n = plant.n_states() + N_PATCHES;
+        if gain.nrows() != n || gain.ncols() != N_PATCHES {
+            return Err(ControlError::File {
+                key: "kalman.gain".into(),
+                found: format!("{} x {}", gain.nrows(), gain.ncols()),
+                allowed: format!("{n} x {N_PATCHES} (modes + 16 disturbances, by 16 points)"),
+            });
+        }
+        Ok(Self { plant, gain, z: vec![0.0; n], offset_k: 0.0, after_freeze: false })
+    }
+
+    /// Back to rest.
+    pub fn reset(&mut self) {
+        self.z.fill(0.0);
+        self.offset_k = 0.0;
+        self.after_freeze = false;
+    }
+
+    /// The plant it runs on.
+    pub fn plant(&self) -> &DiscretePlant {
+        &self.plant
+    }
+
+    /// One sample ahead with patch powers `u_w` held.
+    pub fn predict(&mut self, u_w: &[f64; N_PATCHES]) {
+        let r = self.plant.n_states();
+        let (dx, d) = self.z.split_at_mut(r);
+        for (i, x) in dx.iter_mut().enumerate() {
+            let drive: f64 = (0..N_PATCHES).map(|p| self.plant.b_u[(i, p)] * (u_w[p] + d[p])).sum();
+            *x = self.plant.decay[i] * *x + drive;
+        }
+    }
+
+    /// The measurement update with a frame's points (None: a dropout) and
+    /// flags. Returns whether the frame was used.
+    pub fn correct(&mut self, measured_c: &[Option<f64>; N_PATCHES], flags: u16) -> bool {
+        if flags & frame_flags::FFC_IN_PROGRESS != 0 {
+            self.after_freeze = true;
+            return false;
+        }
+        let Some(y) = measured_c.iter().copied().collect::<Option<Vec<f64>>>() else {
+            return false;
+        };
+        let pred = self.points_c();
+        let mut innov: Vec<f64> = (0..N_PATCHES).map(|p| y[p] - self.offset_k - pred[p]).collect();
+        if flags & frame_flags::FFC_FINISHED != 0 || self.after_freeze {
+            let step = innov.iter().sum::<f64>() / N_PATCHES as f64;
+            self.offset_k += step;
+            innov.iter_mut().for_each(|v| *v -= step);
+            self.after_freeze = false;
+        }
+        for (i, zi) in self.z.iter_mut().enumerate() {
+            *zi += (0..N_PATCHES).map(|o| self.gain[(i, o)] * innov[o]).sum::<f64>();
+        }
+        true
+    }
+
+    /// The estimated points (noise-free, without the image offset), deg C.
+    pub fn points_c(&self) -> [f64; N_PATCHES] {
+        let r = self.plant.n_states();
+        std::array::from_fn(|p| {
+            self.plant.y_rest_c[p] + (0..r).map(|j| self.plant.c_points[(p, j)] * self.z[j]).sum::<f64>()
+        })
+    }
+
+    /// The modal state (deviation from rest).
+    pub fn modes(&self) -> &[f64] {
+        &self.z[..self.plant.n_states()]
+    }
+
+    /// The estimated input disturbance per patch, W.
+    pub fn disturbance_w(&self) -> [f64; N_PATCHES] {
+        let r = self.plant.n_states();
+        std::array::from_fn(|p| self.z[r + p])
+    }
+
+    /// The image offset taken out so far (FFC steps), K.
+    pub fn offset_k(&self) -> f64 {
+        self.offset_k
+    }
+
+    /// A point measurement with the image offset removed, deg C.
+    pub fn corrected(&self, measured_c: f64) -> f64 {
+        measured_c - self.offset_k
+    }
+
+    /// Mean square non-uniformity of the estimated field, K^2.
+    pub fn nonuniformity_k2(&self) -> f64 {
+        let x = self.modes();
+        let q = &self.plant.q_uniformity;
+        (0..x.len()).map(|i| (0..x.len()).map(|j| x[i] * q[(i, j)] * x[j]).sum::<f64>()).sum()
+    }
+}

@@ -1,0 +1,272 @@
+//! plate-control on plate16-like plants: the estimator on known data
+//! (convergence, an FFC, a dropout), the LQI in closed loop (stable,
+//! within the limits, on the nominal plant and on one with other gains),
+//! and the controller file's validation.
+
+use plate_control::{ControlError, ControllerFile, DesignOptions, Estimator, LqiController, design, lqi_from_file};
+use plate_model::{Controller, ControllerKind, N_PATCHES, PerPatch, Scenario, Setpoint, frame_flags};
+
+/// A plate16-like rig (1 W modules, 200 W/(m^2 K) to a 25 deg C sink) on a
+/// coarse grid, so that a design takes well under a second.
+fn scenario() -> Scenario {
+    let mut s = Scenario::default();
+    s.grid.nx = 20;
+    s.grid.ny = 20;
+    s.patches.gain_w = PerPatch::All(1.0);
+    s.patches.sink_conductance_w_per_m2_k = PerPatch::All(200.0);
+    s.losses.loss_w_per_m2_k = 10.0;
+    s
+}
+
+fn lqi_file(s: &Scenario) -> ControllerFile {
+    design(s, ControllerKind::Lqi, &DesignOptions::default()).expect("designs")
+}
+
+fn step_to(offset_k: f64) -> Vec<Setpoint> {
+    vec![Setpoint { t_s: 0.0, value_c: None, offset_k: Some(offset_k), channels: None }]
+}
+
+/// Deterministic standard-normal-ish noise (sum of 12 uniforms - 6).
+struct Noise(u64);
+impl Noise {
+    fn next(&mut self) -> f64 {
+        (0..12)
+            .map(|_| {
+                self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (self.0 >> 11) as f64 / (1u64 << 53) as f64
+            })
+            .sum::<f64>()
+            - 6.0
+    }
+}
+
+/// The true plant: the file's own model (or one with scaled input gains)
+/// driven by powers plus a hidden input disturbance.
+struct Truth {
+    decay: Vec<f64>,
+    b: Vec<[f64; N_PATCHES]>,
+    c: Vec<Vec<f64>>,
+    y_rest: [f64; N_PATCHES],
+    x: Vec<f64>,
+}
+impl Truth {
+    fn new(file: &ControllerFile, gain_scale: f64) -> Self {
+        let p = file.plant().expect("plant");
+        let r = p.n_states();
+        Self {
+            decay: p.decay.clone(),
+            b: (0..r).map(|i| std::array::from_fn(|k| p.b_u[(i, k)] * gain_scale)).collect(),
+            c: (0..N_PATCHES).map(|o| (0..r).map(|j| p.c_points[(o, j)]).collect()).collect(),
+            y_rest: p.y_rest_c,
+            x: vec![0.0; r],
+        }
+    }
+    fn step(&mut self, u_w: &[f64; N_PATCHES]) {
+        for i in 0..self.x.len() {
+            self.x[i] = self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
+        }
+    }
+    fn points(&self) -> [f64; N_PATCHES] {
+        std::array::from_fn(|o| self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>())
+    }
+}
+
+fn estimator(file: &ControllerFile) -> Estimator {
+    let r = file.plant.rates_per_s.len();
+    let gain = faer::Mat::from_fn(r + N_PATCHES, N_PATCHES, |i, j| file.kalman.gain[i][j]);
+    Estimator::new(file.plant().expect("plant"), gain).expect("estimator")
+}
+
+fn max_err(a: &[f64; N_PATCHES], b: &[f64; N_PATCHES]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+}
+
+#[test]
+fn the_estimator_converges_to_the_true_points_and_finds_an_input_disturbance() {
+    let file = lqi_file(&scenario());
+    let mut truth = Truth::new(&file, 1.0);
+    let mut est = estimator(&file);
+    let mut noise = Noise(7);
+    // Known inputs (a slow square wave on every patch) plus a hidden 0.2 W
+    // extra on patch 5 that the filter is never told about.
+    let mut dist = [0.0; N_PATCHES];
+    dist[5] = 0.2;
+    for k in 0..20_000 {
+        let u: [f64; N_PATCHES] = std::array::from_fn(|p| if (k / 800 + p) % 2 == 0 { 0.5 } else { -0.3 });
+        let y = truth.points();
+        let meas = y.map(|v| Some(v + 0.05 * noise.next()));
+        est.correct(&meas, 0);
+        if k > 15_000 {
+            assert!(max_err(&est.points_c(), &y) < 0.05, "step {k}: {:?} vs {:?}", est.points_c(), y);
+        }
+        est.predict(&u);
+        truth.step(&std::array::from_fn(|p| u[p] + dist[p]));
+    }
+    let d = est.disturbance_w();
+    assert!((d[5] - 0.2).abs() < 0.05, "disturbance estimate {d:?}");
+    assert!(d.iter().enumerate().all(|(p, v)| p == 5 || v.abs() < 0.05), "{d:?}");
+}
+
+#[test]
+fn an_ffc_offset_step_and_a_dropout_do_not_reach_the_field_estimate() {
+    let file = lqi_file(&scenario());
+    let mut truth = Truth::new(&file, 1.0);
+    let mut est = estimator(&file);
+    let mut noise = Noise(11);
+    let u = [0.6; N_PATCHES];
+    let (mut offset, mut frozen) = (0.0, None);
+    let mut worst_after = 0.0f64;
+    for k in 0..12_000 {
+        let y = truth.points();
+        let (meas, flags) = match k {
+            // FFC: five frozen frames repeating the last image, then a 0.4 K step.
+            6000..=6004 => {
+                let f = *frozen.get_or_insert(y.map(|v| v + offset));
+                (f.map(Some), frame_flags::FFC_IN_PROGRESS)
+            }
+            6005 => {
+                offset = 0.4;
+                (y.map(|v| Some(v + offset + 0.05 * noise.next())), frame_flags::FFC_FINISHED)
+            }
+            // A dropout of 3 s.
+            8000..=8025 => ([None; N_PATCHES], 0),
+            _ => (y.map(|v| Some(v + offset + 0.05 * noise.next())), 0),
+        };
+        est.correct(&meas, flags);
+        if k >= 5000 {
+            worst_after = worst_after.max(max_err(&est.points_c(), &y));
+        }
+        est.predict(&u);
+        truth.step(&u);
+    }
+    assert!((est.offset_k() - 0.4).abs() < 0.05, "offset taken out: {}", est.offset_k());
+    // Without the FFC handling the estimate would follow the step (0.4 K);
+    // with it, it stays within the noise through the FFC and the dropout.
+    assert!(worst_after < 0.08, "largest point error after 5000 frames: {worst_after}");
+}
+
+/// Runs the LQI against `truth` for `n` frames; returns the last points and
+/// the largest |command| seen, counts.
+fn closed_loop(ctl: &mut LqiController, truth: &mut Truth, n: usize, noise_k: f64) -> ([f64; N_PATCHES], f64) {
+    let mut noise = Noise(3);
+    let dt = 1.0 / 8.7;
+    let mut peak = 0.0f64;
+    for k in 0..n {
+        let y = truth.points();
+        let meas = y.map(|v| Some(v + noise_k * noise.next()));
+        let counts = ctl.update(k as f64 * dt, &meas, 0, 25.0);
+        peak = counts.iter().fold(peak, |m, c| m.max(c.abs()));
+        truth.step(&ctl.applied_w());
+    }
+    (truth.points(), peak)
+}
+
+#[test]
+fn lqi_tracks_a_step_within_the_limits_on_the_nominal_and_on_a_perturbed_plant() {
+    let s = scenario();
+    let file = lqi_file(&s);
+    for gain_scale in [1.0, 0.8, 1.2] {
+        let mut ctl = lqi_from_file(&file, step_to(8.0), 100.0).expect("controller");
+        let mut truth = Truth::new(&file, gain_scale);
+        let (y, peak) = closed_loop(&mut ctl, &mut truth, 8.7 as usize * 1200, 0.05);
+        assert!(peak <= 4000.0 + 1e-9, "gain x{gain_scale}: a command of {peak} counts");
+        let target = ctl.setpoints_c(1e9, 25.0)[0].expect("setpoint");
+        assert!(max_err(&y, &[target; N_PATCHES]) < 0.05, "gain x{gain_scale}: {y:?} vs {target}");
+    }
+}
+
+#[test]
+fn lqi_respects_a_lower_limit_and_its_integrators_do_not_wind_up() {
+    let file = lqi_file(&scenario());
+    // 30 % duty cannot reach +13 K: the commands sit at the limit ...
+    let mut ctl = lqi_from_file(&file, step_to(13.0), 30.0).expect("controller");
+    let mut truth = Truth::new(&file, 1.0);
+    let (_, peak) = closed_loop(&mut ctl, &mut truth, 8.7 as usize * 600, 0.0);
+    assert!(peak <= 0.3 * 4000.0 + 1e-9, "{peak}");
+    // ... and when the setpoint comes back within reach the commands leave
+    // the limit at once (a wound-up integrator would hold them there).
+    let mut back = ctl.clone();
+    let mut t = truth.points();
+    let sp = vec![Setpoint { t_s: 0.0, value_c: Some(25.5), offset_k: None, channels: None }];
+    back = LqiController::new(back.estimator().clone(), gains(&file), sp, 30.0).unwrap_or(back);
+    let counts = back.update(0.0, &t.map(Some), 0, 25.0);
+    t = truth.points();
+    assert!(counts.iter().all(|c| *c < 0.3 * 4000.0), "{counts:?} at {t:?}");
+}
+
+fn gains(file: &ControllerFile) -> plate_control::LqiGains {
+    let r = file.plant.rates_per_s.len();
+    plate_control::LqiGains {
+        k_x: faer::Mat::from_fn(N_PATCHES, r, |i, j| file.lqi.k_x[i][j]),
+        k_i: faer::Mat::from_fn(N_PATCHES, N_PATCHES, |i, j| file.lqi.k_i[i][j]),
+    }
+}
+
+#[test]
+fn the_controller_file_round_trips_through_toml() {
+    let file = lqi_file(&scenario());
+    let text = file.to_toml().expect("toml");
+    let back = ControllerFile::parse(&text).expect("parses");
+    assert_eq!(back, file);
+}
+
+fn key_of(e: ControlError) -> String {
+    match e {
+        ControlError::Design { key, .. } | ControlError::File { key, .. } => key,
+        other => panic!("not a keyed error: {other}"),
+    }
+}
+
+#[test]
+fn bad_weights_a_zero_horizon_and_a_file_for_another_plant_are_errors_naming_the_key() {
+    let s = scenario();
+    let bad = DesignOptions { q_uniformity_per_k2: -1.0, ..DesignOptions::default() };
+    assert_eq!(key_of(design(&s, ControllerKind::Lqi, &bad).unwrap_err()), "design.q_uniformity_per_k2");
+    let bad = DesignOptions { r_per_w2: 0.0, ..DesignOptions::default() };
+    assert_eq!(key_of(design(&s, ControllerKind::Lqi, &bad).unwrap_err()), "design.r_per_w2");
+    let bad = DesignOptions { r_per_w2: f64::NAN, ..DesignOptions::default() };
+    assert_eq!(key_of(design(&s, ControllerKind::Lqi, &bad).unwrap_err()), "design.r_per_w2");
+    let zero = DesignOptions { horizon: 0, ..DesignOptions::default() };
+    assert_eq!(key_of(design(&s, ControllerKind::Mpc, &zero).unwrap_err()), "design.horizon");
+
+    let file = lqi_file(&s);
+    let mut other_grid = s.clone();
+    other_grid.grid.nx = 40;
+    let e = file.check_against(&other_grid, false).unwrap_err();
+    assert!(e.to_string().contains("20 x 20") && e.to_string().contains("40 x 20"), "{e}");
+    assert_eq!(key_of(e), "plant.grid_nx");
+    let mut other_params = s.clone();
+    other_params.losses.loss_w_per_m2_k = 12.0;
+    assert_eq!(key_of(file.check_against(&other_params, false).unwrap_err()), "plant.params_digest");
+    file.check_against(&other_params, true).expect("allowed for a robustness study");
+    let mut other_rate = s.clone();
+    other_rate.camera.frame_rate_hz = 9.0;
+    assert_eq!(key_of(file.check_against(&other_rate, true).unwrap_err()), "plant.dt_s");
+
+    // A damaged matrix in the file.
+    let mut damaged = file.clone();
+    damaged.lqi.k_x.pop();
+    assert_eq!(key_of(lqi_from_file(&damaged, step_to(1.0), 100.0).unwrap_err()), "lqi.k_x");
+    let text = file.to_toml().expect("toml").replace("q_points_per_k2 = 1.0", "q_points_per_k2 = -2.0");
+    assert_eq!(key_of(ControllerFile::parse(&text).unwrap_err()), "design.q_points_per_k2");
+}
+
+#[test]
+fn a_scenario_runs_its_lqi_through_build_controller_and_refuses_a_mismatched_file() {
+    let mut s = scenario();
+    let text = lqi_file(&s).to_toml().expect("toml");
+    s.controller = Some(plate_model::PiParams {
+        kind: ControllerKind::Lqi,
+        file: Some("c.toml".into()),
+        file_text: Some(text),
+        allow_other_params: false,
+        kp_percent_per_k: PerPatch::All(0.0),
+        ki_percent_per_k_s: PerPatch::All(0.0),
+        limit_percent: 100.0,
+        setpoints: step_to(5.0),
+    });
+    assert!(plate_control::build_controller(&s).expect("builds").is_some());
+    s.grid.nx = 30;
+    let e = plate_control::build_controller(&s).unwrap_err();
+    assert!(e.to_string().contains("plant.grid_nx"), "{e}");
+}

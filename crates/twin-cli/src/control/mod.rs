@@ -1,0 +1,122 @@
+//! `twin control`: design a model-based controller from the twin
+//! (`design`) and compare controllers on one scenario (`compare`).
+
+mod compare;
+
+pub(crate) use compare::Run;
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use plate_control::DesignOptions;
+use plate_model::{ControllerKind, Scenario};
+
+/// `twin control`.
+#[derive(Debug, Args)]
+pub struct ControlArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: ControlCommand,
+}
+
+/// The subcommands of `twin control`.
+#[derive(Debug, Subcommand)]
+pub enum ControlCommand {
+    /// Design an LQI (Kalman filter + LQR with integral action) from a rig's parameters.
+    Design(DesignArgs),
+    /// Run controllers on the same scenario: table, JSON and figures.
+    Compare(compare::CompareArgs),
+}
+
+/// Controller kinds `design` makes.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum KindArg {
+    /// LQR with integral action on the Kalman filter's estimate.
+    Lqi,
+    /// Model predictive control (not built yet: a clear error).
+    Mpc,
+}
+
+/// `twin control design`.
+#[derive(Debug, Args)]
+pub struct DesignArgs {
+    /// The rig: a (calibrated) parameter file; default the scenario's rig.
+    #[arg(long, value_name = "PARAMS")]
+    pub params: Option<PathBuf>,
+    /// Scenario giving the grid and camera (and the rig without --params); default the defaults.
+    #[arg(long, value_name = "SCENARIO")]
+    pub scenario: Option<PathBuf>,
+    /// Controller kind.
+    #[arg(long, value_enum, default_value = "lqi")]
+    pub kind: KindArg,
+    /// Modes of the reduced model kept.
+    #[arg(long, default_value_t = DesignOptions::default().n_modes)]
+    pub modes: usize,
+    /// Weight on the squared point errors, per K^2.
+    #[arg(long, default_value_t = DesignOptions::default().q_points_per_k2)]
+    pub q_points: f64,
+    /// Weight on the plate's mean square non-uniformity, per K^2.
+    #[arg(long, default_value_t = DesignOptions::default().q_uniformity_per_k2)]
+    pub q_uniformity: f64,
+    /// Weight on the squared integrated point errors, per (K s)^2.
+    #[arg(long, default_value_t = DesignOptions::default().q_integral_per_k2_s2)]
+    pub q_integral: f64,
+    /// Weight on the squared patch powers, per W^2.
+    #[arg(long, default_value_t = DesignOptions::default().r_per_w2)]
+    pub r_power: f64,
+    /// Measurement noise the filter assumes, K (default: the scenario camera's noise, at least 0.01).
+    #[arg(long)]
+    pub noise_k: Option<f64>,
+    /// MPC horizon, samples.
+    #[arg(long, default_value_t = 0)]
+    pub horizon: usize,
+    /// Output controller file (TOML).
+    #[arg(short, long, default_value = "controller.toml")]
+    pub output: PathBuf,
+}
+
+/// Runs `twin control`.
+pub fn control(args: ControlArgs) -> Result<()> {
+    match args.command {
+        ControlCommand::Design(a) => design(a),
+        ControlCommand::Compare(a) => compare::compare(a),
+    }
+}
+
+fn design(a: DesignArgs) -> Result<()> {
+    let mut scenario = match &a.scenario {
+        Some(p) => plate_io::load_scenario(p, &[])?,
+        None => Scenario::default(),
+    };
+    if let Some(p) = &a.params {
+        let pf = plate_io::load_params(p)?;
+        scenario.set_rig(&pf.rig);
+        if let Some(m) = &pf.camera {
+            scenario.camera.set_mapping(m);
+        }
+    }
+    let kind = match a.kind {
+        KindArg::Lqi => ControllerKind::Lqi,
+        KindArg::Mpc => ControllerKind::Mpc,
+    };
+    let opts = DesignOptions {
+        n_modes: a.modes,
+        q_points_per_k2: a.q_points,
+        q_uniformity_per_k2: a.q_uniformity,
+        q_integral_per_k2_s2: a.q_integral,
+        r_per_w2: a.r_power,
+        measurement_noise_k: a.noise_k.unwrap_or(scenario.camera.noise_std_k.max(0.01)),
+        horizon: a.horizon,
+        ..DesignOptions::default()
+    };
+    let file = plate_control::design(&scenario, kind, &opts)?;
+    let header = format!(
+        "# A {kind} controller designed by `twin control design` for a {} x {} grid at {} Hz\n\
+         # ({} modes); run it with [controller] kind = \"{kind}\", file = \"<this file>\".\n",
+        scenario.grid.nx, scenario.grid.ny, scenario.camera.frame_rate_hz, opts.n_modes
+    );
+    std::fs::write(&a.output, header + &file.to_toml()?).with_context(|| format!("writing {}", a.output.display()))?;
+    outln!("{}", a.output.display());
+    Ok(())
+}
