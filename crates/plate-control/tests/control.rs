@@ -178,28 +178,36 @@ fn lqi_tracks_a_step_within_the_limits_on_the_nominal_and_on_a_perturbed_plant()
 #[test]
 fn lqi_respects_a_lower_limit_and_its_integrators_do_not_wind_up() {
     let file = lqi_file(&scenario());
-    // 30 % duty cannot reach +13 K: the commands sit at the limit ...
-    let mut ctl = lqi_from_file(&file, step_to(13.0), 30.0).expect("controller");
+    // 30 % duty cannot reach +13 K: for 600 s the commands sit at the
+    // limit; then the setpoint comes back within reach (25.5 deg C).
+    let sp = vec![
+        Setpoint { t_s: 0.0, value_c: None, offset_k: Some(13.0), channels: None },
+        Setpoint { t_s: 600.0, value_c: Some(25.5), offset_k: None, channels: None },
+    ];
+    let mut ctl = lqi_from_file(&file, sp, 30.0).expect("controller");
     let mut truth = Truth::new(&file, 1.0);
-    let (_, peak) = closed_loop(&mut ctl, &mut truth, 8.7 as usize * 600, 0.0);
-    assert!(peak <= 0.3 * 4000.0 + 1e-9, "{peak}");
-    // ... and when the setpoint comes back within reach the commands leave
-    // the limit at once (a wound-up integrator would hold them there).
-    let mut back = ctl.clone();
-    let mut t = truth.points();
-    let sp = vec![Setpoint { t_s: 0.0, value_c: Some(25.5), offset_k: None, channels: None }];
-    back = LqiController::new(back.estimator().clone(), gains(&file), sp, 30.0).unwrap_or(back);
-    let counts = back.update(0.0, &t.map(Some), 0, 25.0);
-    t = truth.points();
-    assert!(counts.iter().all(|c| *c < 0.3 * 4000.0), "{counts:?} at {t:?}");
-}
-
-fn gains(file: &ControllerFile) -> plate_control::LqiGains {
-    let r = file.plant.rates_per_s.len();
-    plate_control::LqiGains {
-        k_x: faer::Mat::from_fn(N_PATCHES, r, |i, j| file.lqi.k_x[i][j]),
-        k_i: faer::Mat::from_fn(N_PATCHES, N_PATCHES, |i, j| file.lqi.k_i[i][j]),
+    let dt = 1.0 / 8.7;
+    let (mut peak, mut at_limit_before, mut first_below) = (0.0f64, 0usize, None);
+    for k in 0..(8.7 * 900.0) as usize {
+        let t = k as f64 * dt;
+        let counts = ctl.update(t, &truth.points().map(Some), 0, 25.0);
+        peak = counts.iter().fold(peak, |m, c| m.max(c.abs()));
+        if (300.0..600.0).contains(&t) && counts.iter().all(|c| (c - 1200.0).abs() < 1e-6) {
+            at_limit_before += 1;
+        }
+        if t >= 600.0 && first_below.is_none() && counts.iter().all(|c| *c < 1200.0 - 1.0) {
+            first_below = Some(t - 600.0);
+        }
+        truth.step(&ctl.applied_w());
     }
+    assert!(peak <= 0.3 * 4000.0 + 1e-9, "{peak}");
+    assert!(at_limit_before > 2500, "saturated frames in 300..600 s: {at_limit_before}");
+    // A wound-up integrator would hold the commands at the limit for long
+    // after the target drops; conditional integration lets go at once.
+    let released = first_below.expect("the commands leave the limit");
+    assert!(released < 1.0, "left the limit {released} s after the setpoint change");
+    let y = truth.points();
+    assert!(max_err(&y, &[25.5; N_PATCHES]) < 0.05, "{y:?}");
 }
 
 #[test]
