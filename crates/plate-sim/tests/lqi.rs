@@ -1,0 +1,52 @@
+//! The LQI of plate-control run by the simulator, as `twin run` does: a
+//! controller file designed for the scenario, named in its `[controller]`,
+//! closes the loop on the noisy camera frames (FFC included).
+
+use plate_model::{ControllerKind, Method, N_PATCHES, PerPatch, PiParams, Scenario, Setpoint};
+use plate_sim::{Recorder, RecorderError, Simulation};
+
+struct Commands(Vec<[i16; N_PATCHES]>);
+impl Recorder for Commands {
+    fn command(&mut self, _t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
+        self.0.push(*counts);
+        Ok(())
+    }
+}
+
+#[test]
+fn the_simulator_runs_a_designed_lqi_to_its_setpoint_through_an_ffc() {
+    let mut s = Scenario::default();
+    s.grid.nx = 20;
+    s.grid.ny = 20;
+    s.solver.method = Method::Reduced;
+    s.patches.gain_w = PerPatch::All(1.0);
+    s.patches.sink_conductance_w_per_m2_k = PerPatch::All(200.0);
+    s.camera.noise_std_k = 0.05;
+    s.camera.ffc_interval_s = 0.0;
+    s.camera.ffc_times_s = vec![300.0];
+    s.camera.ffc_offset_step_std_k = 0.3;
+    s.run.duration_s = 900.0;
+    let file = plate_control::design(&s, ControllerKind::Lqi, &plate_control::DesignOptions::default())
+        .expect("designs");
+    s.controller = Some(PiParams {
+        kind: ControllerKind::Lqi,
+        file: Some("lqi.toml".into()),
+        file_text: Some(file.to_toml().expect("toml")),
+        allow_other_params: false,
+        kp_percent_per_k: PerPatch::All(0.0),
+        ki_percent_per_k_s: PerPatch::All(0.0),
+        limit_percent: 100.0,
+        setpoints: vec![Setpoint { t_s: 10.0, value_c: None, offset_k: Some(8.0), channels: None }],
+    });
+    let mut sim = Simulation::new(&s, Some(5)).expect("builds");
+    let mut rec = Commands(Vec::new());
+    let summary = sim.run(&mut rec).expect("runs");
+    let target = s.losses.ambient_c + 8.0;
+    for (p, y) in summary.final_points_c.iter().enumerate() {
+        assert!((y - target).abs() < 0.1, "point {p}: {y} vs {target}");
+    }
+    // It used the actuators' range (saturating in the rise) and ends well inside it.
+    assert!(rec.0.iter().any(|c| c.contains(&4000)), "never at full duty in the rise");
+    let last = rec.0.last().expect("commands");
+    assert!(last.iter().all(|c| c.abs() < 3000), "{last:?}");
+}
