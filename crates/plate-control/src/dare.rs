@@ -25,10 +25,20 @@ pub struct DareSolution {
 
 /// Solves the DARE for A (n x n), B (n x m), Q (n x n, symmetric PSD),
 /// R (m x m, symmetric PD).
-pub fn solve_dare(a: &Mat<f64>, b: &Mat<f64>, q: &Mat<f64>, r: &Mat<f64>) -> Result<DareSolution, ControlError> {
+pub fn solve_dare(
+    a: &Mat<f64>,
+    b: &Mat<f64>,
+    q: &Mat<f64>,
+    r: &Mat<f64>,
+) -> Result<DareSolution, ControlError> {
     let n = a.nrows();
     let m = b.ncols();
-    let dims_ok = a.ncols() == n && b.nrows() == n && q.nrows() == n && q.ncols() == n && r.nrows() == m && r.ncols() == m;
+    let dims_ok = a.ncols() == n
+        && b.nrows() == n
+        && q.nrows() == n
+        && q.ncols() == n
+        && r.nrows() == m
+        && r.ncols() == m;
     if !dims_ok {
         return Err(ControlError::Riccati(format!(
             "inconsistent sizes: A {}x{}, B {}x{}, Q {}x{}, R {}x{}",
@@ -58,7 +68,9 @@ pub fn solve_dare(a: &Mat<f64>, b: &Mat<f64>, q: &Mat<f64>, r: &Mat<f64>) -> Res
         let change = (&h_next - &hk).norm_max();
         let scale = h_next.norm_max().max(f64::MIN_POSITIVE);
         if !change.is_finite() {
-            return Err(ControlError::Riccati("the doubling iteration diverged (not stabilizable or not detectable)".into()));
+            return Err(ControlError::Riccati(
+                "the doubling iteration diverged (not stabilizable or not detectable)".into(),
+            ));
         }
         ak = a_next;
         gk = g_next;
@@ -99,7 +111,9 @@ mod tests {
     fn scalar_dare_matches_the_closed_form_root() {
         // X = a^2 X - a^2 b^2 X^2 / (r + b^2 X) + q  <=>
         // b^2 X^2 + (r (1 - a^2) - q b^2) X - q r = 0, the positive root.
-        for &(a, b, q, r) in &[(0.9, 0.5, 1.0, 2.0), (1.0, 1.0, 1.0, 1.0), (1.3, 0.2, 0.5, 0.1), (0.2, 3.0, 4.0, 0.5)] {
+        for &(a, b, q, r) in
+            &[(0.9, 0.5, 1.0, 2.0), (1.0, 1.0, 1.0, 1.0), (1.3, 0.2, 0.5, 0.1), (0.2, 3.0, 4.0, 0.5)]
+        {
             let s = solve_dare(&mat1(a), &mat1(b), &mat1(q), &mat1(r)).expect("solves");
             let (qa, qb, qc) = (b * b, r * (1.0 - a * a) - q * b * b, -q * r);
             let root = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);

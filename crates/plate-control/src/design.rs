@@ -85,14 +85,21 @@ impl DesignOptions {
             });
         }
         if self.n_modes == 0 {
-            return Err(ControlError::Design { key: "design.n_modes".into(), message: "0; allowed: at least 1".into() });
+            return Err(ControlError::Design {
+                key: "design.n_modes".into(),
+                message: "0; allowed: at least 1".into(),
+            });
         }
         Ok(())
     }
 }
 
 /// Designs a controller of `kind` for `scenario`'s rig, grid and camera.
-pub fn design(scenario: &Scenario, kind: ControllerKind, opts: &DesignOptions) -> Result<ControllerFile, ControlError> {
+pub fn design(
+    scenario: &Scenario,
+    kind: ControllerKind,
+    opts: &DesignOptions,
+) -> Result<ControllerFile, ControlError> {
     opts.validate()?;
     match kind {
         ControllerKind::Lqi => {}

@@ -91,7 +91,11 @@ pub(crate) fn rows(m: &Mat<f64>) -> Vec<Vec<f64>> {
 
 /// A matrix from `rows`, checked to be `nr x nc` with finite entries.
 pub(crate) fn matrix(key: &str, rows: &[Vec<f64>], nr: usize, nc: usize) -> Result<Mat<f64>, ControlError> {
-    let bad = |found: String| ControlError::File { key: key.into(), found, allowed: format!("{nr} x {nc} finite numbers") };
+    let bad = |found: String| ControlError::File {
+        key: key.into(),
+        found,
+        allowed: format!("{nr} x {nc} finite numbers"),
+    };
     if rows.len() != nr {
         return Err(bad(format!("{} rows", rows.len())));
     }

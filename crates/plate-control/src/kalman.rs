@@ -46,7 +46,8 @@ pub fn design_gain(plant: &DiscretePlant, noise: &KalmanNoise) -> Result<Mat<f64
         (false, false) if i == j => sd2,
         _ => 0.0,
     });
-    let rm = Mat::from_fn(N_PATCHES, N_PATCHES, |i, j| if i == j { noise.measurement_k.powi(2) } else { 0.0 });
+    let rm =
+        Mat::from_fn(N_PATCHES, N_PATCHES, |i, j| if i == j { noise.measurement_k.powi(2) } else { 0.0 });
     // The filter's Riccati equation is the dual (A', C') of the regulator's.
     let sol = solve_dare(&a.transpose().to_owned(), &c.transpose().to_owned(), &q, &rm)?;
     let p = sol.x;

@@ -54,7 +54,9 @@ pub enum ControlError {
     #[error("Riccati equation: {0}")]
     Riccati(String),
     /// A model-based design needs the linear actuator model.
-    #[error("a model-based controller needs patches.actuator = linear (the thermoelectric model is nonlinear)")]
+    #[error(
+        "a model-based controller needs patches.actuator = linear (the thermoelectric model is nonlinear)"
+    )]
     NotLinear,
     /// This kind is not built (yet).
     #[error("controller kind `{0}` is not available: use kind = \"pi\" or \"lqi\"")]

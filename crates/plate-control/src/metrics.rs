@@ -77,10 +77,12 @@ pub fn metrics(trace: &Trace, from_s: f64, transient_s: f64, steady_s: f64, ener
     let step: [f64; N_PATCHES] = std::array::from_fn(|p| {
         trace.setpoints_c.get(k0).and_then(|s| s[p]).map_or(0.0, |s| s - trace.points_c[before][p])
     });
-    let rise_k = idx.iter().copied().find(|&k| (0..N_PATCHES).all(|p| err(k, p).is_none_or(|e| e.abs() <= 0.5)));
+    let rise_k =
+        idx.iter().copied().find(|&k| (0..N_PATCHES).all(|p| err(k, p).is_none_or(|e| e.abs() <= 0.5)));
     let (mut itae, mut itae_after, mut iae, mut over) = (0.0, 0.0, 0.0, 0.0f64);
     let mut last_out: Option<f64> = None;
-    let (mut tr_mm, mut tr_sd, mut st_mm, mut st_sd, mut st_e, mut st_n) = (0.0f64, 0.0f64, 0.0, 0.0, 0.0, 0usize);
+    let (mut tr_mm, mut tr_sd, mut st_mm, mut st_sd, mut st_e, mut st_n) =
+        (0.0f64, 0.0f64, 0.0, 0.0, 0.0, 0usize);
     let (mut sat, mut peak) = (0.0, 0i32);
     for &k in &idx {
         let t = trace.t_s[k] - from_s;

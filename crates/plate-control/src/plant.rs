@@ -89,11 +89,13 @@ impl DiscretePlant {
             Sink::Constant { temperature_c } => temperature_c,
             Sink::Lumped { .. } => 0.0,
         };
-        let q_rest: Vec<f64> =
-            (0..r_all).map(|i| (0..N_INPUTS).map(|k| model.modal_input(k)[i] * w_rest[k]).sum::<f64>() / lambda[i]).collect();
+        let q_rest: Vec<f64> = (0..r_all)
+            .map(|i| (0..N_INPUTS).map(|k| model.modal_input(k)[i] * w_rest[k]).sum::<f64>() / lambda[i])
+            .collect();
         let background_c = scenario.camera.background_c.unwrap_or(rig.losses.ambient_c);
         let y_rest_c: [f64; N_PATCHES] = std::array::from_fn(|p| {
-            (0..r_all).map(|i| model.mode_outputs(i)[p] * q_rest[i]).sum::<f64>() + bg_weight[p] * background_c
+            (0..r_all).map(|i| model.mode_outputs(i)[p] * q_rest[i]).sum::<f64>()
+                + bg_weight[p] * background_c
         });
         // Non-uniformity output of each mode: its cells minus their mean.
         let dev = |i: usize| -> Vec<f64> {

@@ -3,7 +3,9 @@
 //! within the limits, on the nominal plant and on one with other gains),
 //! and the controller file's validation.
 
-use plate_control::{ControlError, ControllerFile, DesignOptions, Estimator, LqiController, design, lqi_from_file};
+use plate_control::{
+    ControlError, ControllerFile, DesignOptions, Estimator, LqiController, design, lqi_from_file,
+};
 use plate_model::{Controller, ControllerKind, N_PATCHES, PerPatch, Scenario, Setpoint, frame_flags};
 
 /// A plate16-like rig (1 W modules, 200 W/(m^2 K) to a 25 deg C sink) on a
@@ -63,11 +65,14 @@ impl Truth {
     }
     fn step(&mut self, u_w: &[f64; N_PATCHES]) {
         for i in 0..self.x.len() {
-            self.x[i] = self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
+            self.x[i] =
+                self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
         }
     }
     fn points(&self) -> [f64; N_PATCHES] {
-        std::array::from_fn(|o| self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>())
+        std::array::from_fn(|o| {
+            self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>()
+        })
     }
 }
 
@@ -147,7 +152,12 @@ fn an_ffc_offset_step_and_a_dropout_do_not_reach_the_field_estimate() {
 
 /// Runs the LQI against `truth` for `n` frames; returns the last points and
 /// the largest |command| seen, counts.
-fn closed_loop(ctl: &mut LqiController, truth: &mut Truth, n: usize, noise_k: f64) -> ([f64; N_PATCHES], f64) {
+fn closed_loop(
+    ctl: &mut LqiController,
+    truth: &mut Truth,
+    n: usize,
+    noise_k: f64,
+) -> ([f64; N_PATCHES], f64) {
     let mut noise = Noise(3);
     let dt = 1.0 / 8.7;
     let mut peak = 0.0f64;

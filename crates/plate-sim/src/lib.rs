@@ -20,8 +20,8 @@ pub mod camera;
 use camera::{CameraSim, Frame};
 use plate_model::inputs::to_pwm_counts;
 use plate_model::{
-    ActuatorModel, Controller, Fault, FaultKind, Grid, Method, N_INPUTS, N_PATCHES, PerPatch, RigParams, Scenario,
-    Sink, disturbance_footprint, effective_commands, module_heat,
+    ActuatorModel, Controller, Fault, FaultKind, Grid, Method, N_INPUTS, N_PATCHES, PerPatch, RigParams,
+    Scenario, Sink, disturbance_footprint, effective_commands, module_heat,
 };
 use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper};
 use std::ops::ControlFlow;

@@ -57,7 +57,10 @@ pub(crate) struct Run {
 pub fn compare(a: CompareArgs) -> Result<()> {
     let base = plate_io::load_scenario(&a.scenario, &a.set)?;
     let Some(spec) = base.controller.clone() else {
-        bail!("{}: no [controller] section: its setpoints are what the controllers are compared on", a.scenario.display());
+        bail!(
+            "{}: no [controller] section: its setpoints are what the controllers are compared on",
+            a.scenario.display()
+        );
     };
     if !(a.sample_s > 0.0 && a.sample_s.is_finite()) {
         bail!("--sample-s {}: allowed a positive period, s", a.sample_s);
@@ -71,7 +74,8 @@ pub fn compare(a: CompareArgs) -> Result<()> {
     let runs: Vec<Result<Run>> = scenarios
         .par_iter()
         .map(|(name, s)| {
-            let (trace, energy) = run_sampled(s, a.sample_s, from_s).with_context(|| format!("controller {name}"))?;
+            let (trace, energy) =
+                run_sampled(s, a.sample_s, from_s).with_context(|| format!("controller {name}"))?;
             let metrics = metrics(&trace, from_s, a.transient_s, a.steady_s, energy);
             Ok(Run { name: name.clone(), trace, metrics })
         })
@@ -107,7 +111,8 @@ fn name_of(path: &Path) -> String {
 /// `base` with the controller of `path`, on `spec`'s setpoints and limit.
 fn with_controller(base: &Scenario, spec: &PiParams, path: &Path, allow_other: bool) -> Result<Scenario> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let table: toml::Table = toml::from_str(&text).with_context(|| format!("{}: not TOML", path.display()))?;
+    let table: toml::Table =
+        toml::from_str(&text).with_context(|| format!("{}: not TOML", path.display()))?;
     let mut s = base.clone();
     let mut ctl = if let Some(section) = table.get("controller") {
         let mut pi: PiParams = section

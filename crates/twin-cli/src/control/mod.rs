@@ -116,7 +116,8 @@ fn design(a: DesignArgs) -> Result<()> {
          # ({} modes); run it with [controller] kind = \"{kind}\", file = \"<this file>\".\n",
         scenario.grid.nx, scenario.grid.ny, scenario.camera.frame_rate_hz, opts.n_modes
     );
-    std::fs::write(&a.output, header + &file.to_toml()?).with_context(|| format!("writing {}", a.output.display()))?;
+    std::fs::write(&a.output, header + &file.to_toml()?)
+        .with_context(|| format!("writing {}", a.output.display()))?;
     outln!("{}", a.output.display());
     Ok(())
 }

@@ -42,33 +42,58 @@ fn figure(runs: &[Run], file: &Path, x: (f64, f64), what: &str, opts: &PlotOptio
     let sz = Sizes::new(opts);
     let root = BitMapBackend::new(file, (opts.width_px, opts.height_px)).into_drawing_area();
     root.fill(&WHITE)?;
-    let items: Vec<(Swatch, String)> =
-        runs.iter().enumerate().map(|(i, r)| (Swatch::Line(COLORS[i % COLORS.len()]), r.name.clone())).collect();
+    let items: Vec<(Swatch, String)> = runs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (Swatch::Line(COLORS[i % COLORS.len()]), r.name.clone()))
+        .collect();
     let about = "Noise-free simulation: max - min of the field over all plate cells; mean over the 16 points of \
                  |setpoint - point|; mean of the 16 commands.";
     let header_h = draw_header(&root, &format!("Controllers compared: {what}"), about, &items, &sz)?;
     let in_x = |t: f64| t >= x.0 && t <= x.1;
     let panels: [(&str, Box<dyn Fn(&Run) -> Series>); 3] = [
-        ("max - min over the plate (K)", Box::new(move |r: &Run| {
-            r.trace.t_s.iter().zip(&r.trace.maxmin_k).filter(|(t, _)| in_x(**t)).map(|(t, v)| (*t, *v)).collect()
-        })),
-        ("mean |setpoint - point| (K)", Box::new(move |r: &Run| {
-            (0..r.trace.t_s.len())
-                .filter(|&k| in_x(r.trace.t_s[k]))
-                .filter_map(|k| {
-                    let e: Vec<f64> = (0..N_PATCHES)
-                        .filter_map(|p| r.trace.setpoints_c[k][p].map(|s| (s - r.trace.points_c[k][p]).abs()))
-                        .collect();
-                    (!e.is_empty()).then(|| (r.trace.t_s[k], e.iter().sum::<f64>() / e.len() as f64))
-                })
-                .collect()
-        })),
-        ("mean command (counts)", Box::new(move |r: &Run| {
-            (0..r.trace.t_s.len())
-                .filter(|&k| in_x(r.trace.t_s[k]))
-                .map(|k| (r.trace.t_s[k], r.trace.commands[k].iter().map(|&c| f64::from(c)).sum::<f64>() / 16.0))
-                .collect()
-        })),
+        (
+            "max - min over the plate (K)",
+            Box::new(move |r: &Run| {
+                r.trace
+                    .t_s
+                    .iter()
+                    .zip(&r.trace.maxmin_k)
+                    .filter(|(t, _)| in_x(**t))
+                    .map(|(t, v)| (*t, *v))
+                    .collect()
+            }),
+        ),
+        (
+            "mean |setpoint - point| (K)",
+            Box::new(move |r: &Run| {
+                (0..r.trace.t_s.len())
+                    .filter(|&k| in_x(r.trace.t_s[k]))
+                    .filter_map(|k| {
+                        let e: Vec<f64> = (0..N_PATCHES)
+                            .filter_map(|p| {
+                                r.trace.setpoints_c[k][p].map(|s| (s - r.trace.points_c[k][p]).abs())
+                            })
+                            .collect();
+                        (!e.is_empty()).then(|| (r.trace.t_s[k], e.iter().sum::<f64>() / e.len() as f64))
+                    })
+                    .collect()
+            }),
+        ),
+        (
+            "mean command (counts)",
+            Box::new(move |r: &Run| {
+                (0..r.trace.t_s.len())
+                    .filter(|&k| in_x(r.trace.t_s[k]))
+                    .map(|k| {
+                        (
+                            r.trace.t_s[k],
+                            r.trace.commands[k].iter().map(|&c| f64::from(c)).sum::<f64>() / 16.0,
+                        )
+                    })
+                    .collect()
+            }),
+        ),
     ];
     let (w, h) = root.dim_in_pixel();
     let (w, h) = (w as i32, h as i32);
@@ -89,7 +114,8 @@ fn figure(runs: &[Run], file: &Path, x: (f64, f64), what: &str, opts: &PlotOptio
         let sides = TickSides { bottom: true, left: true, right: None };
         draw_axes(&root, &mut chart, x, (lo, hi), n, sides, true, &|v, t| tick_text(v, t), &sz)?;
         for (j, s) in series.iter().enumerate() {
-            chart.draw_series(LineSeries::new(s.iter().copied(), COLORS[j % COLORS.len()].stroke_width(2)))?;
+            chart
+                .draw_series(LineSeries::new(s.iter().copied(), COLORS[j % COLORS.len()].stroke_width(2)))?;
         }
         panel_title(&root, chart.plotting_area().get_pixel_range(), title, &sz)?;
     }
@@ -97,7 +123,8 @@ fn figure(runs: &[Run], file: &Path, x: (f64, f64), what: &str, opts: &PlotOptio
         &root,
         "time (s)",
         (left + (w - left) / 2, h - sz.pad),
-        Label::new(sz.text).at(plotters::style::text_anchor::HPos::Center, plotters::style::text_anchor::VPos::Bottom),
+        Label::new(sz.text)
+            .at(plotters::style::text_anchor::HPos::Center, plotters::style::text_anchor::VPos::Bottom),
     )?;
     root.present()?;
     Ok(())
