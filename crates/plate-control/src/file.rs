@@ -168,7 +168,11 @@ impl ControllerFile {
     pub fn plant(&self) -> Result<DiscretePlant, ControlError> {
         let p = &self.plant;
         let r = p.rates_per_s.len();
-        if r == 0 || p.rates_per_s.iter().any(|l| !(l.is_finite() && *l > 0.0)) || !(p.dt_s > 0.0) {
+        if r == 0
+            || p.rates_per_s.iter().any(|l| !l.is_finite() || *l <= 0.0)
+            || !p.dt_s.is_finite()
+            || p.dt_s <= 0.0
+        {
             return Err(ControlError::File {
                 key: "plant.rates_per_s".into(),
                 found: format!("{r} rates, dt {}", p.dt_s),

@@ -60,13 +60,7 @@ pub fn design_gain(plant: &DiscretePlant, noise: &KalmanNoise) -> Result<Mat<f64
 pub(crate) fn augmented_a(plant: &DiscretePlant) -> Mat<f64> {
     let r = plant.n_states();
     Mat::from_fn(r + N_PATCHES, r + N_PATCHES, |i, j| match (i < r, j < r) {
-        (true, true) => {
-            if i == j {
-                plant.decay[i]
-            } else {
-                0.0
-            }
-        }
+        (true, true) if i == j => plant.decay[i],
         (true, false) => plant.b_u[(i, j - r)],
         (false, false) if i == j => 1.0,
         _ => 0.0,

@@ -239,34 +239,37 @@ fn key_of(e: ControlError) -> String {
 fn bad_weights_a_zero_horizon_and_a_file_for_another_plant_are_errors_naming_the_key() {
     let s = scenario();
     let bad = DesignOptions { q_uniformity_per_k2: -1.0, ..DesignOptions::default() };
-    assert_eq!(key_of(design(&s, ControllerKind::Lqi, &bad).unwrap_err()), "design.q_uniformity_per_k2");
+    assert_eq!(
+        key_of(design(&s, ControllerKind::Lqi, &bad).expect_err("refused")),
+        "design.q_uniformity_per_k2"
+    );
     let bad = DesignOptions { r_per_w2: 0.0, ..DesignOptions::default() };
-    assert_eq!(key_of(design(&s, ControllerKind::Lqi, &bad).unwrap_err()), "design.r_per_w2");
+    assert_eq!(key_of(design(&s, ControllerKind::Lqi, &bad).expect_err("refused")), "design.r_per_w2");
     let bad = DesignOptions { r_per_w2: f64::NAN, ..DesignOptions::default() };
-    assert_eq!(key_of(design(&s, ControllerKind::Lqi, &bad).unwrap_err()), "design.r_per_w2");
+    assert_eq!(key_of(design(&s, ControllerKind::Lqi, &bad).expect_err("refused")), "design.r_per_w2");
     let zero = DesignOptions { horizon: 0, ..DesignOptions::default() };
-    assert_eq!(key_of(design(&s, ControllerKind::Mpc, &zero).unwrap_err()), "design.horizon");
+    assert_eq!(key_of(design(&s, ControllerKind::Mpc, &zero).expect_err("refused")), "design.horizon");
 
     let file = lqi_file(&s);
     let mut other_grid = s.clone();
     other_grid.grid.nx = 40;
-    let e = file.check_against(&other_grid, false).unwrap_err();
+    let e = file.check_against(&other_grid, false).expect_err("refused");
     assert!(e.to_string().contains("20 x 20") && e.to_string().contains("40 x 20"), "{e}");
     assert_eq!(key_of(e), "plant.grid_nx");
     let mut other_params = s.clone();
     other_params.losses.loss_w_per_m2_k = 12.0;
-    assert_eq!(key_of(file.check_against(&other_params, false).unwrap_err()), "plant.params_digest");
+    assert_eq!(key_of(file.check_against(&other_params, false).expect_err("refused")), "plant.params_digest");
     file.check_against(&other_params, true).expect("allowed for a robustness study");
     let mut other_rate = s.clone();
     other_rate.camera.frame_rate_hz = 9.0;
-    assert_eq!(key_of(file.check_against(&other_rate, true).unwrap_err()), "plant.dt_s");
+    assert_eq!(key_of(file.check_against(&other_rate, true).expect_err("refused")), "plant.dt_s");
 
     // A damaged matrix in the file.
     let mut damaged = file.clone();
     damaged.lqi.k_x.pop();
-    assert_eq!(key_of(lqi_from_file(&damaged, step_to(1.0), 100.0).unwrap_err()), "lqi.k_x");
+    assert_eq!(key_of(lqi_from_file(&damaged, step_to(1.0), 100.0).expect_err("refused")), "lqi.k_x");
     let text = file.to_toml().expect("toml").replace("q_points_per_k2 = 1.0", "q_points_per_k2 = -2.0");
-    assert_eq!(key_of(ControllerFile::parse(&text).unwrap_err()), "design.q_points_per_k2");
+    assert_eq!(key_of(ControllerFile::parse(&text).expect_err("refused")), "design.q_points_per_k2");
 }
 
 #[test]
@@ -285,6 +288,6 @@ fn a_scenario_runs_its_lqi_through_build_controller_and_refuses_a_mismatched_fil
     });
     assert!(plate_control::build_controller(&s).expect("builds").is_some());
     s.grid.nx = 30;
-    let e = plate_control::build_controller(&s).unwrap_err();
+    let e = plate_control::build_controller(&s).expect_err("refused");
     assert!(e.to_string().contains("plant.grid_nx"), "{e}");
 }

@@ -37,6 +37,8 @@ pub fn plot_compare(runs: &[Run], from_s: f64, dir: &Path) -> Result<Vec<PathBuf
 }
 
 type Series = Vec<(f64, f64)>;
+/// A panel: its title and how it reads a run.
+type Panel<'a> = (&'static str, Box<dyn Fn(&Run) -> Series + 'a>);
 
 fn figure(runs: &[Run], file: &Path, x: (f64, f64), what: &str, opts: &PlotOptions) -> Result<()> {
     let sz = Sizes::new(opts);
@@ -51,7 +53,7 @@ fn figure(runs: &[Run], file: &Path, x: (f64, f64), what: &str, opts: &PlotOptio
                  |setpoint - point|; mean of the 16 commands.";
     let header_h = draw_header(&root, &format!("Controllers compared: {what}"), about, &items, &sz)?;
     let in_x = |t: f64| t >= x.0 && t <= x.1;
-    let panels: [(&str, Box<dyn Fn(&Run) -> Series>); 3] = [
+    let panels: [Panel; 3] = [
         (
             "max - min over the plate (K)",
             Box::new(move |r: &Run| {
@@ -101,7 +103,7 @@ fn figure(runs: &[Run], file: &Path, x: (f64, f64), what: &str, opts: &PlotOptio
     let bottom = (3.0 * sz.tick) as i32;
     let ph = (h - header_h - sz.pad - bottom) / 3;
     for (i, (title, f)) in panels.iter().enumerate() {
-        let series: Vec<Series> = runs.iter().map(|r| f(r)).collect();
+        let series: Vec<Series> = runs.iter().map(f).collect();
         let (lo, hi) = series
             .iter()
             .flatten()
