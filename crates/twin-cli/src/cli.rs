@@ -171,9 +171,14 @@ pub struct RunArgs {
 
 /// `twin sweep`.
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct SweepArgs {
+    /// `twin sweep merge DIR`.
+    #[command(subcommand)]
+    pub command: Option<SweepCommand>,
     /// The sweep file (TOML).
-    pub sweep: PathBuf,
+    #[arg(required = true)]
+    pub sweep: Option<PathBuf>,
     /// Output directory (default out/<sweep name>).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
@@ -186,6 +191,58 @@ pub struct SweepArgs {
     /// No progress bars.
     #[arg(short, long)]
     pub quiet: bool,
+    /// Keep the runs already complete in DIR (row in its summary CSV and
+    /// recording readable), run only the others; implies `-o DIR`.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// Submitting the sweep to Slurm as a job array (`--slurm`).
+    #[command(flatten)]
+    pub slurm: SlurmArgs,
+}
+
+/// `twin sweep merge`.
+#[derive(Debug, Subcommand)]
+pub enum SweepCommand {
+    /// Merge the shard summaries in DIR into DIR/summary.csv (refuses missing or duplicated runs).
+    Merge {
+        /// The sweep's output directory (holds sweep-manifest.toml and summary-shard-*.csv).
+        dir: PathBuf,
+    },
+}
+
+/// `twin sweep --slurm` options (README "Sweeps on Slurm").
+#[derive(Debug, Args)]
+pub struct SlurmArgs {
+    /// Submit as one Slurm job array (scripts, job ids and logs in DIR/slurm/) plus a merge job.
+    #[arg(long)]
+    pub slurm: bool,
+    /// Array tasks, one shard each (default: min(runs, 100)).
+    #[arg(long, value_name = "N", requires = "slurm")]
+    pub tasks: Option<usize>,
+    /// At most K array tasks at once (`--array=0-(N-1)%K`).
+    #[arg(long, value_name = "K", requires = "slurm")]
+    pub max_parallel: Option<usize>,
+    /// Slurm partition.
+    #[arg(long, requires = "slurm")]
+    pub partition: Option<String>,
+    /// Time limit per task (Slurm's format, e.g. 30:00 or 1-00:00:00).
+    #[arg(long, requires = "slurm")]
+    pub time: Option<String>,
+    /// CPUs per task, passed on as `--jobs` inside the task (default 1).
+    #[arg(long, value_name = "C", requires = "slurm")]
+    pub cpus_per_task: Option<usize>,
+    /// Memory per task (Slurm's format, e.g. 2G).
+    #[arg(long, requires = "slurm")]
+    pub mem: Option<String>,
+    /// Passed through to sbatch for both jobs (repeatable), e.g. --sbatch-arg=--account=lab.
+    #[arg(long, value_name = "ARG", allow_hyphen_values = true, requires = "slurm")]
+    pub sbatch_arg: Vec<String>,
+    /// Block until the merge is done, showing finished runs; non-zero exit when a task fails.
+    #[arg(long, requires = "slurm")]
+    pub wait: bool,
+    /// Write and print the batch scripts, submit nothing.
+    #[arg(long, requires = "slurm")]
+    pub dry_run: bool,
 }
 
 /// `twin info`.

@@ -15,17 +15,25 @@
 //! seeds innermost) is named `<name>-<i:04>`. `--shard I/N` keeps the runs
 //! with i mod N = I - 1; shards write `summary-shard-I-of-N.csv` with the
 //! same header, so that concatenating them (minus repeated headers) and
-//! sorting by `run` gives the whole sweep.
+//! sorting by `run` gives the whole sweep (`twin sweep merge DIR`, in
+//! sweep/merge.rs). `--slurm` submits the shards as a job array
+//! (sweep/slurm.rs); `--resume DIR` keeps the runs already complete there.
 
-use crate::cli::SweepArgs;
+mod merge;
+mod slurm;
+mod slurm_wait;
+pub mod summary;
+
+use crate::cli::{SweepArgs, SweepCommand};
 use crate::progress;
 use crate::run::run_one;
 use anyhow::{Context, bail};
-use plate_model::N_PATCHES;
+use plate_model::Scenario;
 use rayon::prelude::*;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -107,119 +115,188 @@ fn expand(f: &SweepFile, path: &Path) -> anyhow::Result<Vec<SweepRun>> {
     Ok(runs)
 }
 
+/// A sweep file read and expanded, every run's scenario loaded.
+pub struct Plan {
+    /// The sweep file, as given.
+    pub path: PathBuf,
+    /// The sweep's name.
+    pub name: String,
+    /// The swept keys, in column order.
+    pub keys: Vec<String>,
+    /// Every run of the whole sweep.
+    pub runs: Vec<SweepRun>,
+    /// The scenario of each run (same order).
+    pub scenarios: Vec<Scenario>,
+}
+
+impl Plan {
+    /// Reads and expands `path`; loads every run's scenario, so that a bad
+    /// value fails before anything runs (or is submitted).
+    pub fn load(path: &Path) -> anyhow::Result<Plan> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let file: SweepFile =
+            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let base = dir.join(&file.base);
+        let name = file
+            .name
+            .clone()
+            .unwrap_or_else(|| path.file_stem().map_or("sweep".into(), |s| s.to_string_lossy().into()));
+        let runs = expand(&file, path)?;
+        let mut scenarios = Vec::with_capacity(runs.len());
+        for r in &runs {
+            let mut overrides = file.set.clone();
+            overrides.extend(r.values.iter().map(|(k, v)| format!("{k}={v}")));
+            let mut s = plate_io::load_scenario(&base, &overrides)
+                .with_context(|| format!("sweep run {}", r.index))?;
+            if let Some(seed) = r.seed {
+                s.run.seed = seed;
+            }
+            s.name = format!("{name}-{:04}", r.index);
+            scenarios.push(s);
+        }
+        let keys = file.values.keys().cloned().collect();
+        Ok(Plan { path: path.to_owned(), name, keys, runs, scenarios })
+    }
+
+    /// The summary's columns.
+    pub fn header(&self) -> Vec<String> {
+        summary::header(&self.keys, &[])
+    }
+
+    /// The summary CSV's file name for a shard (or the whole sweep).
+    pub fn csv_name(shard: Option<(usize, usize)>) -> String {
+        match shard {
+            Some((i, n)) => format!("summary-shard-{i}-of-{n}.csv"),
+            None => "summary.csv".into(),
+        }
+    }
+
+    /// The rows already in `csv` that are complete and belong to this
+    /// sweep's runs, by run index.
+    pub fn complete_rows(&self, csv: &Path) -> anyhow::Result<BTreeMap<usize, Vec<String>>> {
+        let mut done = BTreeMap::new();
+        if !csv.exists() {
+            return Ok(done);
+        }
+        let (header, rows) = summary::read_rows(csv)?;
+        summary::check_header(csv, &header, &self.header())?;
+        for row in rows {
+            let Some(i) = row.first().and_then(|c| c.parse::<usize>().ok()) else { continue };
+            let Some((r, s)) = self.runs.get(i).zip(self.scenarios.get(i)) else { continue };
+            let id = summary::identity(r, s);
+            if row.len() >= id.len() && row[..id.len()] == id[..] && summary::row_is_complete(&header, &row) {
+                done.insert(i, row);
+            }
+        }
+        Ok(done)
+    }
+}
+
 /// The `twin sweep` command.
 pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
-    let text =
-        std::fs::read_to_string(&args.sweep).with_context(|| format!("reading {}", args.sweep.display()))?;
-    let file: SweepFile =
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", args.sweep.display()))?;
-    let dir = args.sweep.parent().unwrap_or(Path::new("."));
-    let base = dir.join(&file.base);
-    let name = file
-        .name
-        .clone()
-        .unwrap_or_else(|| args.sweep.file_stem().map_or("sweep".into(), |s| s.to_string_lossy().into()));
-    let mut runs = expand(&file, &args.sweep)?;
+    if let Some(SweepCommand::Merge { dir }) = &args.command {
+        return merge::merge(dir);
+    }
+    let Some(path) = args.sweep.clone() else { bail!("twin sweep: give a sweep file (or `merge DIR`)") };
+    let plan = Plan::load(&path)?;
+    if args.slurm.slurm {
+        return slurm::submit(&args, &plan);
+    }
+    run_local(&args, &plan)
+}
+
+fn run_local(args: &SweepArgs, plan: &Plan) -> anyhow::Result<()> {
     let shard = args.shard.as_deref().map(parse_shard).transpose()?;
-    if let Some((i, n)) = shard {
-        runs.retain(|r| r.index % n == i - 1);
-    }
-    // Load every run's scenario first: a bad value fails before anything runs.
-    let mut scenarios = Vec::with_capacity(runs.len());
-    for r in &runs {
-        let mut overrides = file.set.clone();
-        overrides.extend(r.values.iter().map(|(k, v)| format!("{k}={v}")));
-        let mut s =
-            plate_io::load_scenario(&base, &overrides).with_context(|| format!("sweep run {}", r.index))?;
-        if let Some(seed) = r.seed {
-            s.run.seed = seed;
+    let out_dir = match (&args.resume, &args.output) {
+        (Some(r), Some(o)) if r != o => {
+            bail!("--resume {} and -o {}: give one directory", r.display(), o.display())
         }
-        s.name = format!("{name}-{:04}", r.index);
-        scenarios.push(s);
-    }
-    let out_dir = args.output.clone().unwrap_or_else(|| Path::new("out").join(&name));
+        (Some(d), _) | (None, Some(d)) => d.clone(),
+        (None, None) => Path::new("out").join(&plan.name),
+    };
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let manifest =
+        summary::Manifest { name: plan.name.clone(), runs: plan.runs.len(), sweep: plan.path.clone() };
+    summary::write_manifest(&out_dir, &manifest)?;
+    let csv_path = out_dir.join(Plan::csv_name(shard));
+    let header = plan.header();
+    // Resume: rows already complete are kept as they are, their runs not run again.
+    let kept = if args.resume.is_some() { plan.complete_rows(&csv_path)? } else { BTreeMap::new() };
+    let todo: Vec<usize> = (0..plan.runs.len())
+        .filter(|&i| shard.is_none_or(|(k, n)| i % n == k - 1) && !kept.contains_key(&i))
+        .collect();
+    let n_shard = todo.len() + kept.len();
+    // Rows go to the CSV as runs finish (a killed task keeps what it
+    // finished; `--wait` counts them), then the file is rewritten sorted.
+    let mut w =
+        csv::Writer::from_path(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?;
+    w.write_record(&header)?;
+    for row in kept.values() {
+        w.write_record(row)?;
+    }
+    w.flush()?;
+    let writer = Mutex::new(w);
     let stop = progress::install_ctrlc()?;
     let multi = progress::multi(args.quiet);
-    let bar = progress::count_bar(&multi, scenarios.len());
+    let bar = progress::count_bar(&multi, todo.len());
     let jobs =
         args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build()?;
     let t0 = std::time::Instant::now();
-    let results: Vec<_> = pool.install(|| {
-        scenarios
-            .par_iter()
-            .map(|s| {
-                let r = run_one(
-                    s,
-                    &out_dir.join(format!("{}.h5", s.name)),
-                    &Default::default(),
-                    None,
-                    stop.clone(),
-                );
+    let rows: Vec<anyhow::Result<Vec<String>>> = pool.install(|| {
+        todo.par_iter()
+            .map(|&i| {
+                let (r, s) = (&plan.runs[i], &plan.scenarios[i]);
+                let out = out_dir.join(format!("{}.h5", s.name));
+                let row = match run_one(s, &out, &Default::default(), None, stop.clone()) {
+                    Ok(rep) => Ok(summary::row(r, s, &rep, &[])),
+                    Err(e) => {
+                        eprintln!("error: {}: {e:#}", s.name);
+                        Err(e)
+                    }
+                };
+                let line =
+                    row.as_ref().map_or_else(|e| summary::error_row(r, s, e, header.len()), Clone::clone);
+                let mut w = writer.lock().map_err(|_| anyhow::anyhow!("summary writer poisoned"))?;
+                w.write_record(&line)
+                    .and_then(|()| Ok(w.flush()?))
+                    .with_context(|| format!("writing {}", csv_path.display()))?;
                 if let Some(b) = &bar {
                     b.inc(1);
                 }
-                r
+                row.map(|_| line)
             })
             .collect()
     });
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let csv_name = match shard {
-        Some((i, n)) => format!("summary-shard-{i}-of-{n}.csv"),
-        None => "summary.csv".into(),
-    };
-    let csv_path = out_dir.join(csv_name);
-    let mut w =
-        csv::Writer::from_path(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?;
-    let keys: Vec<String> = file.values.keys().cloned().collect();
-    let mut header = vec!["run".to_string(), "name".into(), "seed".into()];
-    header.extend(keys.iter().cloned());
-    header.extend(["status", "simulated_s", "wall_s", "final_mean_c"].map(String::from));
-    header.extend((0..N_PATCHES).map(|p| format!("final_p{p}_c")));
-    header.extend(["peak_max_c", "tracking_rms_k", "pumped_heat_j", "recording"].map(String::from));
-    w.write_record(&header)?;
-    let mut failed = 0;
-    for ((r, s), res) in runs.iter().zip(&scenarios).zip(&results) {
-        let mut row = vec![r.index.to_string(), s.name.clone(), s.run.seed.to_string()];
-        row.extend(r.values.iter().map(|(_, v)| v.clone()));
-        match res {
-            Ok(rep) => {
-                let f = rep.summary.final_points_c;
-                row.push(if rep.summary.stopped_early { "stopped" } else { "ok" }.into());
-                row.push(format!("{:.3}", rep.summary.simulated_s));
-                row.push(format!("{:.3}", rep.wall_s));
-                row.push(format!("{:.4}", f.iter().sum::<f64>() / N_PATCHES as f64));
-                row.extend(f.iter().map(|v| format!("{v:.4}")));
-                row.push(format!(
-                    "{:.4}",
-                    rep.summary.peak_points_c.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
-                ));
-                row.push(rep.summary.tracking_rms_k.map_or(String::new(), |t| format!("{t:.4}")));
-                row.push(format!("{:.2}", rep.summary.pumped_heat_j));
-                row.push(rep.path.display().to_string());
-            }
-            Err(e) => {
-                failed += 1;
-                eprintln!("error: {}: {e:#}", s.name);
-                row.push(format!("error: {e}"));
-                row.resize(header.len(), String::new());
-            }
-        }
-        w.write_record(&row)?;
+    drop(writer);
+    let failed = rows.iter().filter(|r| r.is_err()).count();
+    let mut all: Vec<Vec<String>> = kept.into_values().collect();
+    for (&i, r) in todo.iter().zip(&rows) {
+        all.push(match r {
+            Ok(row) => row.clone(),
+            Err(e) => summary::error_row(&plan.runs[i], &plan.scenarios[i], e, header.len()),
+        });
     }
-    w.flush()?;
+    summary::write_sorted(&csv_path, &header, all)?;
     let wall = t0.elapsed().as_secs_f64();
     outln!(
-        "{name}: {} runs in {wall:.2} s wall on {jobs} threads ({:.2} runs/s) -> {}",
-        runs.len(),
-        runs.len() as f64 / wall.max(1e-9),
+        "{}: {} runs in {wall:.2} s wall on {jobs} threads ({:.2} runs/s){} -> {}",
+        plan.name,
+        todo.len(),
+        todo.len() as f64 / wall.max(1e-9),
+        if n_shard > todo.len() {
+            format!(", {} kept from before", n_shard - todo.len())
+        } else {
+            String::new()
+        },
         csv_path.display()
     );
     if failed > 0 {
-        bail!("{failed} of {} runs failed", runs.len());
+        bail!("{failed} of {} runs failed", todo.len());
     }
     Ok(())
 }
