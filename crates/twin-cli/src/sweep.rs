@@ -9,6 +9,8 @@
 //! [values]
 //! "material.conductivity_w_per_m_k" = [150.0, 167.0, 190.0]
 //! "losses.loss_w_per_m2_k" = [10, 15]
+//! [shadow]                              # optional: a study (sweep/shadow.rs)
+//! params = "fitted.toml"                # detector's parameters; adds score columns
 //! ```
 //!
 //! Run i (0-based, in expansion order: keys sorted, the last key fastest,
@@ -20,6 +22,7 @@
 //! (sweep/slurm.rs); `--resume DIR` keeps the runs already complete there.
 
 mod merge;
+pub mod shadow;
 mod slurm;
 mod slurm_wait;
 pub mod summary;
@@ -48,6 +51,9 @@ struct SweepFile {
     set: Vec<String>,
     #[serde(default)]
     values: BTreeMap<String, Vec<toml::Value>>,
+    /// Each run's recording replayed through the detector and scored (sweep/shadow.rs).
+    #[serde(default)]
+    shadow: Option<shadow::ShadowSpec>,
 }
 
 #[derive(Debug, Default, Deserialize, PartialEq)]
@@ -127,6 +133,8 @@ pub struct Plan {
     pub runs: Vec<SweepRun>,
     /// The scenario of each run (same order).
     pub scenarios: Vec<Scenario>,
+    /// The detector each run's recording is replayed through, if asked for.
+    pub shadow: Option<shadow::Shadow>,
 }
 
 impl Plan {
@@ -156,12 +164,14 @@ impl Plan {
             scenarios.push(s);
         }
         let keys = file.values.keys().cloned().collect();
-        Ok(Plan { path: path.to_owned(), name, keys, runs, scenarios })
+        let shadow = file.shadow.as_ref().map(|sp| shadow::Shadow::load(sp, dir)).transpose()?;
+        Ok(Plan { path: path.to_owned(), name, keys, runs, scenarios, shadow })
     }
 
     /// The summary's columns.
     pub fn header(&self) -> Vec<String> {
-        summary::header(&self.keys, &[])
+        let extra: &[&str] = if self.shadow.is_some() { &shadow::COLUMNS } else { &[] };
+        summary::header(&self.keys, extra)
     }
 
     /// The summary CSV's file name for a shard (or the whole sweep).
@@ -249,8 +259,12 @@ fn run_local(args: &SweepArgs, plan: &Plan) -> anyhow::Result<()> {
             .map(|&i| {
                 let (r, s) = (&plan.runs[i], &plan.scenarios[i]);
                 let out = out_dir.join(format!("{}.h5", s.name));
-                let row = match run_one(s, &out, &Default::default(), None, stop.clone()) {
-                    Ok(rep) => Ok(summary::row(r, s, &rep, &[])),
+                let shadowed = |rep: crate::run::RunReport| match &plan.shadow {
+                    Some(sh) => sh.run(&rep.path, &stop).map(|cells| summary::row(r, s, &rep, &cells)),
+                    None => Ok(summary::row(r, s, &rep, &[])),
+                };
+                let row = match run_one(s, &out, &Default::default(), None, stop.clone()).and_then(shadowed) {
+                    Ok(row) => Ok(row),
                     Err(e) => {
                         eprintln!("error: {}: {e:#}", s.name);
                         Err(e)
@@ -309,7 +323,15 @@ mod tests {
         let mut values = BTreeMap::new();
         values.insert("a".into(), vec![toml::Value::Integer(1), toml::Value::Integer(2)]);
         values.insert("b".into(), vec![toml::Value::Float(0.5), toml::Value::Float(1.5)]);
-        SweepFile { name: None, base: "x.toml".into(), combine, seeds: vec![7, 8], set: vec![], values }
+        SweepFile {
+            name: None,
+            base: "x.toml".into(),
+            combine,
+            seeds: vec![7, 8],
+            set: vec![],
+            values,
+            shadow: None,
+        }
     }
 
     #[test]
