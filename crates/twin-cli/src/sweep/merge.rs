@@ -31,13 +31,12 @@ fn list(names: &[String], max: usize) -> String {
     s
 }
 
+/// Rows by run index.
+type Rows = BTreeMap<usize, Vec<String>>;
+
 /// Every row of the shard files, keyed by run index; refuses a header that
 /// differs between files, a run index outside the sweep, and duplicates.
-fn gather(
-    dir: &Path,
-    runs: usize,
-    name: &str,
-) -> anyhow::Result<(Vec<String>, BTreeMap<usize, Vec<String>>)> {
+fn gather(dir: &Path, runs: usize, name: &str) -> anyhow::Result<(Vec<String>, Rows)> {
     let files = shard_files(dir)?;
     if files.is_empty() {
         bail!("{}: no summary-shard-*.csv to merge", dir.display());
