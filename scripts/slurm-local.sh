@@ -92,7 +92,7 @@ EOF
 }
 
 alive() { # pidfile
-  [ -f "$1" ] && $SUDO kill -0 "$(cat "$1")" 2>/dev/null
+  [ -f "$1" ] && $SUDO kill -0 "$(cat "$1" 2>/dev/null)" 2>/dev/null
 }
 
 logs() {
