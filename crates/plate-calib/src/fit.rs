@@ -41,6 +41,20 @@ pub enum ModelKind {
     FoDelay,
 }
 
+impl std::str::FromStr for ModelKind {
+    type Err = String;
+
+    /// `fo`, `fopdt` or `fo-delay` (`twin identify --model`); the error says what is allowed.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "fo" => Ok(ModelKind::Fo),
+            "fopdt" => Ok(ModelKind::Fopdt),
+            "fo-delay" => Ok(ModelKind::FoDelay),
+            _ => Err("allowed: fo, fopdt, fo-delay".into()),
+        }
+    }
+}
+
 impl ModelKind {
     fn has_alpha(self) -> bool {
         !matches!(self, ModelKind::Fopdt)

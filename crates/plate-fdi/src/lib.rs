@@ -15,5 +15,5 @@ pub mod shadow;
 
 pub use alarm::{Alarm, AlarmEvent, parse_alarm_lines};
 pub use detector::{Detector, DetectorConfig, DetectorPhase, Status};
-pub use score::{FaultScore, ScoreReport, ScoreSummary, score};
+pub use score::{FaultScore, ScoreReport, ScoreSummary, score, scoring_duration_s};
 pub use shadow::{ShadowError, ShadowModel};

@@ -194,6 +194,19 @@ fn median_of_sorted(v: &[f64]) -> Option<f64> {
     }
 }
 
+/// The duration false alarms are counted over, s, and where it came from:
+/// a recording's frames' span, else (no frames) the latest finite label time.
+pub fn scoring_duration_s(frame_times: &[f64], labels: &[Fault]) -> (f64, String) {
+    if let (Some(t0), Some(t1)) = (frame_times.first(), frame_times.last()) {
+        return (t1 - t0, "from the first to the last frame".into());
+    }
+    let end = labels
+        .iter()
+        .map(|f| if f.t_end_s.is_finite() { f.t_end_s } else { f.t_start_s })
+        .fold(0.0_f64, f64::max);
+    (end, "the recording has no frames: taken as the latest label end".into())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -399,3 +412,4 @@ mod tests {
         }
     }
 }
+

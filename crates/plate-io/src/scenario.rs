@@ -105,6 +105,22 @@ pub struct ParamsFile {
     pub provenance: Option<toml::Table>,
 }
 
+impl ParamsFile {
+    /// Puts this file's rig (plate, material, losses, sink, patches) and
+    /// camera mapping, when it has one, into `s`; the caller validates `s`.
+    pub fn apply_to(&self, s: &mut Scenario) {
+        let rig = self.rig.clone();
+        s.plate = rig.plate;
+        s.material = rig.material;
+        s.losses = rig.losses;
+        s.sink = rig.sink;
+        s.patches = rig.patches;
+        if let Some(m) = &self.camera {
+            s.camera.set_mapping(m);
+        }
+    }
+}
+
 /// Reads a parameter file.
 pub fn load_params(path: &Path) -> Result<ParamsFile, ScenarioError> {
     let text = read(path)?;
@@ -148,6 +164,14 @@ pub fn write_params(path: &Path, params: &ParamsFile) -> Result<(), ScenarioErro
 /// it is not one (`solver.method=bdf2`).
 pub fn load_scenario(path: &Path, overrides: &[String]) -> Result<Scenario, ScenarioError> {
     let text = read(path)?;
+    load_scenario_text(path, &text, overrides)
+}
+
+/// As [`load_scenario`], for a scenario's TOML text already in memory (one
+/// built from a Python dict): `path` names it in error messages, and
+/// relative paths in it (`params_file`, tables) resolve against its parent.
+pub fn load_scenario_text(path: &Path, text: &str, overrides: &[String]) -> Result<Scenario, ScenarioError> {
+    let text = text.to_owned();
     let own = parse_doc(path, &text)?;
     // The file alone must fit the schema: its errors then carry its own lines.
     let _: Scenario = toml::from_str(&text).map_err(|e| parse_error(path, &e))?;

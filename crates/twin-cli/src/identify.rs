@@ -16,17 +16,9 @@ const PROTOCOL: &str = include_str!("../../../scenarios/identification.toml");
 
 /// The `twin identify` command.
 pub fn identify(a: IdentifyArgs) -> anyhow::Result<()> {
-    let model = match a.model.as_str() {
-        "fo" => ModelKind::Fo,
-        "fopdt" => ModelKind::Fopdt,
-        "fo-delay" => ModelKind::FoDelay,
-        m => bail!("--model {m}: allowed: fo, fopdt, fo-delay"),
-    };
-    let channels = match a.channels.as_str() {
-        "diag" => ChannelSelection::Diag,
-        "all" => ChannelSelection::All,
-        c => bail!("--channels {c}: allowed: diag, all"),
-    };
+    let model: ModelKind = a.model.parse().map_err(|e| anyhow::anyhow!("--model {}: {e}", a.model))?;
+    let channels: ChannelSelection =
+        a.channels.parse().map_err(|e| anyhow::anyhow!("--channels {}: {e}", a.channels))?;
     let params = a.params.as_deref().or(a.from_twin.as_deref()).map(plate_io::load_params).transpose()?;
     let input_unit = match a.input_unit.as_str() {
         "percent" => InputUnit::Percent,
@@ -67,16 +59,7 @@ pub fn identify(a: IdentifyArgs) -> anyhow::Result<()> {
 
 fn run_protocol(params: &Path, grid: &str, out: &Path) -> anyhow::Result<()> {
     let mut s: Scenario = toml::from_str(PROTOCOL).context("the built-in identification protocol")?;
-    let pf = plate_io::load_params(params)?;
-    let rig = pf.rig;
-    s.plate = rig.plate;
-    s.material = rig.material;
-    s.losses = rig.losses;
-    s.sink = rig.sink;
-    s.patches = rig.patches;
-    if let Some(m) = &pf.camera {
-        s.camera.set_mapping(m);
-    }
+    plate_io::load_params(params)?.apply_to(&mut s);
     let (nx, ny) = crate::run::parse_grid(grid)?;
     s.grid.nx = nx;
     s.grid.ny = ny;

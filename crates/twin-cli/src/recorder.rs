@@ -4,16 +4,15 @@
 //! the run on Ctrl-C.
 
 use indicatif::ProgressBar;
-use plate_io::ParamsFile;
-use plate_io::recording::{ParamValue, RecordingMeta, RecordingWriter, WriterOptions, rfc3339_utc};
-use plate_model::{N_PATCHES, Scenario};
+use plate_io::recording::{RecordingWriter, WriterOptions, run_meta, write_run_preamble};
+use plate_model::N_PATCHES;
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
 use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 /// How often the file is flushed, wall time.
 const FLUSH_EVERY: Duration = Duration::from_secs(1);
@@ -61,25 +60,10 @@ impl H5Recorder {
         labels_now: bool,
     ) -> anyhow::Result<Self> {
         let scenario = sim.scenario();
-        let mut writer = RecordingWriter::create_with(path, &recording_meta(scenario), options)?;
+        let mut writer = RecordingWriter::create_with(path, &run_meta(scenario), options)?;
         let grid = *sim.grid();
-        writer.enable_field(grid.nx, grid.ny)?;
-        if labels_now {
-            writer.write_labels(&sim.labels())?;
-        }
-        if let Some(pi) = &scenario.controller {
-            let ctl = plate_model::PiController::new(pi.clone());
-            let mut times: Vec<f64> = pi.setpoints.iter().map(|s| s.t_s).collect();
-            times.sort_by(f64::total_cmp);
-            times.dedup();
-            let ambient = scenario.losses.ambient_c;
-            let values: Vec<f64> = times
-                .iter()
-                .flat_map(|&t| ctl.setpoints_c(t, ambient).map(|v| v.unwrap_or(f64::NAN)))
-                .collect();
-            writer.write_extra_f64("controller", "time", &times, &[times.len()])?;
-            writer.write_extra_f64("controller", "setpoint_c", &values, &[times.len(), N_PATCHES])?;
-        }
+        let labels = labels_now.then(|| sim.labels());
+        write_run_preamble(&mut writer, scenario, (grid.nx, grid.ny), labels.as_deref())?;
         writer.flush()?;
         Ok(Self { writer: Some(writer), last_flush: Instant::now(), bar, stop, field_buf: Vec::new() })
     }
@@ -138,67 +122,5 @@ impl Recorder for H5Recorder {
             let _ = self.writer().flush();
         }
         if self.stop.load(Ordering::Relaxed) { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
-    }
-}
-
-/// The recording metadata of a scenario.
-pub fn recording_meta(s: &Scenario) -> RecordingMeta {
-    let mut meta = RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "twin", &created_stamp());
-    meta.camera.noise_std_k = Some(s.camera.noise_std_k);
-    meta.params = params_attrs(s);
-    meta
-}
-
-/// `created`: now, or SOURCE_DATE_EPOCH when set, so that the same seed
-/// gives the same file byte for byte where that matters.
-fn created_stamp() -> String {
-    let t = std::env::var("SOURCE_DATE_EPOCH")
-        .ok()
-        .and_then(|v| v.parse::<u64>().ok())
-        .map_or_else(SystemTime::now, |s| UNIX_EPOCH + Duration::from_secs(s));
-    rfc3339_utc(t)
-}
-
-/// `/params`: the rig's parameter-file values under their dotted names
-/// (`material.conductivity_w_per_m_k`), plus the scenario name and seed.
-fn params_attrs(s: &Scenario) -> Vec<(String, ParamValue)> {
-    let pf = ParamsFile { rig: s.rig(), camera: None, provenance: None };
-    let mut out = vec![
-        ("scenario.name".to_string(), ParamValue::Str(s.name.clone())),
-        ("run.seed".to_string(), ParamValue::I64(s.run.seed as i64)),
-        ("grid.nx".to_string(), ParamValue::I64(s.grid.nx as i64)),
-        ("grid.ny".to_string(), ParamValue::I64(s.grid.ny as i64)),
-    ];
-    if let Ok(toml::Value::Table(t)) = toml::Value::try_from(&pf) {
-        flatten("", &toml::Value::Table(t), &mut out);
-    }
-    out
-}
-
-fn flatten(prefix: &str, v: &toml::Value, out: &mut Vec<(String, ParamValue)>) {
-    match v {
-        toml::Value::Table(t) => {
-            for (k, v) in t {
-                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-                flatten(&key, v, out);
-            }
-        }
-        toml::Value::Float(f) => out.push((prefix.into(), ParamValue::F64(*f))),
-        toml::Value::Integer(i) => out.push((prefix.into(), ParamValue::F64(*i as f64))),
-        toml::Value::String(s) => out.push((prefix.into(), ParamValue::Str(s.clone()))),
-        toml::Value::Boolean(b) => out.push((prefix.into(), ParamValue::I64(*b as i64))),
-        toml::Value::Array(a) => {
-            let nums: Option<Vec<f64>> =
-                a.iter().map(|x| x.as_float().or(x.as_integer().map(|i| i as f64))).collect();
-            match nums {
-                Some(n) => out.push((prefix.into(), ParamValue::F64s(n))),
-                None => {
-                    for (i, x) in a.iter().enumerate() {
-                        flatten(&format!("{prefix}[{i}]"), x, out);
-                    }
-                }
-            }
-        }
-        toml::Value::Datetime(d) => out.push((prefix.into(), ParamValue::Str(d.to_string()))),
     }
 }

@@ -2,9 +2,8 @@
 //! recording's `/labels`, by the rules of `plate_fdi::score`.
 
 use anyhow::{Context, bail};
-use plate_fdi::{FaultScore, ScoreReport, parse_alarm_lines, score};
+use plate_fdi::{FaultScore, ScoreReport, parse_alarm_lines, score, scoring_duration_s};
 use plate_io::RecordingReader;
-use plate_model::Fault;
 use std::fmt::Write as _;
 use std::io::Read;
 
@@ -36,7 +35,7 @@ pub fn run(a: ScoreArgs) -> anyhow::Result<()> {
     let Some(labels) = rec.labels() else {
         bail!("{} has no /labels: nothing to score against", a.recording.display());
     };
-    let (duration_s, from) = recording_duration_s(rec.frame_times(), labels);
+    let (duration_s, from) = scoring_duration_s(rec.frame_times(), labels);
     let report = score(&alarms, labels, duration_s, a.grace_s);
     out!("{}", render(&report, &from));
     if let Some(path) = &a.json {
@@ -60,19 +59,6 @@ fn session_shift_s(session: &RecordingReader, truth: &RecordingReader) -> anyhow
         );
     };
     Ok(truth.frame_times()[k] - t_session)
-}
-
-/// The duration false alarms are counted over, s, and where it came from:
-/// the frames' span, else (no frames) the latest finite label time.
-fn recording_duration_s(frame_times: &[f64], labels: &[Fault]) -> (f64, String) {
-    if let (Some(t0), Some(t1)) = (frame_times.first(), frame_times.last()) {
-        return (t1 - t0, "from the first to the last frame".into());
-    }
-    let end = labels
-        .iter()
-        .map(|f| if f.t_end_s.is_finite() { f.t_end_s } else { f.t_start_s })
-        .fold(0.0_f64, f64::max);
-    (end, "the recording has no frames: taken as the latest label end".into())
 }
 
 /// What a fault was isolated as: the matched raise, marked right or wrong.

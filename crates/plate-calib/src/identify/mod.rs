@@ -82,6 +82,19 @@ pub enum ChannelSelection {
     All,
 }
 
+impl std::str::FromStr for ChannelSelection {
+    type Err = String;
+
+    /// `diag` or `all` (`twin identify --channels`); the error says what is allowed.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "diag" => Ok(ChannelSelection::Diag),
+            "all" => Ok(ChannelSelection::All),
+            _ => Err("allowed: diag, all".into()),
+        }
+    }
+}
+
 /// Heating and cooling gains of the modules, W at full duty (as in the
 /// parameter file: `patches.gain_w`, `patches.gain_cooling_w`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -31,6 +31,7 @@ mod error;
 mod h5util;
 mod meta;
 mod reader;
+pub mod run;
 mod schedule;
 mod space;
 mod tables;
@@ -39,6 +40,7 @@ mod writer;
 pub use error::RecordingError;
 pub use meta::{CameraMeta, ParamValue, RecordingMeta};
 pub use reader::{ExtraArray, FieldSeries, RecordingReader};
+pub use run::{run_meta, write_run_preamble};
 pub use schedule::{CommandSchedule, ScheduleError};
 pub use writer::{RecordingWriter, WriterOptions};
 
