@@ -18,4 +18,6 @@ pub use recording::{
     CameraMeta, CommandSchedule, ParamValue, RecordingError, RecordingMeta, RecordingReader, RecordingWriter,
 };
 pub mod scenario;
-pub use scenario::{Origin, ParamsFile, ScenarioError, load_params, load_scenario, load_scenario_text, write_params};
+pub use scenario::{
+    Origin, ParamsFile, ScenarioError, load_params, load_scenario, load_scenario_text, write_params,
+};

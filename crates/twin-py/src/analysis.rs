@@ -39,7 +39,9 @@ fn fit_list(fit: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<FitParam>> {
         Ok(s) => s,
         Err(_) => fit
             .extract::<Vec<String>>()
-            .map_err(|_| errors::value_error(format!("fit: expected names (str or list of str), found {fit}")))?
+            .map_err(|_| {
+                errors::value_error(format!("fit: expected names (str or list of str), found {fit}"))
+            })?
             .join(","),
     };
     FitParam::parse_list(&names).map_err(errors::calib)
@@ -83,7 +85,8 @@ pub fn calibrate<'py>(
         opts.grid = [nx, ny];
     }
     if let Some(p) = init {
-        opts.base = Some(plate_io::load_params(&scenario::path_arg(p, "init")?).map_err(errors::scenario)?.rig);
+        opts.base =
+            Some(plate_io::load_params(&scenario::path_arg(p, "init")?).map_err(errors::scenario)?.rig);
     }
     let output: Option<PathBuf> = output.map(|o| scenario::path_arg(o, "output")).transpose()?;
     let report = interrupt::run_blocking(py, None, move || plate_calib::calibrate::calibrate(&path, &opts))?
@@ -153,8 +156,9 @@ fn replay_alarms(
     let closed = pipe.finish();
     outcome.map_err(errors::live)?;
     closed.map_err(errors::live)?;
-    let text = String::from_utf8_lossy(&buf.0.lock().map_err(|_| errors::value_error("alarm buffer poisoned"))?)
-        .into_owned();
+    let text =
+        String::from_utf8_lossy(&buf.0.lock().map_err(|_| errors::value_error("alarm buffer poisoned"))?)
+            .into_owned();
     plate_fdi::parse_alarm_lines(&text).map_err(|e| errors::value_error(format!("alarms: {e}")))
 }
 
@@ -213,7 +217,10 @@ pub fn score<'py>(
     let path = scenario::path_arg(path, "path")?;
     let rec = RecordingReader::open(&path).map_err(errors::recording)?;
     let Some(labels) = rec.labels() else {
-        return Err(errors::value_error(format!("{}: has no /labels: nothing to score against", path.display())));
+        return Err(errors::value_error(format!(
+            "{}: has no /labels: nothing to score against",
+            path.display()
+        )));
     };
     let (duration_s, _) = plate_fdi::scoring_duration_s(rec.frame_times(), labels);
     to_py(py, &plate_fdi::score(&alarms, labels, duration_s, grace))

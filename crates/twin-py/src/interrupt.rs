@@ -34,21 +34,27 @@ pub fn run_blocking<T: Send + 'static>(
             let _ = tx.send(job());
         })
         .map_err(|e| PyRuntimeError::new_err(format!("cannot start a worker thread: {e}")))?;
+    let mut rx = rx;
     loop {
-        match py.detach(|| rx.recv_timeout(POLL)) {
+        // The receiver goes into the GIL-free closure and back (it is Send, not Sync).
+        let (got, back) = py.detach(move || (rx.recv_timeout(POLL), rx));
+        rx = back;
+        match got {
             Ok(v) => return Ok(v),
             Err(RecvTimeoutError::Timeout) => {
                 if let Err(interrupt) = py.check_signals() {
                     if let Some(flag) = &stop {
                         flag.store(true, Ordering::Relaxed);
                         // The job returns promptly once it sees the flag.
-                        let _ = py.detach(|| rx.recv());
+                        let _ = py.detach(move || rx.recv());
                     }
                     return Err(interrupt);
                 }
             }
             Err(RecvTimeoutError::Disconnected) => {
-                return Err(PyRuntimeError::new_err("the twin's worker thread ended without a result (a bug)"));
+                return Err(PyRuntimeError::new_err(
+                    "the twin's worker thread ended without a result (a bug)",
+                ));
             }
         }
     }

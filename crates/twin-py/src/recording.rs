@@ -61,8 +61,8 @@ fn array2<'py, T: numpy::Element>(py: Python<'py>, data: Vec<T>, cols: usize) ->
 impl Recording {
     /// The file's path.
     #[getter]
-    fn path(&self) -> PathBuf {
-        self.reader.path().to_owned()
+    fn path(&self) -> String {
+        self.reader.path().display().to_string()
     }
 
     /// Frame times, s, shape (N,).
@@ -156,7 +156,10 @@ impl Recording {
         let cam = PyDict::new(py);
         cam.set_item("width", m.camera.width)?;
         cam.set_item("height", m.camera.height)?;
-        cam.set_item("plate_corners_px", m.camera.plate_corners_px.iter().map(|c| c.to_vec()).collect::<Vec<_>>())?;
+        cam.set_item(
+            "plate_corners_px",
+            m.camera.plate_corners_px.iter().map(|c| c.to_vec()).collect::<Vec<_>>(),
+        )?;
         cam.set_item("points_px", m.camera.points_px.iter().map(|c| c.to_vec()).collect::<Vec<_>>())?;
         cam.set_item("noise_std_k", m.camera.noise_std_k)?;
         d.set_item("camera", cam)?;
@@ -202,7 +205,7 @@ impl Recording {
         let meta = this.attrs(py)?;
         attrs.set_item("source", meta.get_item("source")?)?;
         attrs.set_item("created", meta.get_item("created")?)?;
-        attrs.set_item("path", this.path().display().to_string())?;
+        attrs.set_item("path", this.path())?;
         let ds = xr.call_method1("Dataset", (vars, coords, attrs))?;
         // Nested values (labels, params) do not fit netCDF attributes: kept beside them.
         ds.getattr("attrs")?.set_item("labels", this.labels(py)?)?;

@@ -57,8 +57,8 @@ fn run_to_file(s: &Scenario, out: &Path, stop: Arc<AtomicBool>) -> PyResult<()> 
             .map_err(|e| errors::os_error(Some(e.kind()), format!("creating {}: {e}", dir.display())))?;
     }
     let mut sim = Simulation::new(s, None).map_err(errors::sim)?;
-    let mut writer =
-        RecordingWriter::create_with(out, &run_meta(s), &WriterOptions::default()).map_err(errors::recording)?;
+    let mut writer = RecordingWriter::create_with(out, &run_meta(s), &WriterOptions::default())
+        .map_err(errors::recording)?;
     let grid = *sim.grid();
     write_run_preamble(&mut writer, s, (grid.nx, grid.ny), Some(&sim.labels())).map_err(errors::recording)?;
     let mut rec = FileRecorder { writer, last_flush: Instant::now(), stop };
@@ -98,10 +98,9 @@ pub fn run(
     let (path, tmp): (PathBuf, _) = match output {
         Some(o) => (scenario::path_arg(o, "output")?, None),
         None => {
-            let dir = tempfile::Builder::new()
-                .prefix("plate-twin-run-")
-                .tempdir()
-                .map_err(|e| errors::os_error(Some(e.kind()), format!("creating a temporary directory: {e}")))?;
+            let dir = tempfile::Builder::new().prefix("plate-twin-run-").tempdir().map_err(|e| {
+                errors::os_error(Some(e.kind()), format!("creating a temporary directory: {e}"))
+            })?;
             (dir.path().join(format!("{}.h5", s.name)), Some(dir))
         }
     };

@@ -21,7 +21,8 @@ pub fn overrides(set: Option<&Bound<'_, PyDict>>, grid: Option<(usize, usize)>) 
     let mut out = Vec::new();
     if let Some(set) = set {
         for (k, v) in set.iter() {
-            let key: String = k.extract().map_err(|_| errors::value_error(format!("set: key {k} is not a string")))?;
+            let key: String =
+                k.extract().map_err(|_| errors::value_error(format!("set: key {k} is not a string")))?;
             let value = to_toml(&v, &format!("set[{key:?}]"))?;
             out.push(format!("{key}={value}"));
         }

@@ -70,7 +70,8 @@ impl Recorder for LastFrame {
 /// (kinds of spec/recording.md, e.g. ``"peltier_dead"``). A twin runs up
 /// to 7 simulated days. ``close()`` (or leaving the ``with`` block) sets
 /// every command to 0 and ends it.
-#[pyclass(module = "plate_twin", name = "Twin")]
+// `unsendable`: the solver is Send but not Sync; a Twin stays on its thread.
+#[pyclass(module = "plate_twin", name = "Twin", unsendable)]
 pub struct Twin {
     sim: Simulation,
     last: LastFrame,
@@ -119,7 +120,9 @@ impl Twin {
 
     fn measured(&mut self) -> [f64; N_PATCHES] {
         match &self.last.frame {
-            Some(f) => std::array::from_fn(|p| f.pixel_c(self.width, self.point_pixels[p].0, self.point_pixels[p].1)),
+            Some(f) => {
+                std::array::from_fn(|p| f.pixel_c(self.width, self.point_pixels[p].0, self.point_pixels[p].1))
+            }
             None => self.sim.points_c(),
         }
     }
@@ -212,7 +215,9 @@ impl Twin {
     fn advance<'py>(&mut self, py: Python<'py>, seconds: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
         self.check_open()?;
         if !(seconds.is_finite() && seconds >= 0.0) {
-            return Err(errors::value_error(format!("advance: found {seconds} s; allowed: a finite time >= 0")));
+            return Err(errors::value_error(format!(
+                "advance: found {seconds} s; allowed: a finite time >= 0"
+            )));
         }
         let t_end = self.sim.time_s() + seconds;
         if t_end > HORIZON_S {

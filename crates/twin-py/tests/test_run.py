@@ -2,7 +2,10 @@
 the same recording as the CLI's `twin run`."""
 
 import os
+import signal
 import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -14,7 +17,7 @@ from conftest import SCENARIOS, SMALL, twin_cli
 def test_run_writes_output_and_returns_it(tmp_path):
     out = tmp_path / "sub" / "r.h5"
     rec = plate_twin.run(SCENARIOS / "paper-step.toml", set={**SMALL, "run.duration_s": 20.0}, output=out)
-    assert out.is_file() and rec.path == str(out) or str(rec.path) == str(out)
+    assert out.is_file() and rec.path == str(out)
     assert rec.time[-1] == pytest.approx(20.0, abs=0.2)
     assert plate_twin.open(out).points.shape == rec.points.shape
 
@@ -95,3 +98,27 @@ def test_the_recording_equals_the_clis(tmp_path):
     np.testing.assert_array_equal(py.field, cli.field)
     assert py.labels == cli.labels
     assert py.attrs == cli.attrs
+
+
+def test_ctrl_c_stops_a_run_and_keeps_the_recording(tmp_path):
+    """SIGINT during a long run: KeyboardInterrupt within a second, and the
+    recording holds what was simulated (closed cleanly, readable)."""
+    out = tmp_path / "long.h5"
+    code = f"""
+import sys, time, plate_twin
+t0 = time.perf_counter()
+try:
+    plate_twin.run({str(SCENARIOS / 'paper-step.toml')!r}, set={{"run.duration_s": 1e6}}, output={str(out)!r})
+except KeyboardInterrupt:
+    print("interrupted", flush=True)
+    sys.exit(3)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    t_sig = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    stdout, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 3 and "interrupted" in stdout
+    assert time.perf_counter() - t_sig < 5.0
+    rec = plate_twin.open(out)
+    assert len(rec.time) > 10 and rec.time[-1] < 1e6
