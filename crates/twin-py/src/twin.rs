@@ -67,7 +67,7 @@ impl Recorder for LastFrame {
 /// taken by then (noise and quantization included); ``true_points`` is
 /// the noise-free plate. ``frame`` is the last camera frame (H, W) deg C.
 /// ``inject(kind, channel, magnitude, duration)`` starts a fault now
-/// (kinds of spec/recording.md, e.g. ``"peltier_dead"``). A twin runs up
+/// (kinds of spec/recording.md, e.g. ``"peltier_open"``). A twin runs up
 /// to 7 simulated days. ``close()`` (or leaving the ``with`` block) sets
 /// every command to 0 and ends it.
 // `unsendable`: the solver is Send but not Sync; a Twin stays on its thread.
@@ -295,16 +295,13 @@ impl Twin {
 
     /// Starts a fault now, for ``duration`` s (default: for good). Kinds
     /// and magnitudes as spec/recording.md lists them, e.g.
-    /// ``inject("peltier_dead", 5)``, ``inject("peltier_gain", 3, 0.5, 60)``.
+    /// ``inject("peltier_open", 5)``, ``inject("peltier_degraded", 3, 0.5, 60)``.
     #[pyo3(signature = (kind, channel = -1, magnitude = f64::NAN, duration = f64::INFINITY))]
     fn inject(&mut self, kind: &str, channel: i32, magnitude: f64, duration: f64) -> PyResult<()> {
         self.check_open()?;
-        let kind: FaultKind = kind.parse().map_err(|e| {
-            errors::value_error(format!(
-                "{e}; allowed: {}",
-                FaultKind::ALL.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", ")
-            ))
-        })?;
+        // The parse error already lists the allowed kinds.
+        let kind: FaultKind =
+            kind.parse().map_err(|e: plate_model::UnknownFaultKind| errors::value_error(e.to_string()))?;
         if !(duration > 0.0) {
             return Err(errors::value_error(format!("fault duration: found {duration} s; allowed: > 0")));
         }

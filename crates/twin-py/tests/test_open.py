@@ -71,7 +71,7 @@ def test_labels_are_dicts_as_in_the_spec(fault_recording):
     assert labels, "faults.toml has faults"
     assert set(labels[0]) == {"kind", "channel", "t_start", "t_end", "magnitude"}
     kinds = {lab["kind"] for lab in labels}
-    assert "peltier_dead" in kinds or "peltier_gain" in kinds, kinds
+    assert "peltier_open" in kinds or "peltier_degraded" in kinds, kinds
 
 
 def test_missing_file_is_an_oserror():

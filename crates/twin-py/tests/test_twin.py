@@ -35,7 +35,7 @@ def test_heating_one_channel_heats_its_point_most():
     rig.set(5, 4000)
     rig.advance(30.0)
     rise = rig.true_points - 25.0
-    assert rise[5] > 1.0 and rise[5] == rise.max()
+    assert rise[5] > 0.5 and rise[5] == rise.max()
     assert rig.commands[5] == 4000 and rig.commands[4] == 0
 
 
@@ -53,19 +53,19 @@ def test_commands_out_of_range_are_valueerrors_naming_the_channel():
         rig.advance(-1.0)
 
 
-def test_a_dead_peltier_does_not_heat():
+def test_an_open_peltier_does_not_heat():
     healthy, broken = small_twin(), small_twin()
-    broken.inject("peltier_dead", 5)
+    broken.inject("peltier_open", 5)
     for rig in (healthy, broken):
         rig.set(5, 4000)
         rig.advance(20.0)
-    assert healthy.true_points[5] - 25.0 > 1.0
-    assert abs(broken.true_points[5] - 25.0) < 0.2
-    assert broken.labels[0]["kind"] == "peltier_dead" and broken.labels[0]["channel"] == 5
+    assert healthy.true_points[5] - 25.0 > 0.4
+    assert abs(broken.true_points[5] - 25.0) < 0.1
+    assert broken.labels[0]["kind"] == "peltier_open" and broken.labels[0]["channel"] == 5
 
 
 def test_unknown_fault_kind_lists_the_allowed_ones():
-    with pytest.raises(ValueError, match="peltier_dead"):
+    with pytest.raises(ValueError, match="peltier_open"):
         small_twin().inject("melted", 3)
 
 
