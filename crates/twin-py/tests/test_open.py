@@ -43,8 +43,8 @@ def test_frame_slices_match_the_whole_array(step_recording):
     np.testing.assert_array_equal(rec.frames[50:3:-5], whole[50:3:-5])
     np.testing.assert_array_equal(rec.frames[2:4, 10, 20:30], whole[2:4, 10, 20:30])
     assert rec.frames[7:7].shape == (0,) + whole.shape[1:]
-    # Camera counts are centikelvin: every value is a multiple of 0.01 K.
-    assert abs(float(whole[0, 0, 0]) - 300.0) < 100.0
+    # deg C, not counts or kelvin: the scene sits near the 25 deg C ambient.
+    assert abs(float(whole[0, 0, 0]) - 25.0) < 15.0
     with pytest.raises(IndexError, match="outside"):
         rec.frames[len(whole)]
 
