@@ -96,8 +96,8 @@ def test_the_recording_equals_the_clis(tmp_path):
     np.testing.assert_array_equal(py.commands, cli.commands)
     np.testing.assert_array_equal(py.field_time, cli.field_time)
     np.testing.assert_array_equal(py.field, cli.field)
-    assert py.labels == cli.labels
-    assert py.attrs == cli.attrs
+    np.testing.assert_equal(py.labels, cli.labels)  # NaN magnitudes compare equal
+    np.testing.assert_equal(py.attrs, cli.attrs)
 
 
 def test_ctrl_c_stops_a_run_and_keeps_the_recording(tmp_path):
