@@ -24,9 +24,10 @@ fn to_py<'py>(py: Python<'py>, value: &impl serde::Serialize) -> PyResult<Bound<
 
 fn window(w: Option<(f64, f64)>, name: &str) -> PyResult<Option<[f64; 2]>> {
     match w {
-        Some((a, b)) if !(a < b) => Err(errors::value_error(format!(
-            "{name} ({a}, {b}): expected (t0, t1) in seconds with t0 < t1, e.g. (0, 600)"
-        ))),
+        // NaN too: (a < b) is false.
+        Some((a, b)) if a.partial_cmp(&b) != Some(std::cmp::Ordering::Less) => Err(errors::value_error(
+            format!("{name} ({a}, {b}): expected (t0, t1) in seconds with t0 < t1, e.g. (0, 600)"),
+        )),
         Some((a, b)) => Ok(Some([a, b])),
         None => Ok(None),
     }

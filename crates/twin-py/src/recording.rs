@@ -53,7 +53,7 @@ impl Recording {
 }
 
 fn array2<'py, T: numpy::Element>(py: Python<'py>, data: Vec<T>, cols: usize) -> PyResult<Bound<'py, PyAny>> {
-    let rows = if cols == 0 { 0 } else { data.len() / cols };
+    let rows = data.len().checked_div(cols).unwrap_or(0);
     Ok(PyArray1::from_vec(py, data).reshape([rows, cols])?.into_any())
 }
 

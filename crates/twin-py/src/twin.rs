@@ -302,7 +302,8 @@ impl Twin {
         // The parse error already lists the allowed kinds.
         let kind: FaultKind =
             kind.parse().map_err(|e: plate_model::UnknownFaultKind| errors::value_error(e.to_string()))?;
-        if !(duration > 0.0) {
+        // NaN too: refused.
+        if duration.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return Err(errors::value_error(format!("fault duration: found {duration} s; allowed: > 0")));
         }
         let t0 = self.sim.time_s();
