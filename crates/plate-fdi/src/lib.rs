@@ -9,11 +9,13 @@
 
 pub mod alarm;
 pub mod detector;
+pub mod frame;
 mod isolate;
 pub mod score;
 pub mod shadow;
 
 pub use alarm::{Alarm, AlarmEvent, parse_alarm_lines};
 pub use detector::{Detector, DetectorConfig, DetectorPhase, Status};
+pub use frame::FramePredictor;
 pub use score::{FaultScore, ScoreReport, ScoreSummary, score};
 pub use shadow::{ShadowError, ShadowModel};

@@ -39,11 +39,13 @@
 mod camera;
 pub mod clock;
 pub mod live;
+pub mod observe;
 pub mod pipeline;
 pub mod replay;
 pub mod session;
 
 pub use clock::ClockSync;
+pub use observe::{FrameSnapshot, LinkState, Observed, Observer};
 pub use live::{LiveOptions, ScenarioDriver, run_active, run_passive};
 pub use pipeline::{Counters, Event, FrameInput, FrameTimes, Pipeline, StatusLine};
 pub use replay::{ReplaySource, Speed, run_replay};

@@ -67,6 +67,7 @@
 //!   `APPLIED` lines, not what was sent.
 
 pub use crate::camera::{CLOCK_JUMP_S, CameraSide, FRAME_BACKLOG};
+use crate::observe::LinkState;
 use crate::pipeline::{Event, FrameInput};
 use crate::{Control, LiveError, Outcome, Pipeline};
 use plate_model::inputs::to_pwm_counts;
@@ -444,8 +445,14 @@ fn run_loop(
                     pipe.counters_mut().frames_unused += 1;
                 }
                 Some(CameraEvent::Frame(rf)) => {
-                    let (input, dropped) = cam.place(rf, pipe.records(), pipe.last_t_s());
+                    let received = rf.received;
+                    let (input, dropped) = cam.place(rf, pipe.wants_pixels(), pipe.last_t_s());
                     pipe.counters_mut().frames_dropped += dropped;
+                    if let Some(f) = &input {
+                        let clock = cam.clock();
+                        let lag_s = cam.camera_s(received).map_or(0.0, |c| c - f.t_s);
+                        pipe.set_link(LinkState { clock_rate: clock.rate(), clock_ready: clock.is_ready(), lag_s });
+                    }
                     if let Some(f) = input
                         && let Some(o) = on_frame(f, &mut commands, &mut pending, pipe, opts, ctl)?
                     {

@@ -3,6 +3,7 @@
 //! session into an optional [`SessionRecorder`].
 
 use crate::LiveError;
+use crate::observe::{FrameSnapshot, LinkState, Observed, Observer};
 use crate::session::SessionRecorder;
 use plate_fdi::{Alarm, AlarmEvent, Detector};
 use plate_model::N_PATCHES;
@@ -177,6 +178,8 @@ pub struct Pipeline {
     active: BTreeSet<(&'static str, i32)>,
     counters: Counters,
     frame_times: FrameTimes,
+    observer: Option<Box<dyn Observer>>,
+    link: Option<LinkState>,
 }
 
 impl Pipeline {
@@ -191,7 +194,25 @@ impl Pipeline {
             active: BTreeSet::new(),
             counters: Counters::default(),
             frame_times: FrameTimes::default(),
+            observer: None,
+            link: None,
         }
+    }
+
+    /// Adds a viewer of the session (the dashboard); it is told every
+    /// frame, command and alarm on this thread and must not block.
+    pub fn set_observer(&mut self, observer: Box<dyn Observer>) {
+        self.observer = Some(observer);
+    }
+
+    /// Whether the sources should pass whole frames (a recording or a viewer wants them).
+    pub fn wants_pixels(&self) -> bool {
+        self.recorder.is_some() || self.observer.as_ref().is_some_and(|o| o.wants_pixels())
+    }
+
+    /// The link as the live loop sees it, for the next frames' snapshots.
+    pub fn set_link(&mut self, link: LinkState) {
+        self.link = Some(link);
     }
 
     /// The detector.
@@ -241,6 +262,9 @@ impl Pipeline {
                 if let Some(r) = &mut self.recorder {
                     r.push_command(t, &counts)?;
                 }
+                if let Some(o) = &mut self.observer {
+                    o.observe(Observed::Command { t_s: t, counts });
+                }
                 Vec::new()
             }
             Event::Tick { t_s } => {
@@ -271,6 +295,9 @@ impl Pipeline {
                     let (pred, resid) = (self.det.predicted_c(), self.det.residual_k());
                     r.push_frame(f.t_s, f.frame_id, f.flags, px, &pred, &resid, f.receive_s)?;
                 }
+                if self.observer.is_some() {
+                    self.observe_frame(f);
+                }
                 self.frame_times.add(started.elapsed().as_secs_f64());
                 a
             }
@@ -281,7 +308,33 @@ impl Pipeline {
         Ok(alarms)
     }
 
+    /// Hands the frame just processed to the observer (the pixels moved, not copied).
+    fn observe_frame(&mut self, f: FrameInput) {
+        let Some(o) = &mut self.observer else { return };
+        let s = self.det.status();
+        let snap = FrameSnapshot {
+            t_s: f.t_s,
+            frame_id: f.frame_id,
+            flags: f.flags,
+            points_c: f.points_c,
+            predicted_c: self.det.predicted_c(),
+            residual_k: self.det.residual_k(),
+            cusum: self.det.cusum_by_point(),
+            cusum_threshold: self.det.config().cusum_threshold,
+            twin_coords: self.det.twin_coords().map(<[f64]>::to_vec),
+            pixels: f.pixels,
+            phase: s.phase,
+            noise_k: s.noise_k,
+            counters: self.counters.clone(),
+            link: self.link,
+        };
+        o.observe(Observed::Frame(Box::new(snap)));
+    }
+
     fn emit(&mut self, a: &Alarm) -> Result<(), LiveError> {
+        if let Some(o) = &mut self.observer {
+            o.observe(Observed::Alarm(a.clone()));
+        }
         let key = (a.kind.as_str(), a.channel);
         match a.event {
             AlarmEvent::Raise => self.active.insert(key),

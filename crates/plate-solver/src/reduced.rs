@@ -346,6 +346,14 @@ impl ReducedModel {
         &self.b_modal[k * self.r..(k + 1) * self.r]
     }
 
+    /// The full field of mode `i` per unit modal coordinate (column `i` of
+    /// the modal basis, `n_states()` entries): what [`Self::reconstruct`]
+    /// sums, for callers that map states to other outputs (the twin's whole
+    /// camera frame) without a full reconstruction per frame.
+    pub fn mode_field(&self, i: usize) -> &[f64] {
+        &self.basis[i * self.n..(i + 1) * self.n]
+    }
+
     /// The modal input of a heat source given per state, W: its Galerkin
     /// projection `(VQ)^T s`. Exact for the 18 inputs' own columns; for
     /// other sources as good as the basis represents their response.

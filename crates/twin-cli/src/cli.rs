@@ -316,4 +316,11 @@ pub struct LiveArgs {
     /// Active mode: any point above this stops the rig and ends the session, deg C.
     #[arg(long, default_value_t = 60.0, value_name = "DEG_C")]
     pub max_temp_c: f64,
+    /// Serve the live page (read-only) at ADDR (default 127.0.0.1:8080; another
+    /// address is said on stderr).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::dashboard::DEFAULT_ADDR)]
+    pub dashboard: Option<String>,
+    /// Keep the page up this many wall seconds after the session ends (Ctrl-C ends it sooner).
+    #[arg(long, value_name = "SECONDS", requires = "dashboard", default_value_t = 0.0)]
+    pub dashboard_linger_s: f64,
 }

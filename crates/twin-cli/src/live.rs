@@ -4,6 +4,7 @@
 //! `plate-live`. Status lines and the library's warnings go to stderr.
 
 use crate::cli::LiveArgs;
+use crate::dashboard;
 use crate::progress;
 use crate::run::parse_grid;
 use anyhow::{Context, bail};
@@ -50,6 +51,10 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
     let mut ctl =
         Control { stop: &stop, duration_s: args.duration_s, status_every, on_status: &mut print_status };
 
+    let params_name = args.params.as_ref().map(|p| p.display().to_string());
+    // The page's server; the sink half goes to the pipeline.
+    let mut dash: Option<(twin_dashboard::Dashboard, twin_dashboard::DashboardSink)>;
+    let mut server: Option<twin_dashboard::Dashboard> = None;
     let (pipe, outcome) = if let Some(path) = &args.replay {
         let speed: Speed = args.speed.parse().map_err(anyhow::Error::msg)?;
         let rec = RecordingReader::open(path)?;
@@ -72,8 +77,28 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
             }
             None => None,
         };
-        let mut src = ReplaySource::new(rec, pixels, recorder.is_some(), dropout_s)?;
+        dash = match &args.dashboard {
+            Some(addr) => {
+                let facts = dashboard::Facts {
+                    mode: "replay",
+                    source: path.display().to_string(),
+                    params: params_name.clone(),
+                    speed: Some(args.speed.clone()),
+                    grid: (nx, ny),
+                    scenario: None,
+                };
+                Some(dashboard::start(addr, &det, &mapping, facts)?)
+            }
+            None => None,
+        };
+        // The page shows whole frames: read them, as a recorded session does.
+        let whole = recorder.is_some() || dash.is_some();
+        let mut src = ReplaySource::new(rec, pixels, whole, dropout_s)?;
         let mut pipe = Pipeline::new(det, alarms_out, recorder);
+        if let Some((d, sink)) = dash.take() {
+            server = Some(d);
+            pipe.set_observer(Box::new(sink));
+        }
         eprintln!(
             "replaying {} ({} frames) at speed {}",
             path.display(),
@@ -111,21 +136,42 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
             }
             None => None,
         };
+        let scenario = match (&args.actuators, &args.scenario) {
+            (Some(_), Some(sc)) => Some(plate_io::load_scenario(sc, &[])?),
+            _ => None,
+        };
+        dash = match &args.dashboard {
+            Some(addr) => {
+                let facts = dashboard::Facts {
+                    mode,
+                    source: camera.to_string(),
+                    params: params_name.clone(),
+                    speed: None,
+                    grid: (nx, ny),
+                    scenario: scenario.as_ref(),
+                };
+                Some(dashboard::start(addr, &det, &mapping, facts)?)
+            }
+            None => None,
+        };
         let mut pipe = Pipeline::new(det, alarms_out, recorder);
-        let outcome = match (&args.tap, &args.actuators, &args.scenario) {
+        if let Some((d, sink)) = dash.take() {
+            server = Some(d);
+            pipe.set_observer(Box::new(sink));
+        }
+        let outcome = match (&args.tap, &args.actuators, &scenario) {
             (Some(tap), None, None) => {
                 eprintln!("passive shadow mode: camera {camera}, tap {tap} (no command is ever sent)");
                 plate_live::run_passive(&opts, tap, &mut pipe, &mut ctl)
             }
-            (None, Some(act), Some(sc)) => {
-                let scenario = plate_io::load_scenario(sc, &[])?;
+            (None, Some(act), Some(scenario)) => {
                 let transport = rig_link::actuator_client::parse_transport(act);
                 eprintln!(
                     "active mode: camera {camera}, actuators {transport}, driving `{}` for {} s \
                      (STOP on exit, after {} s without frames, above {} deg C)",
                     scenario.name, scenario.run.duration_s, args.camera_timeout_s, args.max_temp_c
                 );
-                plate_live::run_active(&opts, transport, &scenario, &mut pipe, &mut ctl)
+                plate_live::run_active(&opts, transport, scenario, &mut pipe, &mut ctl)
             }
             _ => bail!(
                 "give --replay RECORDING, or --camera with --tap (passive), or --camera with --actuators and --scenario (active)"
@@ -172,6 +218,9 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
     );
     if let Some(p) = &args.record {
         eprintln!("session recorded in {}", p.display());
+    }
+    if server.is_some() {
+        dashboard::linger(args.dashboard_linger_s, &stop);
     }
     if let Outcome::OverTemperature { .. } = outcome {
         bail!("{}", describe(&outcome));

@@ -6,6 +6,7 @@ mod stdout;
 
 mod calibrate;
 mod cli;
+mod dashboard;
 mod emulate;
 mod identify;
 mod info;

@@ -50,6 +50,11 @@ impl CusumBank {
         self.neg = [0.0; N_PATCHES];
     }
 
+    /// Each point's larger statistic (upward or downward) now, standard deviations.
+    pub(crate) fn by_point(&self) -> [f64; N_PATCHES] {
+        std::array::from_fn(|i| self.pos[i].max(self.neg[i]))
+    }
+
     /// The largest statistic now, standard deviations.
     pub(crate) fn max(&self) -> f64 {
         self.pos.iter().chain(&self.neg).fold(0.0_f64, |m, v| m.max(*v))

@@ -223,6 +223,19 @@ impl Detector {
         self.last_residual
     }
 
+    /// Each point's CUSUM statistic now (the larger of its two one-sided
+    /// ones), standard deviations; compare with `config().cusum_threshold`.
+    pub fn cusum_by_point(&self) -> [f64; N_PATCHES] {
+        self.cusums.by_point()
+    }
+
+    /// The modal coordinates of the twin's healthy state at the model's
+    /// time (None before the first frame): with [`crate::FramePredictor`],
+    /// the twin's whole camera frame.
+    pub fn twin_coords(&self) -> Option<&[f64]> {
+        self.z.as_ref().map(|z| z.coords())
+    }
+
     fn advance_model(&mut self, t_s: f64) {
         if let Some(z) = &mut self.z {
             let dt = t_s - self.t_model_s;

@@ -1,0 +1,325 @@
+//! The hub: one thread that takes the runner's events off the sink's
+//! channel, keeps what the page and the JSON API need (status, alarms, the
+//! recent history for late joiners, the latest images), computes the twin's
+//! whole frame when someone watches, and fans messages out to the viewers'
+//! bounded queues.
+
+use crate::SessionFacts;
+use crate::viewer::{Out, ViewerQueue};
+use axum::body::Bytes;
+use plate_fdi::{Alarm, AlarmEvent, FramePredictor};
+use plate_live::{FrameSnapshot, Observed};
+use plate_model::N_PATCHES;
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::Receiver;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Camera time the history keeps, s (the page's longest window).
+pub const HISTORY_S: f64 = 1800.0;
+/// Rows the greeting sends at most (the history is thinned evenly to fit).
+pub const GREETING_ROWS: usize = 3000;
+/// Shortest wall time between two image pairs sent to viewers (25 per second).
+pub const IMAGE_EVERY: Duration = Duration::from_millis(40);
+
+/// Image kinds in a binary message's first byte.
+pub const IMAGE_CAMERA: u8 = 1;
+/// The twin's predicted frame.
+pub const IMAGE_TWIN: u8 = 2;
+
+/// One frame's row of the history.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Camera time, s.
+    pub t: f64,
+    /// Measured points, deg C.
+    pub m: [f32; N_PATCHES],
+    /// Predicted points, deg C.
+    pub p: [f32; N_PATCHES],
+    /// Spatial standard deviation over the plate's pixels, K (NaN without pixels).
+    pub sd: f32,
+    /// Max - min over the plate's pixels, K.
+    pub rg: f32,
+}
+
+/// What the HTTP side reads; the hub writes it.
+#[derive(Default)]
+pub struct Shared {
+    /// Every alarm so far.
+    pub alarms: Vec<Alarm>,
+    /// Active alarms as (kind, channel, raised at).
+    pub active: Vec<(String, i32, f64)>,
+    /// The last frame's figures (JSON object), for `/api/status` and the page.
+    pub last: Option<Value>,
+    /// Frames seen.
+    pub frames: u64,
+    /// Recent rows.
+    pub history: VecDeque<Row>,
+    /// Commands within the history (and the one in force at its start).
+    pub commands: VecDeque<(f64, [i16; N_PATCHES])>,
+    /// The latest image pair (camera, twin), binary messages.
+    pub images: Option<(Bytes, Option<Bytes>)>,
+    /// Viewers connected.
+    pub viewers: Vec<Arc<ViewerQueue>>,
+    /// Whether the session has ended (the runner dropped the sink).
+    pub ended: bool,
+}
+
+/// Everything the hub thread owns.
+pub struct Hub {
+    /// Shared with the server.
+    pub shared: Arc<Mutex<Shared>>,
+    /// The session facts and geometry (for the greeting).
+    pub facts: Arc<SessionFacts>,
+    /// Events the sink could not queue (the hub fell behind).
+    pub sink_dropped: Arc<AtomicU64>,
+    predictor: Option<FramePredictor>,
+    plate_mask: Vec<bool>,
+    last_image: Option<Instant>,
+    /// (wall, camera time) of recent frames, for the frame rates.
+    recent: VecDeque<(Instant, f64)>,
+    twin_buf: Vec<f64>,
+}
+
+impl Hub {
+    /// A hub for `facts`; `predictor` maps the twin's state to a frame.
+    pub fn new(
+        shared: Arc<Mutex<Shared>>,
+        facts: Arc<SessionFacts>,
+        sink_dropped: Arc<AtomicU64>,
+        predictor: Option<FramePredictor>,
+    ) -> Self {
+        let plate_mask = predictor
+            .as_ref()
+            .map(|p| p.background().iter().map(|b| *b < 1e-9).collect())
+            .unwrap_or_default();
+        Self {
+            shared,
+            facts,
+            sink_dropped,
+            predictor,
+            plate_mask,
+            last_image: None,
+            recent: VecDeque::new(),
+            twin_buf: Vec::new(),
+        }
+    }
+
+    /// Runs until the sink is dropped.
+    pub fn run(mut self, rx: Receiver<Observed>) {
+        while let Ok(ev) = rx.recv() {
+            self.handle(ev);
+        }
+        self.lock().ended = true;
+        self.broadcast(&Out::Text { json: json!({"type": "end"}).to_string(), droppable: false });
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
+        self.shared.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn broadcast(&self, m: &Out) {
+        let mut s = self.lock();
+        s.viewers.retain(|v| !v.is_closed());
+        for v in &s.viewers {
+            v.push(m.clone());
+        }
+    }
+
+    /// One event from the runner.
+    pub fn handle(&mut self, ev: Observed) {
+        match ev {
+            Observed::Alarm(a) => {
+                {
+                    let mut s = self.lock();
+                    let key = (a.kind.as_str().to_string(), a.channel);
+                    match a.event {
+                        AlarmEvent::Raise => s.active.push((key.0, key.1, a.t)),
+                        AlarmEvent::Clear => s.active.retain(|(k, c, _)| (k, *c) != (&key.0, key.1)),
+                    }
+                    s.alarms.push(a.clone());
+                }
+                let json = json!({"type": "alarm", "alarm": a}).to_string();
+                self.broadcast(&Out::Text { json, droppable: false });
+            }
+            Observed::Command { t_s, counts } => {
+                {
+                    let mut s = self.lock();
+                    s.commands.push_back((t_s, counts));
+                    trim_commands(&mut s.commands, t_s - HISTORY_S);
+                }
+                let json = json!({"type": "command", "t": t_s, "counts": counts}).to_string();
+                self.broadcast(&Out::Text { json, droppable: false });
+            }
+            Observed::Frame(f) => self.frame(*f),
+        }
+    }
+
+    fn frame(&mut self, f: FrameSnapshot) {
+        let now = Instant::now();
+        self.recent.push_back((now, f.t_s));
+        while self.recent.front().is_some_and(|(w, _)| now.duration_since(*w) > Duration::from_secs(3)) {
+            self.recent.pop_front();
+        }
+        let (sd, rg) = f.pixels.as_deref().map_or((f64::NAN, f64::NAN), |px| uniformity(px, &self.plate_mask));
+        let row = Row { t: f.t_s, m: f.points_c.map(|v| v as f32), p: f.predicted_c.map(|v| v as f32), sd: sd as f32, rg: rg as f32 };
+        let figures = self.figures(&f, sd, rg);
+        let watched = {
+            let mut s = self.lock();
+            s.frames += 1;
+            s.history.push_back(row);
+            while s.history.front().is_some_and(|r| r.t < f.t_s - HISTORY_S) {
+                s.history.pop_front();
+            }
+            s.last = Some(figures.clone());
+            s.viewers.retain(|v| !v.is_closed());
+            !s.viewers.is_empty()
+        };
+        let due = self.last_image.is_none_or(|t| now.duration_since(t) >= IMAGE_EVERY);
+        let images = if due { self.images(&f) } else { None };
+        if images.is_some() {
+            self.last_image = Some(now);
+            self.lock().images.clone_from(&images);
+        }
+        if watched {
+            self.broadcast(&Out::Text { json: json!({"type": "frame", "f": figures}).to_string(), droppable: true });
+            if let Some((cam, twin)) = images {
+                self.broadcast(&Out::Image(cam));
+                if let Some(t) = twin {
+                    self.broadcast(&Out::Image(t));
+                }
+            }
+        }
+    }
+
+    /// The frame's figures: what the page's status, strip charts and CUSUM bars show.
+    fn figures(&self, f: &FrameSnapshot, sd: f64, rg: f64) -> Value {
+        let (fps_cam, fps_wall) = match (self.recent.front(), self.recent.back()) {
+            (Some(a), Some(b)) if self.recent.len() > 1 && b.1 > a.1 => {
+                let n = (self.recent.len() - 1) as f64;
+                (n / (b.1 - a.1), n / b.0.duration_since(a.0).as_secs_f64().max(1e-9))
+            }
+            _ => (f64::NAN, f64::NAN),
+        };
+        let c = &f.counters;
+        json!({
+            "t": f.t_s,
+            "id": f.frame_id,
+            "flags": f.flags,
+            "ffc": f.flags & plate_model::frame_flags::FFC_IN_PROGRESS != 0,
+            "m": f.points_c,
+            "p": f.predicted_c,
+            "r": f.residual_k,
+            "cusum": f.cusum,
+            "h": f.cusum_threshold,
+            "sd": sd,
+            "rg": rg,
+            "phase": f.phase.as_str(),
+            "noise_k": f.noise_k,
+            "frames": c.frames,
+            "dropped": c.frames_dropped,
+            "superseded": c.frames_superseded,
+            "unused": c.frames_unused,
+            "reconnects": c.reconnects,
+            "commands": c.commands,
+            "alarm_lines": c.alarms,
+            "fps_camera": fps_cam,
+            "fps_wall": fps_wall,
+            "clock_rate": f.link.map(|l| l.clock_rate),
+            "clock_ready": f.link.map(|l| l.clock_ready),
+            "lag_ms": f.link.map(|l| l.lag_s * 1e3),
+            "events_dropped": self.sink_dropped.load(Ordering::Relaxed),
+        })
+    }
+
+    /// The camera image and, with a predictor and the twin's state, the twin's.
+    fn images(&mut self, f: &FrameSnapshot) -> Option<(Bytes, Option<Bytes>)> {
+        let px = f.pixels.as_deref()?;
+        let (w, h) = (self.facts.geometry.width as u16, self.facts.geometry.height as u16);
+        if px.len() != usize::from(w) * usize::from(h) {
+            return None;
+        }
+        let cam = image_message(IMAGE_CAMERA, w, h, f.t_s, px.iter().copied());
+        let twin = match (&self.predictor, &f.twin_coords) {
+            (Some(p), Some(z)) if p.size() == (usize::from(w), usize::from(h)) => {
+                self.twin_buf.resize(px.len(), 0.0);
+                p.predict(z, &f.predicted_c, &mut self.twin_buf).then(|| {
+                    let ck = self.twin_buf.iter().map(|c| ((c + 273.15) * 100.0).round().clamp(0.0, 65535.0) as u16);
+                    image_message(IMAGE_TWIN, w, h, f.t_s, ck)
+                })
+            }
+            _ => None,
+        };
+        Some((cam, twin))
+    }
+}
+
+/// A binary image message: kind u8, 0 u8, width u16, height u16, 0 u16,
+/// camera time f64 (all little-endian), then width*height u16 centikelvin.
+pub fn image_message(kind: u8, w: u16, h: u16, t_s: f64, px: impl Iterator<Item = u16>) -> Bytes {
+    let mut b = Vec::with_capacity(16 + 2 * usize::from(w) * usize::from(h));
+    b.extend_from_slice(&[kind, 0]);
+    b.extend_from_slice(&w.to_le_bytes());
+    b.extend_from_slice(&h.to_le_bytes());
+    b.extend_from_slice(&[0, 0]);
+    b.extend_from_slice(&t_s.to_le_bytes());
+    for v in px {
+        b.extend_from_slice(&v.to_le_bytes());
+    }
+    Bytes::from(b)
+}
+
+/// Spatial standard deviation and max - min of the plate's pixels, K
+/// (NaN, NaN when no pixel is on the plate).
+pub fn uniformity(px: &[u16], plate: &[bool]) -> (f64, f64) {
+    let (mut n, mut sum, mut sum2) = (0.0, 0.0, 0.0);
+    let (mut lo, mut hi) = (u16::MAX, 0u16);
+    for (v, _) in px.iter().zip(plate).filter(|(_, on)| **on) {
+        let x = f64::from(*v) * 0.01;
+        n += 1.0;
+        sum += x;
+        sum2 += x * x;
+        lo = lo.min(*v);
+        hi = hi.max(*v);
+    }
+    if n == 0.0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = sum / n;
+    ((sum2 / n - mean * mean).max(0.0).sqrt(), f64::from(hi - lo) * 0.01)
+}
+
+/// Keeps the commands after `t0_s` and the one in force at `t0_s`.
+fn trim_commands(q: &mut VecDeque<(f64, [i16; N_PATCHES])>, t0_s: f64) {
+    while q.len() > 1 && q[1].0 <= t0_s {
+        q.pop_front();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn uniformity_is_over_the_plate_pixels_only() {
+        // Plate pixels 30.00, 30.10, 30.20 deg-ish (counts), one off-plate pixel far away.
+        let px = [30_000, 30_010, 30_020, 10_000];
+        let plate = [true, true, true, false];
+        let (sd, rg) = uniformity(&px, &plate);
+        assert!((rg - 0.2).abs() < 1e-9, "{rg}");
+        assert!((sd - (0.02f64 / 3.0).sqrt() * 1.0).abs() < 1e-9, "{sd}");
+        assert!(uniformity(&px, &[false; 4]).0.is_nan());
+    }
+
+    #[test]
+    fn image_messages_have_the_stated_layout() {
+        let b = image_message(IMAGE_TWIN, 2, 1, 1.5, [7u16, 65535].into_iter());
+        assert_eq!(b.len(), 16 + 4);
+        assert_eq!(&b[..6], &[2, 0, 2, 0, 1, 0]);
+        assert_eq!(f64::from_le_bytes(b[8..16].try_into().unwrap_or_default()), 1.5);
+        assert_eq!(&b[16..], &[7, 0, 255, 255]);
+    }
+}

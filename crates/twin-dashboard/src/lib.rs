@@ -1,0 +1,154 @@
+//! The twin's live page in the browser, served by the twin's own process.
+//!
+//! [`Dashboard::start`] binds the address, starts a hub thread and a server
+//! thread (its own single-threaded tokio runtime with axum) and returns a
+//! [`DashboardSink`], the [`plate_live::Observer`] the pipeline is given.
+//! The sink only `try_send`s into a bounded channel: when the hub falls
+//! behind, events are dropped and counted, and the detector never waits.
+//! Each viewer has its own bounded queue that drops the oldest frame
+//! ([`viewer`]); a viewer joining late gets the session facts, every alarm,
+//! the last 30 min of point history and the latest images ([`hub`]).
+//!
+//! Routes (all GET; anything else is an HTTP error): `/` the page, `/app.js`,
+//! `/style.css`, `/api/status`, `/api/alarms` (the alarm objects of the
+//! JSON lines), `/ws` (the live stream: JSON text messages and binary
+//! images, see [`hub::image_message`]). The page is read-only: nothing a
+//! client sends changes the session.
+
+pub mod hub;
+mod server;
+pub mod viewer;
+
+use plate_fdi::FramePredictor;
+use plate_live::{Observed, Observer};
+use serde::Serialize;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+
+/// Events the sink's channel holds before it drops.
+pub const SINK_CAPACITY: usize = 4096;
+
+/// Why the dashboard could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum DashboardError {
+    /// The address could not be bound.
+    #[error("dashboard: cannot listen on {addr}: {source}")]
+    Bind {
+        /// The address asked for.
+        addr: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A thread or the runtime could not be started.
+    #[error("dashboard: cannot start: {0}")]
+    Start(std::io::Error),
+}
+
+/// Where the plate is in the image, for the page's drawing.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Geometry {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Pixel coordinates of plate corners (0, 0) and (Lx, Ly).
+    pub plate_corners_px: [[f64; 2]; 2],
+    /// The 16 measurement points (col, row), continuous pixel coordinates; index = patch number.
+    pub points_px: Vec<[f64; 2]>,
+}
+
+/// What the page's "session" panel shows.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SessionFacts {
+    /// `replay`, `passive`, `active` or `emulate`.
+    pub mode: String,
+    /// The recording replayed, or the camera's address.
+    pub source: String,
+    /// The parameter file, if one was given.
+    pub params: Option<String>,
+    /// Replay speed (`max` or a factor), if a replay.
+    pub speed: Option<String>,
+    /// The shadow model's grid, `NXxNY`.
+    pub grid: String,
+    /// The image and the plate in it.
+    pub geometry: Geometry,
+    /// Setpoints per patch, deg C, when a controller is known (active mode, emulate).
+    pub setpoints_c: Option<Vec<(f64, [f64; 16])>>,
+}
+
+/// A running dashboard.
+pub struct Dashboard {
+    addr: SocketAddr,
+    shared: Arc<Mutex<hub::Shared>>,
+}
+
+/// The runner's side: an [`Observer`] that never blocks.
+pub struct DashboardSink {
+    tx: SyncSender<Observed>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl Observer for DashboardSink {
+    fn wants_pixels(&self) -> bool {
+        true
+    }
+
+    fn observe(&mut self, ev: Observed) {
+        match self.tx.try_send(ev) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+impl Dashboard {
+    /// Binds `addr` and starts serving `facts`; `predictor` (the twin's
+    /// whole frame) may be None (the twin canvas then stays empty).
+    pub fn start(
+        addr: &str,
+        facts: SessionFacts,
+        predictor: Option<FramePredictor>,
+    ) -> Result<(Dashboard, DashboardSink), DashboardError> {
+        let bind_err = |source| DashboardError::Bind { addr: addr.to_string(), source };
+        let listener = std::net::TcpListener::bind(addr).map_err(bind_err)?;
+        listener.set_nonblocking(true).map_err(bind_err)?;
+        let local = listener.local_addr().map_err(bind_err)?;
+        let shared = Arc::new(Mutex::new(hub::Shared::default()));
+        let facts = Arc::new(facts);
+        let dropped = Arc::new(AtomicU64::new(0));
+        let (tx, rx) = std::sync::mpsc::sync_channel(SINK_CAPACITY);
+        let hub = hub::Hub::new(Arc::clone(&shared), Arc::clone(&facts), Arc::clone(&dropped), predictor);
+        std::thread::Builder::new()
+            .name("twin-dashboard-hub".into())
+            .spawn(move || hub.run(rx))
+            .map_err(DashboardError::Start)?;
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(DashboardError::Start)?;
+        let state = server::AppState { shared: Arc::clone(&shared), facts };
+        std::thread::Builder::new()
+            .name("twin-dashboard-http".into())
+            .spawn(move || runtime.block_on(server::serve(listener, state)))
+            .map_err(DashboardError::Start)?;
+        Ok((Dashboard { addr: local, shared }, DashboardSink { tx, dropped }))
+    }
+
+    /// The address it listens on (the port the system chose for `:0`).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Viewers connected now.
+    pub fn viewers(&self) -> usize {
+        let mut s = self.shared.lock().unwrap_or_else(|e| e.into_inner());
+        s.viewers.retain(|v| !v.is_closed());
+        s.viewers.len()
+    }
+
+    /// Frames the hub has taken in.
+    pub fn frames(&self) -> u64 {
+        self.shared.lock().unwrap_or_else(|e| e.into_inner()).frames
+    }
+}
