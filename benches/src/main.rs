@@ -13,6 +13,7 @@
 mod camera_rate;
 mod cli;
 mod cn80;
+mod dashboard_load;
 mod peers;
 mod prbs;
 mod reference;
@@ -47,6 +48,7 @@ const USAGE: &str = "\
 usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
        plate-benches --micro [--quick]
        plate-benches --solver-timing [--quick]
+       plate-benches --dashboard [--quick]
 
   --quick      fewer repetitions (2 in process, 1 per subprocess instead of 5 and 3)
   --cases      run only these cases (default all; the file then holds only them)
@@ -56,6 +58,9 @@ usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
                frame; no peers, no report
   --solver-timing  only the solver's own timings (Crank-Nicolson 80x80 next to a plain faer
                Cholesky solve; the reduced model's 30-minute loop on 40x40 and 80x80), printed
+
+  --dashboard  only the live page's cost to the detector: per-frame p50/p99 with no dashboard
+               and with 0, 1 and 5 viewers (needs target/release/twin), printed
 
 The twin binary is taken from $CARGO_TARGET_DIR/release (default target/release).
 
@@ -68,6 +73,7 @@ struct Args {
     build: bool,
     micro: bool,
     solver_timing: bool,
+    dashboard: bool,
 }
 
 fn parse_args() -> Res<Args> {
@@ -78,6 +84,7 @@ fn parse_args() -> Res<Args> {
         build: true,
         micro: false,
         solver_timing: false,
+        dashboard: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
@@ -86,6 +93,7 @@ fn parse_args() -> Res<Args> {
             "--no-build" => a.build = false,
             "--micro" => a.micro = true,
             "--solver-timing" => a.solver_timing = true,
+            "--dashboard" => a.dashboard = true,
             "--cases" => {
                 let v = it.next().ok_or("--cases needs a list, e.g. 1,3")?;
                 a.cases = v
@@ -158,6 +166,10 @@ fn run() -> Res<()> {
     if args.solver_timing {
         let ctx = Ctx { root, python: PathBuf::new(), twin: PathBuf::new(), reps, sub_reps: 1 };
         return solver_timing::run(&ctx);
+    }
+    if args.dashboard {
+        let target_dir = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+        return dashboard_load::run(&target_dir.join("release/twin"), args.quick);
     }
     let python = root.join(".venv/bin/python");
     if !python.exists() {

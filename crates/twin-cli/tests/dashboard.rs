@@ -1,0 +1,226 @@
+//! `twin live --replay ... --dashboard` in a real browser (Debian's
+//! chromium, headless): the page lists the alarms the replay raised (the
+//! same as its alarm lines), the three heat maps are drawn (pixels read
+//! back from the canvases in the browser), the frame count in `#status`
+//! grows; `/api/status` and `/api/alarms` over plain HTTP; a viewer whose
+//! socket never reads does not hold the replay back.
+//!
+//! Without chromium the test is skipped, except when `CI` or
+//! `TWIN_REQUIRE_BROWSER` is set (scripts/test.sh sets it): then it fails.
+
+#![allow(clippy::unwrap_used)]
+
+use plate_fdi::{Alarm, parse_alarm_lines};
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// 240 s under the PI controller at ambient + 8 K: Peltier 10 open over
+/// 120..200 s and a camera dropout over 210..220 s (as tests/live.rs).
+const SCENARIO: &str = r#"
+name = "dashboard-test"
+[grid]
+nx = 12
+ny = 12
+[solver]
+method = "crank_nicolson"
+dt_s = 0.25
+[camera]
+noise_std_k = 0.05
+ffc_interval_s = 0.0
+[run]
+duration_s = 240.0
+[controller]
+setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
+[[faults]]
+kind = "peltier_open"
+channel = 10
+t_start_s = 120.0
+t_end_s = 200.0
+[[faults]]
+kind = "camera_dropout"
+channel = -1
+t_start_s = 210.0
+t_end_s = 220.0
+"#;
+
+fn chromium() -> Option<PathBuf> {
+    let p = std::env::var_os("CHROMIUM").map(PathBuf::from).unwrap_or_else(|| "/usr/bin/chromium".into());
+    p.exists().then_some(p)
+}
+
+/// The page's DOM after `budget_ms` of (virtual) time in headless chromium.
+fn dump_dom(chrome: &Path, url: &str, budget_ms: u32, profile: &Path) -> String {
+    let out = Command::new(chrome)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--window-size=1600,1000",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("--virtual-time-budget={budget_ms}"))
+        .arg("--dump-dom")
+        .arg(url)
+        .stderr(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "chromium failed: {:?}", out.status);
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// One HTTP/1.1 GET; (status code, body).
+fn get(addr: &str, path: &str) -> std::io::Result<(u16, String)> {
+    let mut s = TcpStream::connect(addr)?;
+    s.set_read_timeout(Some(Duration::from_secs(5)))?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n")?;
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf)?;
+    let text = String::from_utf8_lossy(&buf).into_owned();
+    let code = text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+    let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
+    Ok((code, body))
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// The text of `<... id="ID" ...>` up to its closing tag (no nesting of the same tag assumed).
+fn element<'a>(dom: &'a str, id: &str, tag: &str) -> &'a str {
+    let start = dom.find(&format!("id=\"{id}\"")).unwrap_or_else(|| panic!("no #{id} in the page"));
+    let end = dom[start..].find(&format!("</{tag}>")).map_or(dom.len(), |e| start + e);
+    &dom[start..end]
+}
+
+fn frames_in_status(dom: &str) -> u64 {
+    let s = element(dom, "status", "div");
+    let i = s.find("frames ").unwrap_or_else(|| panic!("no frame count in #status: {s}"));
+    s[i + 7..].chars().take_while(char::is_ascii_digit).collect::<String>().parse().unwrap()
+}
+
+/// `data-colours` of canvas `id`: distinct colours the page read back from it.
+fn canvas_colours(dom: &str, id: &str) -> u32 {
+    let start = dom.find(&format!("id=\"{id}\"")).unwrap();
+    let tag_start = dom[..start].rfind('<').unwrap();
+    let tag = &dom[tag_start..tag_start + dom[tag_start..].find('>').unwrap()];
+    let v = tag.split("data-colours=\"").nth(1).unwrap_or_else(|| panic!("#{id} never drawn: {tag}"));
+    v[..v.find('"').unwrap()].parse().unwrap()
+}
+
+struct Kill(Child);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
+    let Some(chrome) = chromium() else {
+        let required = std::env::var_os("CI").is_some() || std::env::var_os("TWIN_REQUIRE_BROWSER").is_some();
+        assert!(!required, "chromium is not installed (scripts/setup-browser.sh installs it): the browser test cannot run");
+        eprintln!("skipped: no chromium (set CHROMIUM or install Debian's chromium)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let sc = dir.path().join("s.toml");
+    std::fs::write(&sc, SCENARIO).unwrap();
+    let rec = dir.path().join("s.h5");
+    let twin = PathBuf::from(env!("CARGO_BIN_EXE_twin"));
+    let ok = Command::new(&twin).current_dir(root()).args(["run", "-q"]).arg(&sc).arg("-o").arg(&rec).status();
+    assert!(ok.unwrap().success());
+
+    let addr = format!("127.0.0.1:{}", free_port());
+    let alarms_path = dir.path().join("alarms.jsonl");
+    let stderr_path = dir.path().join("stderr.txt");
+    let started = Instant::now();
+    let child = Command::new(&twin)
+        .args(["live", "--grid", "12x12", "--speed", "20", "--dashboard-linger-s", "120", "--replay"])
+        .arg(&rec)
+        .arg("--alarms")
+        .arg(&alarms_path)
+        .args(["--dashboard", &addr])
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&stderr_path).unwrap())
+        .spawn()
+        .unwrap();
+    let _guard = Kill(child);
+    let stderr = || std::fs::read_to_string(&stderr_path).unwrap_or_default();
+    while get(&addr, "/api/status").is_err() {
+        assert!(started.elapsed() < Duration::from_secs(20), "the dashboard never answered: {}", stderr());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+
+    // A viewer that upgrades and then never reads a byte.
+    let mut stalled = TcpStream::connect(&addr).unwrap();
+    write!(
+        stalled,
+        "GET /ws HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+    )
+    .unwrap();
+
+    let url = format!("http://{addr}/");
+    let first = dump_dom(&chrome, &url, 2000, &dir.path().join("p1"));
+    let n1 = frames_in_status(&first);
+    let second = dump_dom(&chrome, &url, 2000, &dir.path().join("p2"));
+    let n2 = frames_in_status(&second);
+    assert!(n2 > n1, "the frame count did not grow: {n1} then {n2}");
+
+    // Wait for the end of the replay (the page stays up after it).
+    while !stderr().contains("the page stays up") {
+        assert!(started.elapsed() < Duration::from_secs(90), "the replay did not end: {}", stderr());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // 240 s at 20x is 12 s: a stalled viewer must not have held it back.
+    let wall = started.elapsed();
+    assert!(wall < Duration::from_secs(30), "replay took {wall:?} with a stalled viewer: {}", stderr());
+
+    let alarms: Vec<Alarm> = parse_alarm_lines(&std::fs::read_to_string(&alarms_path).unwrap()).unwrap();
+    assert!(alarms.iter().any(|a| a.kind.as_str() == "peltier_open" && a.channel == 10), "{alarms:?}");
+    assert!(alarms.iter().any(|a| a.kind.as_str() == "camera_dropout"), "{alarms:?}");
+
+    let (code, body) = get(&addr, "/api/alarms").unwrap();
+    assert_eq!(code, 200);
+    let api_alarms: Vec<Alarm> = serde_json::from_str(&body).unwrap();
+    assert_eq!(api_alarms, alarms, "/api/alarms differs from the alarm lines");
+    let (code, body) = get(&addr, "/api/status").unwrap();
+    assert_eq!(code, 200);
+    let status: serde_json::Value = serde_json::from_str(&body).unwrap();
+    let n_frames = plate_io::RecordingReader::open(&rec).unwrap().n_frames() as u64;
+    assert_eq!(status["frames"], n_frames, "{status}");
+    assert_eq!(status["mode"], "replay");
+    assert_eq!(status["ended"], true);
+    assert!(status["viewers"].as_u64().unwrap() >= 1, "the stalled viewer is still connected: {status}");
+    assert_eq!(status["active_alarms"].as_array().unwrap().len(), 0, "every alarm cleared: {status}");
+
+    let last = dump_dom(&chrome, &url, 3000, &dir.path().join("p3"));
+    let log = element(&last, "alarms", "ol");
+    let entries: Vec<&str> = log.split("<li").skip(1).collect();
+    assert_eq!(entries.len(), alarms.len(), "page lists {} alarms, the replay raised {}: {log}", entries.len(), alarms.len());
+    // Newest first, each with its time, event, kind and channel.
+    for (entry, a) in entries.iter().zip(alarms.iter().rev()) {
+        for part in [format!("t {:.1} s", a.t), format!("{:?}", a.event).to_lowercase(), a.kind.as_str().to_string(), format!("channel {}", a.channel)] {
+            assert!(entry.contains(&part), "alarm entry {entry:?} lacks {part:?} ({a:?})");
+        }
+    }
+    assert_eq!(frames_in_status(&last), n_frames);
+    for id in ["camera", "twin", "residual"] {
+        let n = canvas_colours(&last, id);
+        assert!(n > 20, "#{id} shows {n} colours: blank");
+    }
+    drop(stalled.flush());
+}

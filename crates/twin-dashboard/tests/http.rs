@@ -1,0 +1,130 @@
+//! The server over raw TCP: malformed, oversized and unexpected requests get
+//! HTTP errors and the server goes on; a viewer that never reads neither
+//! blocks the sink nor grows its queue past the bound.
+
+#![allow(clippy::unwrap_used)]
+
+use plate_fdi::DetectorPhase;
+use plate_live::{Counters, FrameSnapshot, Observed, Observer};
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+use twin_dashboard::{Dashboard, Geometry, SessionFacts};
+
+fn facts() -> SessionFacts {
+    SessionFacts {
+        mode: "replay".into(),
+        source: "test".into(),
+        params: None,
+        speed: Some("max".into()),
+        grid: "8x8".into(),
+        geometry: Geometry {
+            width: 80,
+            height: 60,
+            plate_corners_px: [[14.0, 58.0], [66.0, 6.0]],
+            points_px: vec![[20.5, 51.5]; 16],
+        },
+        setpoints_c: None,
+    }
+}
+
+/// Sends `raw` and returns the status code of the reply (0: none, connection closed).
+fn exchange(addr: &str, raw: &[u8]) -> u16 {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    // The server may answer and close before all of an oversized request is written.
+    let _ = s.write_all(raw);
+    let mut buf = Vec::new();
+    let _ = s.read_to_end(&mut buf);
+    let text = String::from_utf8_lossy(&buf);
+    text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0)
+}
+
+fn get(addr: &str, path: &str) -> u16 {
+    exchange(addr, format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
+}
+
+fn frame(t_s: f64) -> Observed {
+    Observed::Frame(Box::new(FrameSnapshot {
+        t_s,
+        frame_id: 0,
+        flags: 0,
+        points_c: [30.0; 16],
+        predicted_c: [30.0; 16],
+        residual_k: [0.0; 16],
+        cusum: [0.0; 16],
+        cusum_threshold: 10.0,
+        twin_coords: None,
+        pixels: Some(vec![30_315; 4800]),
+        phase: DetectorPhase::Monitor,
+        noise_k: 0.05,
+        counters: Counters::default(),
+        link: None,
+    }))
+}
+
+#[test]
+fn bad_requests_get_http_errors_and_the_server_survives() {
+    let (dash, _sink) = Dashboard::start("127.0.0.1:0", facts(), None).unwrap();
+    let addr = dash.local_addr().to_string();
+    assert_eq!(get(&addr, "/api/status"), 200);
+    assert_eq!(get(&addr, "/"), 200);
+    assert_eq!(get(&addr, "/no/such/page"), 404);
+    let post = "POST /api/status HTTP/1.1\r\nHost: x\r\nContent-Length: 3\r\nConnection: close\r\n\r\nabc";
+    assert_eq!(exchange(&addr, post.as_bytes()), 405);
+    // /ws without the upgrade headers.
+    let code = get(&addr, "/ws");
+    assert!((400..500).contains(&code), "/ws without upgrade: {code}");
+    // Not HTTP at all.
+    let code = exchange(&addr, b"\x00\xff\x13garbage\r\n\r\n");
+    assert!(code == 400 || code == 0, "garbage: {code}");
+    // A 1 MiB header.
+    let huge = format!("GET / HTTP/1.1\r\nHost: x\r\nX-Big: {}\r\n\r\n", "a".repeat(1 << 20));
+    let code = exchange(&addr, huge.as_bytes());
+    assert!(code == 431 || code == 400 || code == 0, "oversized header: {code}");
+    // A request line that never ends.
+    let code = exchange(&addr, format!("GET /{} HTTP/1.1", "b".repeat(1 << 20)).as_bytes());
+    assert!(code >= 400 || code == 0, "oversized request line: {code}");
+    // Still serving.
+    assert_eq!(get(&addr, "/api/status"), 200);
+    assert_eq!(get(&addr, "/api/alarms"), 200);
+}
+
+#[test]
+fn a_viewer_that_never_reads_does_not_block_the_sink() {
+    let (dash, mut sink) = Dashboard::start("127.0.0.1:0", facts(), None).unwrap();
+    let addr = dash.local_addr().to_string();
+    let mut stalled = TcpStream::connect(&addr).unwrap();
+    write!(
+        stalled,
+        "GET /ws HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+    )
+    .unwrap();
+    let t0 = Instant::now();
+    while dash.viewers() == 0 {
+        assert!(t0.elapsed() < Duration::from_secs(5), "the viewer never registered");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // 20000 frames with whole images (~400 MB of messages if all were kept):
+    // the stalled socket's buffers fill after a few, the rest are dropped.
+    let started = Instant::now();
+    let mut slowest = Duration::ZERO;
+    for k in 0..20_000 {
+        let t = Instant::now();
+        sink.observe(frame(f64::from(k) * 0.115));
+        slowest = slowest.max(t.elapsed());
+    }
+    let total = started.elapsed();
+    assert!(slowest < Duration::from_millis(50), "one observe took {slowest:?}");
+    assert!(total < Duration::from_secs(10), "20000 observes took {total:?}");
+    // The hub catches up and the server still answers.
+    let t0 = Instant::now();
+    while dash.frames() < 20_000 - twin_dashboard::SINK_CAPACITY as u64 {
+        assert!(t0.elapsed() < Duration::from_secs(30), "hub stuck at {} frames", dash.frames());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(get(&addr, "/api/status"), 200);
+    assert_eq!(dash.viewers(), 1);
+    drop(stalled);
+}
