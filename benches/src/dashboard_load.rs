@@ -53,7 +53,8 @@ fn viewer(addr: String, stop: Arc<AtomicBool>, bytes: Arc<AtomicU64>) -> std::th
                 Ok(n) => {
                     bytes.fetch_add(n as u64, Ordering::Relaxed);
                 }
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+                Err(e)
+                    if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
                 Err(_) => break,
             }
         }
@@ -132,14 +133,23 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         return Err(format!("{} run failed", twin.display()).into());
     }
     let speed = 40.0;
-    let configs: [(&str, Option<usize>); 4] =
-        [("no dashboard", None), ("dashboard, 0 viewers", Some(0)), ("1 viewer", Some(1)), ("5 viewers", Some(5))];
+    let configs: [(&str, Option<usize>); 4] = [
+        ("no dashboard", None),
+        ("dashboard, 0 viewers", Some(0)),
+        ("1 viewer", Some(1)),
+        ("5 viewers", Some(5)),
+    ];
     let reps = if quick { 1 } else { 3 };
     let mut results: Vec<Vec<(f64, f64, u64)>> = vec![Vec::new(); configs.len()];
     for rep in 0..reps {
         for (i, (name, v)) in configs.iter().enumerate() {
             let r = round(&rec, *v, speed)?;
-            eprintln!("round {rep} {name}: p50 {:.1} us, p99 {:.1} us, viewers read {} MB", r.0 * 1e6, r.1 * 1e6, r.2 / 1_000_000);
+            eprintln!(
+                "round {rep} {name}: p50 {:.1} us, p99 {:.1} us, viewers read {} MB",
+                r.0 * 1e6,
+                r.1 * 1e6,
+                r.2 / 1_000_000
+            );
             results[i].push(r);
         }
     }
@@ -148,7 +158,9 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    println!("| configuration | per-frame p50, us | per-frame p99, us | p99 / no dashboard | MB read by viewers |");
+    println!(
+        "| configuration | per-frame p50, us | per-frame p99, us | p99 / no dashboard | MB read by viewers |"
+    );
     println!("|---|---|---|---|---|");
     let base = med(&mut results[0].iter().map(|r| r.1).collect());
     for (i, (name, _)) in configs.iter().enumerate() {
@@ -157,7 +169,9 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         let mb = results[i].iter().map(|r| r.2).max().unwrap_or(0) as f64 / 1e6;
         println!("| {name} | {:.1} | {:.1} | {:.3} | {mb:.0} |", p50 * 1e6, p99 * 1e6, p99 / base);
     }
-    println!("\n(600 s recording, 5220 frames, replayed at {speed}x, 12x12 shadow grid; median of {reps} interleaved rounds; times are the pipeline's 10-us buckets)");
+    println!(
+        "\n(600 s recording, 5220 frames, replayed at {speed}x, 12x12 shadow grid; median of {reps} interleaved rounds; times are the pipeline's 10-us buckets)"
+    );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

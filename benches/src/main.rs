@@ -168,7 +168,8 @@ fn run() -> Res<()> {
         return solver_timing::run(&ctx);
     }
     if args.dashboard {
-        let target_dir = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+        let target_dir =
+            std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
         return dashboard_load::run(&target_dir.join("release/twin"), args.quick);
     }
     let python = root.join(".venv/bin/python");

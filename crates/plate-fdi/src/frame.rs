@@ -30,7 +30,12 @@ pub struct FramePredictor {
 
 impl FramePredictor {
     /// The predictor for `shadow` (built on an `nx` x `ny` grid) seen through `mapping`.
-    pub fn new(shadow: &ShadowModel, mapping: &CameraMapping, nx: usize, ny: usize) -> Result<Self, ShadowError> {
+    pub fn new(
+        shadow: &ShadowModel,
+        mapping: &CameraMapping,
+        nx: usize,
+        ny: usize,
+    ) -> Result<Self, ShadowError> {
         let rig = shadow.rig();
         let grid = Grid::new(&rig.plate, nx, ny);
         let model = shadow.model();
@@ -71,7 +76,16 @@ impl FramePredictor {
                 }
             })
             .collect();
-        Ok(Self { width: w, height: h, dim, weights, background, spread, point_index, ambient_c: shadow.ambient_c() })
+        Ok(Self {
+            width: w,
+            height: h,
+            dim,
+            weights,
+            background,
+            spread,
+            point_index,
+            ambient_c: shadow.ambient_c(),
+        })
     }
 
     /// Image size (width, height), pixels.

@@ -45,8 +45,8 @@ pub mod replay;
 pub mod session;
 
 pub use clock::ClockSync;
-pub use observe::{FrameSnapshot, LinkState, Observed, Observer};
 pub use live::{LiveOptions, ScenarioDriver, run_active, run_passive};
+pub use observe::{FrameSnapshot, LinkState, Observed, Observer};
 pub use pipeline::{Counters, Event, FrameInput, FrameTimes, Pipeline, StatusLine};
 pub use replay::{ReplaySource, Speed, run_replay};
 pub use session::SessionRecorder;

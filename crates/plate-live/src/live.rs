@@ -451,7 +451,11 @@ fn run_loop(
                     if let Some(f) = &input {
                         let clock = cam.clock();
                         let lag_s = cam.camera_s(received).map_or(0.0, |c| c - f.t_s);
-                        pipe.set_link(LinkState { clock_rate: clock.rate(), clock_ready: clock.is_ready(), lag_s });
+                        pipe.set_link(LinkState {
+                            clock_rate: clock.rate(),
+                            clock_ready: clock.is_ready(),
+                            lag_s,
+                        });
                     }
                     if let Some(f) = input
                         && let Some(o) = on_frame(f, &mut commands, &mut pending, pipe, opts, ctl)?

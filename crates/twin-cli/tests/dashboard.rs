@@ -131,7 +131,10 @@ impl Drop for Kill {
 fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
     let Some(chrome) = chromium() else {
         let required = std::env::var_os("CI").is_some() || std::env::var_os("TWIN_REQUIRE_BROWSER").is_some();
-        assert!(!required, "chromium is not installed (scripts/setup-browser.sh installs it): the browser test cannot run");
+        assert!(
+            !required,
+            "chromium is not installed (scripts/setup-browser.sh installs it): the browser test cannot run"
+        );
         eprintln!("skipped: no chromium (set CHROMIUM or install Debian's chromium)");
         return;
     };
@@ -140,7 +143,8 @@ fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
     std::fs::write(&sc, SCENARIO).unwrap();
     let rec = dir.path().join("s.h5");
     let twin = PathBuf::from(env!("CARGO_BIN_EXE_twin"));
-    let ok = Command::new(&twin).current_dir(root()).args(["run", "-q"]).arg(&sc).arg("-o").arg(&rec).status();
+    let ok =
+        Command::new(&twin).current_dir(root()).args(["run", "-q"]).arg(&sc).arg("-o").arg(&rec).status();
     assert!(ok.unwrap().success());
 
     let addr = format!("127.0.0.1:{}", free_port());
@@ -210,10 +214,21 @@ fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
     let last = dump_dom(&chrome, &url, 3000, &dir.path().join("p3"));
     let log = element(&last, "alarms", "ol");
     let entries: Vec<&str> = log.split("<li").skip(1).collect();
-    assert_eq!(entries.len(), alarms.len(), "page lists {} alarms, the replay raised {}: {log}", entries.len(), alarms.len());
+    assert_eq!(
+        entries.len(),
+        alarms.len(),
+        "page lists {} alarms, the replay raised {}: {log}",
+        entries.len(),
+        alarms.len()
+    );
     // Newest first, each with its time, event, kind and channel.
     for (entry, a) in entries.iter().zip(alarms.iter().rev()) {
-        for part in [format!("t {:.1} s", a.t), format!("{:?}", a.event).to_lowercase(), a.kind.as_str().to_string(), format!("channel {}", a.channel)] {
+        for part in [
+            format!("t {:.1} s", a.t),
+            format!("{:?}", a.event).to_lowercase(),
+            a.kind.as_str().to_string(),
+            format!("channel {}", a.channel),
+        ] {
             assert!(entry.contains(&part), "alarm entry {entry:?} lacks {part:?} ({a:?})");
         }
     }
@@ -222,5 +237,5 @@ fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
         let n = canvas_colours(&last, id);
         assert!(n > 20, "#{id} shows {n} colours: blank");
     }
-    drop(stalled.flush());
+    let _ = stalled.flush();
 }

@@ -250,6 +250,7 @@ function onText(msg) {
     st.last = msg.last; st.ended = msg.ended;
     $("mode").textContent = `${st.session.mode} · ${st.session.source}`;
     renderAlarms();
+    renderText();
   } else if (msg.type === "frame") {
     const f = msg.f; st.last = f;
     st.rows.push({ t: f.t, m: f.m, p: f.p, sd: f.sd, rg: f.rg });
@@ -269,7 +270,8 @@ function onBinary(buf) {
   if (buf.byteLength !== 16 + 2 * w * h) return;
   const img = { t: dv.getFloat64(8, true), px: new Uint16Array(buf.slice(16)) };
   if (kind === 1) st.cam = img; else if (kind === 2) st.twin = img;
-  pendingMaps = true;
+  // The twin's image follows the camera's: draw the pair at once.
+  if (kind === 2) { pendingMaps = false; drawMaps(); } else pendingMaps = true;
 }
 
 let pendingMaps = false;

@@ -164,8 +164,15 @@ impl Hub {
         while self.recent.front().is_some_and(|(w, _)| now.duration_since(*w) > Duration::from_secs(3)) {
             self.recent.pop_front();
         }
-        let (sd, rg) = f.pixels.as_deref().map_or((f64::NAN, f64::NAN), |px| uniformity(px, &self.plate_mask));
-        let row = Row { t: f.t_s, m: f.points_c.map(|v| v as f32), p: f.predicted_c.map(|v| v as f32), sd: sd as f32, rg: rg as f32 };
+        let (sd, rg) =
+            f.pixels.as_deref().map_or((f64::NAN, f64::NAN), |px| uniformity(px, &self.plate_mask));
+        let row = Row {
+            t: f.t_s,
+            m: f.points_c.map(|v| v as f32),
+            p: f.predicted_c.map(|v| v as f32),
+            sd: sd as f32,
+            rg: rg as f32,
+        };
         let figures = self.figures(&f, sd, rg);
         let watched = {
             let mut s = self.lock();
@@ -185,7 +192,10 @@ impl Hub {
             self.lock().images.clone_from(&images);
         }
         if watched {
-            self.broadcast(&Out::Text { json: json!({"type": "frame", "f": figures}).to_string(), droppable: true });
+            self.broadcast(&Out::Text {
+                json: json!({"type": "frame", "f": figures}).to_string(),
+                droppable: true,
+            });
             if let Some((cam, twin)) = images {
                 self.broadcast(&Out::Image(cam));
                 if let Some(t) = twin {
@@ -247,7 +257,10 @@ impl Hub {
             (Some(p), Some(z)) if p.size() == (usize::from(w), usize::from(h)) => {
                 self.twin_buf.resize(px.len(), 0.0);
                 p.predict(z, &f.predicted_c, &mut self.twin_buf).then(|| {
-                    let ck = self.twin_buf.iter().map(|c| ((c + 273.15) * 100.0).round().clamp(0.0, 65535.0) as u16);
+                    let ck = self
+                        .twin_buf
+                        .iter()
+                        .map(|c| ((c + 273.15) * 100.0).round().clamp(0.0, 65535.0) as u16);
                     image_message(IMAGE_TWIN, w, h, f.t_s, ck)
                 })
             }

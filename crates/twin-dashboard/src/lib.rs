@@ -126,7 +126,10 @@ impl Dashboard {
             .name("twin-dashboard-hub".into())
             .spawn(move || hub.run(rx))
             .map_err(DashboardError::Start)?;
-        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(DashboardError::Start)?;
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(DashboardError::Start)?;
         let state = server::AppState { shared: Arc::clone(&shared), facts };
         std::thread::Builder::new()
             .name("twin-dashboard-http".into())

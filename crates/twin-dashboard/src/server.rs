@@ -50,7 +50,9 @@ pub async fn serve(listener: std::net::TcpListener, state: AppState) {
         .route("/api/status", get(status))
         .route("/api/alarms", get(alarms))
         .route("/ws", get(ws))
-        .fallback(|| async { (StatusCode::NOT_FOUND, "not found: the dashboard serves /, /api/status, /api/alarms, /ws\n") })
+        .fallback(|| async {
+            (StatusCode::NOT_FOUND, "not found: the dashboard serves /, /api/status, /api/alarms, /ws\n")
+        })
         .with_state(state);
     if let Err(e) = axum::serve(listener, app).await {
         log::error!("dashboard: server stopped: {e}");
@@ -109,7 +111,8 @@ async fn ws(upgrade: WebSocketUpgrade, State(st): State<AppState>) -> Response {
 fn greeting(st: &AppState, s: &Shared) -> String {
     let n = s.history.len();
     let step = n.div_ceil(GREETING_ROWS).max(1);
-    let rows: Vec<_> = s.history.iter().enumerate().filter(|(i, _)| i % step == 0 || *i + 1 == n).map(|(_, r)| r).collect();
+    let rows: Vec<_> =
+        s.history.iter().enumerate().filter(|(i, _)| i % step == 0 || *i + 1 == n).map(|(_, r)| r).collect();
     json!({
         "type": "hello",
         "session": *st.facts,
