@@ -90,6 +90,13 @@ pub struct DashboardSink {
     dropped: Arc<AtomicU64>,
 }
 
+impl DashboardSink {
+    /// Events dropped because the hub's channel was full.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
 impl Observer for DashboardSink {
     fn wants_pixels(&self) -> bool {
         true

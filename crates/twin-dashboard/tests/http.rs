@@ -118,10 +118,16 @@ fn a_viewer_that_never_reads_does_not_block_the_sink() {
     let total = started.elapsed();
     assert!(slowest < Duration::from_millis(50), "one observe took {slowest:?}");
     assert!(total < Duration::from_secs(10), "20000 observes took {total:?}");
-    // The hub catches up and the server still answers.
+    // Every frame was either taken by the hub or dropped (and counted) at
+    // the sink; the hub gets through what it took, and the server answers.
     let t0 = Instant::now();
-    while dash.frames() < 20_000 - twin_dashboard::SINK_CAPACITY as u64 {
-        assert!(t0.elapsed() < Duration::from_secs(30), "hub stuck at {} frames", dash.frames());
+    while dash.frames() + sink.dropped() < 20_000 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "hub stuck at {} frames ({} dropped)",
+            dash.frames(),
+            sink.dropped()
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     assert_eq!(get(&addr, "/api/status"), 200);
