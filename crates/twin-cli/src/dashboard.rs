@@ -35,7 +35,7 @@ pub fn start(
         plate_corners_px: mapping.plate_corners_px,
         points_px: points.to_vec(),
     };
-    let setpoints_c = facts.scenario.and_then(|s| setpoints(s));
+    let setpoints_c = facts.scenario.and_then(setpoints);
     let session = SessionFacts {
         mode: facts.mode.into(),
         source: facts.source,
