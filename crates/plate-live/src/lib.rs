@@ -39,12 +39,14 @@
 mod camera;
 pub mod clock;
 pub mod live;
+pub mod observe;
 pub mod pipeline;
 pub mod replay;
 pub mod session;
 
 pub use clock::ClockSync;
 pub use live::{LiveOptions, ScenarioDriver, run_active, run_passive};
+pub use observe::{FrameSnapshot, LinkState, Observed, Observer};
 pub use pipeline::{Counters, Event, FrameInput, FrameTimes, Pipeline, StatusLine};
 pub use replay::{ReplaySource, Speed, run_replay};
 pub use session::SessionRecorder;

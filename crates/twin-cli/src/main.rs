@@ -7,6 +7,7 @@ mod stdout;
 mod calibrate;
 mod cli;
 mod control;
+mod dashboard;
 mod emulate;
 mod identify;
 mod info;
