@@ -14,5 +14,5 @@ python3 rig/camera-forwarder/lepton_forwarder.py --self-test
 make -s -C rig/arduino/host-test
 # The Python package (crates/twin-py) in the project's venv, then its tests;
 # the `twin` binary cargo just built is the CLI they compare against.
-bash scripts/python-venv.sh
+PLATE_TWIN_PROFILE=dev bash scripts/python-venv.sh
 .venv/bin/python -m pytest -q crates/twin-py/tests
