@@ -46,7 +46,8 @@ def scenario(hours, rng):
         faults.append(f'[[faults]]\nkind = "{kind}"\nchannel = {ch}\nt_start_s = {t:.1f}\n'
                       f"t_end_s = {t + length:.1f}\nmagnitude = {mag}\n")
         t += length + rng.uniform(600.0, 2400.0)
-    return (f'name = "soak"\n[grid]\nnx = 24\nny = 24\n[solver]\nmethod = "reduced"\n'
+    # Crank-Nicolson: a disturbance changes the operator, which the reduced method refuses.
+    return (f'name = "soak"\n[grid]\nnx = 24\nny = 24\n[solver]\nmethod = "crank_nicolson"\ndt_s = 0.5\n'
             f"[camera]\nnoise_std_k = 0.05\nffc_interval_s = 180.0\nffc_offset_step_std_k = 0.3\n"
             f"[run]\nduration_s = {dur}\nseed = {rng.randrange(1 << 30)}\n"
             f"{pi.replace('[controller]', '[controller]', 1)}\nsetpoints = [{sp}]\n"
@@ -138,6 +139,8 @@ async def soak(a):
                             "--tap-listen", f"127.0.0.1:{ports['tap']}"],
                            stdout=subprocess.DEVNULL, stderr=open(work / "emulate.log", "w"))
     await asyncio.sleep(1.0)
+    if emu.poll() is not None:
+        sys.exit(f"twin emulate ended at once ({emu.returncode}):\n{(work / 'emulate.log').read_text()}")
     wall_hours = a.hours * 3600.0 / a.speed / 3600.0
     # Cuts and stalls at wall-clock rates: about one cut per simulated 20 min
     # on each link and one camera stall per simulated 10 min.
