@@ -17,38 +17,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// 240 s under the PI controller at ambient + 8 K: Peltier 10 open over
-/// 120..200 s and a camera dropout over 210..220 s (as tests/live.rs).
-const SCENARIO: &str = r#"
-name = "dashboard-test"
-[grid]
-nx = 12
-ny = 12
-[solver]
-method = "crank_nicolson"
-dt_s = 0.25
-[camera]
-noise_std_k = 0.05
-ffc_interval_s = 0.0
-[run]
-duration_s = 240.0
-[controller]
-setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
-[[faults]]
-kind = "peltier_open"
-channel = 10
-t_start_s = 120.0
-t_end_s = 200.0
-[[faults]]
-kind = "camera_dropout"
-channel = -1
-t_start_s = 210.0
-t_end_s = 220.0
-"#;
+mod common;
+use common::root;
 
 fn chromium() -> Option<PathBuf> {
     let p = std::env::var_os("CHROMIUM").map(PathBuf::from).unwrap_or_else(|| "/usr/bin/chromium".into());
@@ -140,7 +110,7 @@ fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
     };
     let dir = tempfile::tempdir().unwrap();
     let sc = dir.path().join("s.toml");
-    std::fs::write(&sc, SCENARIO).unwrap();
+    std::fs::write(&sc, common::faulty_pi_scenario("dashboard-test")).unwrap();
     let rec = dir.path().join("s.h5");
     let twin = PathBuf::from(env!("CARGO_BIN_EXE_twin"));
     let ok =
@@ -211,7 +181,17 @@ fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
     assert!(status["viewers"].as_u64().unwrap() >= 1, "the stalled viewer is still connected: {status}");
     assert_eq!(status["active_alarms"].as_array().unwrap().len(), 0, "every alarm cleared: {status}");
 
-    let last = dump_dom(&chrome, &url, 3000, &dir.path().join("p3"));
+    // The session has ended: the page's final state. A loaded machine may
+    // deliver the history after chromium's virtual-time budget: load again,
+    // with a longer budget, before judging.
+    let mut last = String::new();
+    for (attempt, budget_ms) in [3000, 6000, 12000].into_iter().enumerate() {
+        last = dump_dom(&chrome, &url, budget_ms, &dir.path().join(format!("p3-{attempt}")));
+        let listed = element(&last, "alarms", "ol").matches("<li").count();
+        if listed == alarms.len() && frames_in_status(&last) == n_frames {
+            break;
+        }
+    }
     let log = element(&last, "alarms", "ol");
     let entries: Vec<&str> = log.split("<li").skip(1).collect();
     assert_eq!(

@@ -10,9 +10,8 @@ use predicates::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
+use common::root;
 
 fn twin() -> Command {
     let mut c = Command::cargo_bin("twin").expect("binary");
@@ -20,39 +19,9 @@ fn twin() -> Command {
     c
 }
 
-/// 240 s on a 12 x 12 grid under the PI controller at ambient + 8 K:
-/// Peltier 10 open over 120..200 s, no FFC, 0.05 K noise, and a camera
-/// dropout over 210..220 s.
-const SCENARIO: &str = r#"
-name = "live-replay-test"
-[grid]
-nx = 12
-ny = 12
-[solver]
-method = "crank_nicolson"
-dt_s = 0.25
-[camera]
-noise_std_k = 0.05
-ffc_interval_s = 0.0
-[run]
-duration_s = 240.0
-[controller]
-setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
-[[faults]]
-kind = "peltier_open"
-channel = 10
-t_start_s = 120.0
-t_end_s = 200.0
-[[faults]]
-kind = "camera_dropout"
-channel = -1
-t_start_s = 210.0
-t_end_s = 220.0
-"#;
-
 fn make_recording(dir: &Path) -> PathBuf {
     let sc = dir.join("s.toml");
-    std::fs::write(&sc, SCENARIO).unwrap();
+    std::fs::write(&sc, common::faulty_pi_scenario("live-replay-test")).unwrap();
     let rec = dir.join("s.h5");
     twin().args(["run", "-q"]).arg(&sc).arg("-o").arg(&rec).assert().success();
     rec
