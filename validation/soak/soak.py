@@ -50,7 +50,7 @@ def scenario(hours, rng):
     return (f'name = "soak"\n[grid]\nnx = 24\nny = 24\n[solver]\nmethod = "crank_nicolson"\ndt_s = 0.5\n'
             f"[camera]\nnoise_std_k = 0.05\nffc_interval_s = 180.0\nffc_offset_step_std_k = 0.3\n"
             f"[run]\nduration_s = {dur}\nseed = {rng.randrange(1 << 30)}\n"
-            f"{pi.replace('[controller]', '[controller]', 1)}\nsetpoints = [{sp}]\n"
+            f"{pi}\nsetpoints = [{sp}]\n"
             + "\n".join(faults)), len(faults)
 
 
@@ -141,7 +141,6 @@ async def soak(a):
     await asyncio.sleep(1.0)
     if emu.poll() is not None:
         sys.exit(f"twin emulate ended at once ({emu.returncode}):\n{(work / 'emulate.log').read_text()}")
-    wall_hours = a.hours * 3600.0 / a.speed / 3600.0
     # Cuts and stalls at wall-clock rates: about one cut per simulated 20 min
     # on each link and one camera stall per simulated 10 min.
     cam = Proxy("camera", ("127.0.0.1", ports["cam"]), rng, 1200.0 / a.speed, 600.0 / a.speed)

@@ -266,7 +266,7 @@ fn run_local(args: &SweepArgs, plan: &Plan) -> anyhow::Result<()> {
                 let row = match run_one(s, &out, &Default::default(), None, stop.clone()).and_then(shadowed) {
                     Ok(row) => Ok(row),
                     Err(e) => {
-                        eprintln!("error: {}: {e:#}", s.name);
+                        eprintln!("error: {}: {}", s.name, crate::error_chain(&e));
                         Err(e)
                     }
                 };

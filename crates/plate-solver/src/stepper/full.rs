@@ -73,6 +73,12 @@ impl Implicit {
         })
     }
 
+    /// The checks every step makes: a usable dt and n x ncols states and sources.
+    fn check(&self, states: &[f64], ncols: usize, dt: f64, sources: &[f64]) -> Result<(), SolverError> {
+        check_dt(dt)?;
+        check_block(self.n, states, ncols, sources)
+    }
+
     /// Loads the backward Euler right-hand side C/dt T0 + s of each column
     /// and returns the shift 1/dt.
     fn load_backward_euler(&mut self, states: &[f64], ncols: usize, dt: f64, sources: &[f64]) -> f64 {
@@ -107,9 +113,8 @@ impl BlockStep for BackwardEuler {
         dt: f64,
         sources: &[f64],
     ) -> Result<(), SolverError> {
-        check_dt(dt)?;
         let m = &mut self.0;
-        check_block(m.n, states, ncols, sources)?;
+        m.check(states, ncols, dt, sources)?;
         let a = m.load_backward_euler(states, ncols, dt, sources);
         m.chol.solve_loaded(a)?;
         let n = m.n;
@@ -159,9 +164,8 @@ impl BlockStep for CrankNicolson {
         dt: f64,
         sources: &[f64],
     ) -> Result<(), SolverError> {
-        check_dt(dt)?;
         let m = &mut self.0;
-        check_block(m.n, states, ncols, sources)?;
+        m.check(states, ncols, dt, sources)?;
         let n = m.n;
         let a = 2.0 / dt;
         let cap = &m.capacity;
@@ -244,8 +248,7 @@ impl BlockStep for Bdf2 {
         dt: f64,
         sources: &[f64],
     ) -> Result<(), SolverError> {
-        check_dt(dt)?;
-        check_block(self.m.n, states, ncols, sources)?;
+        self.m.check(states, ncols, dt, sources)?;
         let n = self.m.n;
         let history_ok =
             self.ncols == ncols && self.last.as_slice() == &*states && self.last_source == sources;
