@@ -1,10 +1,11 @@
 //! The plate twin's model: geometry, grid, patch layout and overlap,
 //! material and loss parameters, the actuator model (faults included) and
-//! the solver's input vector, the camera model and frame flags, input
+//! the solver's input vector, the air's drift, the camera model and frame flags, input
 //! schedules, the PI controller and scenarios. No I/O and no solver here: plain data,
 //! pure functions, validation.
 
 pub mod actuators;
+pub mod ambient;
 pub mod camera;
 pub mod control;
 pub mod fault;
@@ -16,6 +17,7 @@ pub mod scenario;
 pub use actuators::{
     INPUT_AMBIENT, INPUT_SINK, ModuleOutput, N_INPUTS, effective_commands, input_vector, module_heat,
 };
+pub use ambient::AmbientDrift;
 pub use camera::{CameraMapping, CameraParams, PixelFootprints, frame_flags};
 pub use control::{Controller, ControllerKind, PiController, PiParams, Setpoint, setpoints_at};
 pub use fault::{Fault, FaultKind, UnknownFaultKind, disturbance_footprint, disturbance_heat_w};

@@ -3,6 +3,7 @@
 //! (plate-io reads it with spans for error messages); [`Scenario::validate`]
 //! checks every value against what is physically allowed.
 
+use crate::ambient::AmbientDrift;
 use crate::camera::CameraParams;
 use crate::control::PiParams;
 use crate::fault::{Fault, FaultKind};
@@ -113,6 +114,8 @@ pub struct Scenario {
     pub losses: Losses,
     /// Heat sink.
     pub sink: Sink,
+    /// How the air temperature drifts around `losses.ambient_c`.
+    pub ambient: AmbientDrift,
     /// Peltier patches.
     pub patches: Patches,
     /// Initial state.
@@ -249,6 +252,9 @@ impl Scenario {
         c.non_negative("losses.loss_w_per_m2_k", self.losses.loss_w_per_m2_k);
         c.non_negative("losses.edge_loss_w_per_m2_k", self.losses.edge_loss_w_per_m2_k);
         c.finite("losses.ambient_c", self.losses.ambient_c);
+        for (key, found, allowed) in self.ambient.problems() {
+            c.fail(format!("ambient.{key}"), found, allowed);
+        }
         match self.sink {
             Sink::Constant { temperature_c } => c.finite("sink.temperature_c", temperature_c),
             Sink::Lumped { capacity_j_per_k, conductance_to_ambient_w_per_k, initial_c } => {

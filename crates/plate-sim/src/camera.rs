@@ -46,6 +46,7 @@ pub struct CameraSim {
     params: CameraParams,
     footprints: PixelFootprints,
     background_c: f64,
+    background_follows_ambient: bool,
     period_s: f64,
     next_index: u64,
     next_time_s: f64,
@@ -115,6 +116,7 @@ impl CameraSim {
             params: params.clone(),
             footprints,
             background_c: params.background_c.unwrap_or(ambient_c),
+            background_follows_ambient: params.background_c.is_none(),
             period_s,
             next_index: 0,
             next_time_s: 0.0,
@@ -254,6 +256,14 @@ impl CameraSim {
     /// The pixel footprints (for noise-free point values).
     pub fn footprints(&self) -> &PixelFootprints {
         &self.footprints
+    }
+
+    /// The air temperature now, deg C: the background of the pixels off
+    /// the plate follows it unless the scenario fixes `camera.background_c`.
+    pub fn set_ambient_c(&mut self, ambient_c: f64) {
+        if self.background_follows_ambient {
+            self.background_c = ambient_c;
+        }
     }
 
     /// Background temperature, deg C.

@@ -15,13 +15,15 @@
 //! println!("{:?}", summary.final_points_c);
 //! ```
 
+pub mod ambient;
 pub mod camera;
 
+use ambient::AmbientPath;
 use camera::{CameraSim, Frame};
 use plate_model::inputs::to_pwm_counts;
 use plate_model::{
-    ActuatorModel, Controller, Fault, FaultKind, Grid, Method, N_INPUTS, N_PATCHES, PerPatch, RigParams,
-    Scenario, Sink, disturbance_footprint, disturbance_heat_w, effective_commands, module_heat,
+    ActuatorModel, Controller, Fault, FaultKind, Grid, INPUT_AMBIENT, Method, N_INPUTS, N_PATCHES, PerPatch,
+    RigParams, Scenario, Sink, disturbance_footprint, disturbance_heat_w, effective_commands, module_heat,
 };
 use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError, Stepper};
 use std::ops::ControlFlow;
@@ -41,6 +43,11 @@ pub trait Recorder {
     }
     /// A snapshot of the plate (cells, deg C) at `t_s`.
     fn field(&mut self, _t_s: f64, _field_c: &[f64]) -> Result<(), RecorderError> {
+        Ok(())
+    }
+    /// The air temperature, deg C, at `t_s` (only when the scenario's
+    /// `[ambient]` drifts, every `ambient.record_interval_s`).
+    fn ambient(&mut self, _t_s: f64, _temp_c: f64) -> Result<(), RecorderError> {
         Ok(())
     }
     /// Called after every frame (or event); `Break` stops the run cleanly.
@@ -125,6 +132,10 @@ pub struct Simulation {
     state_fresh: bool,
     t_s: f64,
     camera: Option<CameraSim>,
+    /// The air temperature over the run.
+    ambient: AmbientPath,
+    /// When the recorder gets the next `/ambient` sample, s.
+    next_ambient_record_s: f64,
     controller: Option<Box<dyn Controller>>,
     faults: Vec<Fault>,
     disturbances: Vec<(Fault, Vec<(usize, f64)>)>,
@@ -177,6 +188,7 @@ impl Simulation {
             }
             None => centres.iter().map(|c| (grid.interpolation_weights(c[0], c[1]), 0.0)).unzip(),
         };
+        let ambient = AmbientPath::new(rig.losses.ambient_c, &scenario.ambient, duration, seed);
         let mut state = vec![scenario.initial_temperature_c(); op.n_states()];
         if let (Sink::Lumped { initial_c, .. }, Some(last)) = (rig.sink, state.last_mut()) {
             *last = initial_c.unwrap_or(rig.losses.ambient_c);
@@ -228,6 +240,8 @@ impl Simulation {
             state_fresh: true,
             t_s: 0.0,
             camera,
+            ambient,
+            next_ambient_record_s: 0.0,
             controller: plate_control::build_controller(scenario)?,
             faults,
             disturbances,
@@ -422,6 +436,12 @@ impl Simulation {
         })
     }
 
+    /// The air temperature now, deg C (`losses.ambient_c` unless the
+    /// scenario's `[ambient]` drifts).
+    pub fn ambient_c(&self) -> f64 {
+        self.ambient.temperature_c(self.t_s)
+    }
+
     /// Heat-sink temperature now, deg C (the lumped node's, or the constant).
     pub fn sink_temperature_c(&mut self) -> f64 {
         self.refresh_state();
@@ -501,10 +521,19 @@ impl Simulation {
             self.refresh_state();
             rec.field(t, &self.state[..self.grid.n_cells()]).map_err(rec_err)?;
         }
+        if let Some(dt) = self.ambient.record_interval_s()
+            && t + EVENT_EPS_S >= self.next_ambient_record_s
+        {
+            rec.ambient(t, self.ambient.temperature_c(t)).map_err(rec_err)?;
+            self.next_ambient_record_s = ((t + EVENT_EPS_S) / dt).floor() * dt + dt;
+        }
         let frame_due = self.camera.as_ref().is_some_and(|c| c.next_frame_time_s() <= t + EVENT_EPS_S);
         if frame_due {
             self.refresh_state();
             let cam = self.camera.as_mut().expect("frame_due implies a camera");
+            if !self.ambient.is_constant() {
+                cam.set_ambient_c(self.ambient.temperature_c(t));
+            }
             if let Some(frame) = cam.capture(&self.grid, &self.state[..self.grid.n_cells()]) {
                 let width = cam.size().0;
                 let pts = self
@@ -586,10 +615,10 @@ impl Simulation {
             Integrator::Full { .. } => ((span / self.scenario.solver.dt_s) - 1e-9).ceil().max(1.0) as usize,
         };
         let h = span / n as f64;
-        let ambient = self.rig.losses.ambient_c;
         let mut w = [0.0; N_INPUTS];
         for k in 0..n {
             let t_mid = t0 + (k as f64 + 0.5) * h;
+            let ambient = self.ambient.temperature_c(t_mid);
             if k == 0 || !linear {
                 let (u, factor) = effective_commands(&self.commands, &self.faults, t_mid);
                 let patch_c: [f64; N_PATCHES] = if linear {
@@ -603,6 +632,7 @@ impl Simulation {
                 };
                 w = module_heat(&self.rig, &u, &factor, &patch_c, sink_c).inputs(&self.rig);
             }
+            w[INPUT_AMBIENT] = ambient;
             self.summary.pumped_heat_j += w[..N_PATCHES].iter().map(|q| q.abs()).sum::<f64>() * h;
             match &mut self.integ {
                 Integrator::Full { stepper, source } => {

@@ -692,6 +692,10 @@ impl Recorder for Tee<'_> {
         self.inner.field(t_s, field_c)
     }
 
+    fn ambient(&mut self, t_s: f64, temp_c: f64) -> Result<(), RecorderError> {
+        self.inner.ambient(t_s, temp_c)
+    }
+
     fn progress(&mut self, t_s: f64) -> ControlFlow<()> {
         let flow = self.inner.progress(t_s);
         self.stopped |= flow.is_break();

@@ -11,6 +11,7 @@
 //! "losses.loss_w_per_m2_k" = [10, 15]
 //! [shadow]                              # optional: a study (sweep/shadow.rs)
 //! params = "fitted.toml"                # detector's parameters; adds score columns
+//! keep_recordings = false               # delete each recording once scored (default true)
 //! ```
 //!
 //! Run i (0-based, in expansion order: keys sorted, the last key fastest,
@@ -182,6 +183,11 @@ impl Plan {
         }
     }
 
+    /// False when a shadow study deletes each recording once it is scored.
+    pub fn recordings_kept(&self) -> bool {
+        self.shadow.as_ref().is_none_or(|s| s.keep_recordings)
+    }
+
     /// The rows already in `csv` that are complete and belong to this
     /// sweep's runs, by run index.
     pub fn complete_rows(&self, csv: &Path) -> anyhow::Result<BTreeMap<usize, Vec<String>>> {
@@ -195,7 +201,10 @@ impl Plan {
             let Some(i) = row.first().and_then(|c| c.parse::<usize>().ok()) else { continue };
             let Some((r, s)) = self.runs.get(i).zip(self.scenarios.get(i)) else { continue };
             let id = summary::identity(r, s);
-            if row.len() >= id.len() && row[..id.len()] == id[..] && summary::row_is_complete(&header, &row) {
+            if row.len() >= id.len()
+                && row[..id.len()] == id[..]
+                && summary::row_is_complete(&header, &row, self.recordings_kept())
+            {
                 done.insert(i, row);
             }
         }

@@ -94,3 +94,35 @@ fn a_shadowed_sweep_scores_each_runs_alarms_against_its_labels() {
     assert!(delay > 0.0 && delay < 30.0, "delay {delay}");
     assert!(out.join("s-0000-alarms.jsonl").exists());
 }
+
+#[test]
+fn a_study_that_deletes_its_recordings_keeps_scores_and_alarms_and_resumes_from_them() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    std::fs::write(tmp.path().join("nominal.toml"), "name = \"nominal\"\n").expect("params");
+    let set = "\"grid.nx=12\", \"grid.ny=12\", \"run.duration_s=40\", \"run.field_times_s=[]\"";
+    let shadow = "[shadow]\nparams = \"nominal.toml\"\nkeep_recordings = false\n";
+    let sweep = sweep_file(tmp.path(), shadow, "scenarios/plate16.toml", set, "1, 2");
+    let out = tmp.path().join("out");
+    twin().arg("sweep").arg(&sweep).args(["-q", "-o"]).arg(&out).assert().success();
+    let r = rows(&out.join("summary.csv"));
+    let col = |name: &str| r[0].iter().position(|c| c == name).unwrap_or_else(|| panic!("no column {name}"));
+    for (k, row) in r[1..].iter().enumerate() {
+        assert_eq!(row[col("status")], "ok", "{row:?}");
+        assert!(row[col("scored_h")].parse::<f64>().expect("scored_h") > 0.0, "{row:?}");
+        assert!(!out.join(format!("s-000{k}.h5")).exists(), "run {k}'s recording was kept");
+        assert!(out.join(format!("s-000{k}-alarms.jsonl")).is_file(), "run {k}'s alarms are gone");
+    }
+    // Resume: scored rows with their alarms are complete without a recording;
+    // a run whose alarms went missing is run (and scored) again.
+    std::fs::remove_file(out.join("s-0001-alarms.jsonl")).expect("rm alarms");
+    twin()
+        .arg("sweep")
+        .arg(&sweep)
+        .arg("--resume")
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("1 runs").and(predicate::str::contains("1 kept from before")));
+    assert!(out.join("s-0001-alarms.jsonl").is_file());
+    assert_eq!(rows(&out.join("summary.csv")), r, "the resumed summary differs");
+}

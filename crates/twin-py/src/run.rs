@@ -40,6 +40,10 @@ impl Recorder for FileRecorder {
         Ok(self.writer.push_field(t_s, &buf)?)
     }
 
+    fn ambient(&mut self, t_s: f64, temp_c: f64) -> Result<(), RecorderError> {
+        Ok(self.writer.push_ambient(t_s, temp_c)?)
+    }
+
     fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
         if self.last_flush.elapsed() >= FLUSH_EVERY {
             self.last_flush = Instant::now();

@@ -39,6 +39,11 @@ pub struct ShadowSpec {
     /// Seconds after a fault's end in which a raise still counts for it (default 30, as `twin score`).
     #[serde(default)]
     pub grace_s: Option<f64>,
+    /// Keep each run's recording after it is scored (default true). A long
+    /// study sets false: an hour of frames is ~300 MB, its alarms and its
+    /// summary row are what the study needs.
+    #[serde(default)]
+    pub keep_recordings: Option<bool>,
 }
 
 /// The loaded detector setup, shared by every run.
@@ -48,6 +53,8 @@ pub struct Shadow {
     mapping: Option<CameraMapping>,
     grid: (usize, usize),
     grace_s: f64,
+    /// See [`ShadowSpec::keep_recordings`].
+    pub keep_recordings: bool,
 }
 
 impl Shadow {
@@ -62,7 +69,13 @@ impl Shadow {
         if !(grace_s.is_finite() && grace_s >= 0.0) {
             anyhow::bail!("[shadow] grace_s = {grace_s}: allowed: a finite number of seconds >= 0");
         }
-        Ok(Shadow { rig: pf.rig, mapping: pf.camera, grid, grace_s })
+        Ok(Shadow {
+            rig: pf.rig,
+            mapping: pf.camera,
+            grid,
+            grace_s,
+            keep_recordings: spec.keep_recordings.unwrap_or(true),
+        })
     }
 
     /// Replays `recording` through the detector, writes the alarms beside it,
@@ -90,11 +103,18 @@ impl Shadow {
         plate_live::run_replay(&mut src, &mut pipe, Speed::Max, &mut ctl)
             .with_context(|| format!("replaying {} through the detector", recording.display()))?;
         pipe.finish().with_context(|| format!("writing {}", alarms_path.display()))?;
+        drop(src); // closes the recording before it may be deleted
         let text = std::fs::read_to_string(&alarms_path)
             .with_context(|| format!("reading {}", alarms_path.display()))?;
         let alarms =
             parse_alarm_lines(&text).with_context(|| format!("alarms in {}", alarms_path.display()))?;
-        Ok(cells(&score(&alarms, &labels, duration_s, self.grace_s).summary))
+        let scored = cells(&score(&alarms, &labels, duration_s, self.grace_s).summary);
+        if !self.keep_recordings {
+            std::fs::remove_file(recording).with_context(|| {
+                format!("deleting {} once scored (keep_recordings = false)", recording.display())
+            })?;
+        }
+        Ok(scored)
     }
 }
 

@@ -128,14 +128,20 @@ pub fn write_sorted(path: &Path, header: &[String], mut rows: Vec<Vec<String>>) 
     std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
 }
 
-/// Whether a row says the run finished and its recording can be opened.
-pub fn row_is_complete(header: &[String], row: &[String]) -> bool {
+/// Whether a row says the run finished and its recording can be opened;
+/// or, for a shadow study that deletes its recordings once scored
+/// (`recordings_kept` false), that it was scored and its alarms are there.
+pub fn row_is_complete(header: &[String], row: &[String], recordings_kept: bool) -> bool {
     let col = |name: &str| header.iter().position(|h| h == name).and_then(|i| row.get(i));
     if col("status").map(String::as_str) != Some("ok") {
         return false;
     }
     match col("recording") {
-        Some(p) if !p.is_empty() => plate_io::RecordingReader::open(p).is_ok(),
+        Some(p) if !p.is_empty() && recordings_kept => plate_io::RecordingReader::open(p).is_ok(),
+        Some(p) if !p.is_empty() => {
+            col("scored_h").is_some_and(|c| !c.is_empty())
+                && super::shadow::alarms_path(Path::new(p)).is_file()
+        }
         _ => false,
     }
 }
