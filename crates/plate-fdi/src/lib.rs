@@ -15,7 +15,7 @@ pub mod score;
 pub mod shadow;
 
 pub use alarm::{Alarm, AlarmEvent, parse_alarm_lines};
-pub use detector::{Detector, DetectorConfig, DetectorPhase, Status};
+pub use detector::{Detector, DetectorConfig, DetectorPhase, InvalidConfig, Status};
 pub use frame::FramePredictor;
 pub use score::{FaultScore, ScoreReport, ScoreSummary, score, scoring_duration_s};
 pub use shadow::{ShadowError, ShadowModel};

@@ -6,12 +6,12 @@
 //! faults) with rig 3's true parameters, and on the twin's own simulator
 //! with FFC steps of a full kelvin.
 
+mod common;
+
 use plate_fdi::score::score;
 use plate_fdi::{Alarm, AlarmEvent, Detector, DetectorConfig, ShadowModel};
 use plate_io::RecordingReader;
 use plate_model::{CameraMapping, Fault, FaultKind, N_PATCHES};
-use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError, Simulation};
 use std::path::{Path, PathBuf};
 
 fn samples() -> PathBuf {
@@ -92,25 +92,6 @@ fn foreign_rig3_ffc_steps_raise_nothing_and_its_camera_bias_is_isolated() {
     assert_eq!(report.summary.false_alarms, 0, "false alarms: {:?}", report.summary);
 }
 
-struct Feed {
-    det: Detector,
-    pixels: [(usize, usize); N_PATCHES],
-    width: usize,
-    alarms: Vec<Alarm>,
-}
-
-impl Recorder for Feed {
-    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-        let pts = std::array::from_fn(|p| f.pixel_c(self.width, self.pixels[p].0, self.pixels[p].1));
-        self.alarms.extend(self.det.frame(f.time_s, &pts, f.flags));
-        Ok(())
-    }
-    fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-        self.det.command(t_s, counts);
-        Ok(())
-    }
-}
-
 /// 15 minutes under the PI at ambient + 8 K with FFCs stepping the offset
 /// by a full kelvin and more than once in the same direction, then a
 /// 1.2 K camera bias that starts 40 s after an FFC.
@@ -173,25 +154,14 @@ fn ffc_steps_of_a_kelvin_raise_nothing_and_a_bias_between_ffcs_is_isolated() {
     std::fs::write(&path, FFC_STEPS).expect("scenario written");
     let sc = plate_io::load_scenario(&path, &[]).expect("scenario loads");
     let _ = std::fs::remove_file(&path);
-    let mut sim = Simulation::new(&sc, None).expect("valid scenario");
-    let mapping = sc.camera.mapping();
-    let shadow = ShadowModel::new(&sc.rig(), &mapping, 16, 16).expect("shadow model");
-    let pixels = shadow.point_pixels();
-    let mut feed = Feed {
-        det: Detector::new(shadow, DetectorConfig::default()),
-        pixels,
-        width: mapping.width as usize,
-        alarms: vec![],
-    };
-    sim.run(&mut feed).expect("runs");
-    let labels = sim.labels();
-    let report = score(&feed.alarms, &labels, sc.run.duration_s, 30.0);
+    let (alarms, labels) = common::watch(&sc, 16);
+    let report = score(&alarms, &labels, sc.run.duration_s, 30.0);
     let lines: Vec<String> =
-        feed.alarms.iter().map(|a| format!("{:.1} {:?} {}", a.t, a.event, a.message)).collect();
+        alarms.iter().map(|a| format!("{:.1} {:?} {}", a.t, a.event, a.message)).collect();
     assert_eq!(report.summary.false_alarms, 0, "{lines:#?}");
     let bias = report.faults.iter().find(|f| f.kind == FaultKind::CameraBias).expect("a bias label");
     assert!(bias.isolated, "{lines:#?}");
-    let raised = feed.alarms.iter().find(|a| a.event == AlarmEvent::Raise).expect("a raise");
+    let raised = alarms.iter().find(|a| a.event == AlarmEvent::Raise).expect("a raise");
     // The bias is reported against the right offset: its own size, not
     // the FFCs' steps as well.
     let reads_k: f64 = raised

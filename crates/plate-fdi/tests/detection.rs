@@ -5,56 +5,18 @@
 //! this one dataset (the 20-dataset study with calibrated parameters is
 //! in validation/shadow/).
 
+use common::watch;
 use plate_fdi::score::score;
-use plate_fdi::{Alarm, AlarmEvent, Detector, DetectorConfig, ShadowModel};
-use plate_model::{FaultKind, N_PATCHES, Scenario};
-use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError, Simulation};
-use std::path::Path;
+use plate_fdi::{Alarm, AlarmEvent};
+use plate_model::FaultKind;
+use plate_test_kit::scenario;
 
-struct Feed {
-    det: Detector,
-    pixels: [(usize, usize); N_PATCHES],
-    width: usize,
-    alarms: Vec<Alarm>,
-}
-
-impl Recorder for Feed {
-    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-        let pts = std::array::from_fn(|p| f.pixel_c(self.width, self.pixels[p].0, self.pixels[p].1));
-        self.alarms.extend(self.det.frame(f.time_s, &pts, f.flags));
-        Ok(())
-    }
-    fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-        self.det.command(t_s, counts);
-        Ok(())
-    }
-}
-
-fn faults_scenario() -> Scenario {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/faults.toml");
-    plate_io::load_scenario(&path, &[]).expect("shipped scenario loads")
-}
-
-fn watch(sc: &Scenario) -> (Vec<Alarm>, Vec<plate_model::Fault>) {
-    let mut sim = Simulation::new(sc, None).expect("valid scenario");
-    let mapping = sc.camera.mapping();
-    let shadow = ShadowModel::new(&sc.rig(), &mapping, 24, 24).expect("shadow model");
-    let pixels = shadow.point_pixels();
-    let mut feed = Feed {
-        det: Detector::new(shadow, DetectorConfig::default()),
-        pixels,
-        width: mapping.width as usize,
-        alarms: vec![],
-    };
-    sim.run(&mut feed).expect("runs");
-    (feed.alarms, sim.labels())
-}
+mod common;
 
 #[test]
 fn every_fault_kind_is_detected_and_isolated_without_false_alarms() {
-    let sc = faults_scenario();
-    let (alarms, labels) = watch(&sc);
+    let sc = scenario("faults.toml");
+    let (alarms, labels) = watch(&sc, 24);
     let report = score(&alarms, &labels, sc.run.duration_s, 30.0);
     let s = &report.summary;
     let table: Vec<String> = report
@@ -76,11 +38,11 @@ fn every_fault_kind_is_detected_and_isolated_without_false_alarms() {
 
 #[test]
 fn a_fault_free_hour_with_ffc_raises_nothing() {
-    let mut sc = faults_scenario();
+    let mut sc = scenario("faults.toml");
     sc.faults.clear();
     sc.run.duration_s = 3600.0;
     sc.run.seed = 77;
-    let (alarms, _) = watch(&sc);
+    let (alarms, _) = watch(&sc, 24);
     let raises: Vec<&Alarm> = alarms.iter().filter(|a| a.event == AlarmEvent::Raise).collect();
     assert!(raises.is_empty(), "{raises:#?}");
 }

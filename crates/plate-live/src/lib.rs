@@ -154,12 +154,7 @@ pub fn build_detector_with(
     ny: usize,
     config: DetectorConfig,
 ) -> Result<Detector, LiveError> {
-    if !(config.max_ffc_step_k.is_finite() && config.max_ffc_step_k >= 0.0) {
-        return Err(LiveError::Usage(format!(
-            "the largest FFC offset step must be a finite number of kelvin >= 0, not {}",
-            config.max_ffc_step_k
-        )));
-    }
+    config.validate().map_err(|e| LiveError::Usage(e.to_string()))?;
     let shadow = ShadowModel::new(rig, mapping, nx, ny)?;
     Ok(Detector::new(shadow, config))
 }

@@ -25,32 +25,15 @@ use std::time::{Duration, Instant};
 
 const SPEED: f64 = 20.0;
 
-/// A small plate under the paper's PI controller at ambient + 8 K (or with
-/// `extra` TOML appended), no FFC, 0.05 K noise.
+/// The kit's small 16 x 16 plate with `extra` TOML appended, written to
+/// `dir`, loaded.
 fn scenario(dir: &Path, duration_s: f64, extra: &str) -> (Scenario, PathBuf) {
-    let text = format!(
-        r#"
-name = "loopback"
-[grid]
-nx = 16
-ny = 16
-[solver]
-method = "crank_nicolson"
-dt_s = 0.25
-[camera]
-noise_std_k = 0.05
-ffc_interval_s = 0.0
-[run]
-duration_s = {duration_s}
-{extra}
-"#
-    );
     let path = dir.join("scenario.toml");
-    std::fs::write(&path, text).unwrap();
+    std::fs::write(&path, plate_test_kit::small_plate_toml("loopback", 16, duration_s, extra)).unwrap();
     (plate_io::load_scenario(&path, &[]).unwrap(), path)
 }
 
-const PI: &str = "[controller]\nsetpoints = [{ t_s = 0.0, offset_k = 8.0 }]\n";
+const PI: &str = plate_test_kit::PI_AT_8K;
 
 /// An emulator serving `s` on a thread until stopped.
 struct Emu {

@@ -4,37 +4,14 @@
 use plate_model::{AmbientDrift, Method, Scenario};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
+use plate_test_kit::Collect;
 use std::f64::consts::TAU;
-use std::path::Path;
-
-#[derive(Default)]
-struct Collect {
-    fields: Vec<(f64, Vec<f64>)>,
-    ambient: Vec<(f64, f64)>,
-    last_frame: Option<Frame>,
-}
-
-impl Recorder for Collect {
-    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-        self.last_frame = Some(f.clone());
-        Ok(())
-    }
-    fn field(&mut self, t: f64, f: &[f64]) -> Result<(), RecorderError> {
-        self.fields.push((t, f.to_vec()));
-        Ok(())
-    }
-    fn ambient(&mut self, t: f64, temp_c: f64) -> Result<(), RecorderError> {
-        self.ambient.push((t, temp_c));
-        Ok(())
-    }
-}
 
 /// plate16 with every module off: the plate only exchanges heat with the
 /// air (h = 15 W/(m^2 K), no sink conductance), so its mean obeys
 /// tau dT/dt = T_air(t) - T, tau = rho c d / h, whatever the grid.
 fn still_plate(drift: AmbientDrift) -> Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/plate16.toml");
-    let mut s = plate_io::load_scenario(&p, &[]).unwrap_or_else(|e| panic!("{e}"));
+    let mut s = plate_test_kit::scenario("plate16.toml");
     s.inputs.clear();
     s.grid.nx = 16;
     s.grid.ny = 16;
@@ -89,7 +66,7 @@ fn the_plate_mean_follows_a_drifting_air_as_the_closed_form_says() {
         }
         assert!((rec.ambient[30].0 - 1800.0).abs() < 0.2, "last sample at {}", rec.ambient[30].0);
         // The camera's off-plate corner pixel reads the air of its frame.
-        let frame = rec.last_frame.expect("frames");
+        let frame = rec.frames.last().expect("frames");
         let corner_c = frame.pixels[0] as f64 / 100.0 - plate_model::KELVIN_OFFSET;
         let air_c = 25.0 + drift.deterministic_offset_k(frame.time_s);
         assert!((corner_c - air_c).abs() < 0.011, "{method:?}: corner {corner_c}, air {air_c}");

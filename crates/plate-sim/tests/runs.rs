@@ -8,34 +8,8 @@ use plate_model::frame_flags as flags;
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
+use plate_test_kit::{Collect, scenario};
 use std::path::Path;
-
-#[derive(Default)]
-struct Collect {
-    frames: Vec<Frame>,
-    commands: Vec<(f64, [i16; N_PATCHES])>,
-    fields: Vec<(f64, Vec<f64>)>,
-}
-
-impl Recorder for Collect {
-    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-        self.frames.push(f.clone());
-        Ok(())
-    }
-    fn command(&mut self, t: f64, c: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-        self.commands.push((t, *c));
-        Ok(())
-    }
-    fn field(&mut self, t: f64, f: &[f64]) -> Result<(), RecorderError> {
-        self.fields.push((t, f.to_vec()));
-        Ok(())
-    }
-}
-
-fn scenario(name: &str) -> Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name);
-    plate_io::load_scenario(&p, &[]).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn plate16_mean_c(t: f64) -> f64 {
     25.0 + 1.6 / (15.0 * 0.01) * (1.0 - (-15.0 * t / (2700.0 * 896.0 * 0.003)).exp())

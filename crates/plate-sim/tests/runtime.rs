@@ -6,23 +6,7 @@
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, SimError, Simulation};
-
-#[derive(Default)]
-struct Collect {
-    frames: Vec<Frame>,
-    commands: Vec<(f64, [i16; N_PATCHES])>,
-}
-
-impl Recorder for Collect {
-    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-        self.frames.push(f.clone());
-        Ok(())
-    }
-    fn command(&mut self, t: f64, c: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-        self.commands.push((t, *c));
-        Ok(())
-    }
-}
+use plate_test_kit::Collect;
 
 /// A small plate heated by every module, without camera.
 fn heated(counts: f64) -> Scenario {

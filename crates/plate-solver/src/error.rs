@@ -36,6 +36,14 @@ pub enum SolverError {
         /// Plate length along y, m.
         length_y_m: f64,
     },
+    /// A per-patch list without one entry per patch.
+    #[error("`{name}` has {found} entries; allowed: one number, or a list of 16 in patch order")]
+    PerPatchLength {
+        /// The parameter-file key.
+        name: &'static str,
+        /// Entries given.
+        found: usize,
+    },
     /// A patch footprint does not overlap the plate at all.
     #[error("patch {patch} lies entirely off the plate (its footprint overlaps no cell)")]
     PatchOffPlate {

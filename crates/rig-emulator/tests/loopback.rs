@@ -9,6 +9,7 @@
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
+use plate_test_kit::Collect;
 use rig_emulator::{Emulator, EmulatorEvent, EmulatorOptions, EmulatorSummary, RigClocks};
 use rig_link::actuator_wire::{RigLine, parse_rig_line};
 use rig_link::camera_wire::{WireFrame, read_frame};
@@ -22,23 +23,6 @@ use std::time::{Duration, Instant};
 const SPEED: f64 = 20.0;
 /// Generous: the emulator thread shares two cores with other test binaries.
 const DEADLINE: Duration = Duration::from_secs(10);
-
-#[derive(Default)]
-struct Collect {
-    frames: usize,
-    commands: Vec<(f64, [i16; N_PATCHES])>,
-}
-
-impl Recorder for Collect {
-    fn frame(&mut self, _f: &Frame) -> Result<(), RecorderError> {
-        self.frames += 1;
-        Ok(())
-    }
-    fn command(&mut self, t: f64, c: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-        self.commands.push((t, *c));
-        Ok(())
-    }
-}
 
 /// What the emulator thread hands back.
 struct Finished {
@@ -206,7 +190,11 @@ fn frames_come_paced_at_speed_and_stamped_in_simulated_time() {
     let ratio = sim_span_s / wall_span_s;
     assert!((SPEED / 2.0..SPEED * 2.0).contains(&ratio), "simulated/wall = {ratio} at speed {SPEED}");
     assert!(fin.summary.frames >= 60, "{:?}", fin.summary);
-    assert_eq!(fin.rec.frames as u64, fin.summary.frames + fin.summary.frames_late, "all frames recorded");
+    assert_eq!(
+        fin.rec.frames.len() as u64,
+        fin.summary.frames + fin.summary.frames_late,
+        "all frames recorded"
+    );
 }
 
 #[test]

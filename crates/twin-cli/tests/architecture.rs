@@ -6,15 +6,12 @@
 //! and lists, per crate, its direct workspace dependencies, `(tests)`
 //! marking a dev-only one.
 
+use plate_test_kit::root;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// One dependency edge: (dependent, dependency, dev-only), short names.
 type Edge = (String, String, bool);
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 /// The name the line uses for a crate.
 fn short(name: &str) -> &str {

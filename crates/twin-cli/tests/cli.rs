@@ -1,12 +1,9 @@
 //! The `twin` binary as a user runs it: run, info, sweep, bad input.
 
 use assert_cmd::Command;
+use plate_test_kit::root;
 use predicates::prelude::*;
 use std::path::{Path, PathBuf};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn twin() -> Command {
     let mut c = Command::cargo_bin("twin").expect("binary");

@@ -4,13 +4,10 @@
 
 use plate_io::RecordingReader;
 use plate_model::{Grid, N_PATCHES, PlateGeometry};
+use plate_test_kit::root;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn twin() -> Command {
     let mut c = Command::new(assert_cmd::cargo::cargo_bin("twin"));

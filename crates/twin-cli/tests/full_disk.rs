@@ -12,15 +12,12 @@
 
 use assert_cmd::Command;
 use plate_io::RecordingReader;
+use plate_test_kit::root;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// One mount or limited child at a time: every test here fills a disk.
 static SERIAL: Mutex<()> = Mutex::new(());
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn twin() -> Command {
     let mut c = Command::cargo_bin("twin").expect("binary");

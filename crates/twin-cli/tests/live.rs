@@ -225,5 +225,5 @@ fn the_ffc_step_bound_is_a_setting() {
         .arg(&rec)
         .assert()
         .failure()
-        .stderr(predicate::str::contains("FFC offset step").and(predicate::str::contains("NaN")));
+        .stderr(predicate::str::contains("max_ffc_step_k` is NaN; allowed: a finite number >= 0"));
 }

@@ -7,6 +7,7 @@
 #![allow(clippy::unwrap_used)]
 
 use plate_io::RecordingReader;
+use plate_test_kit::root;
 use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
@@ -33,10 +34,6 @@ duration_s = 100000.0
 kind = "constant"
 counts = 1500.0
 "#;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 /// The emulator and the addresses it printed.
 struct Emu {

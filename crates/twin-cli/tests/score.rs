@@ -3,12 +3,9 @@
 
 use assert_cmd::Command;
 use plate_io::{RecordingReader, RecordingWriter};
+use plate_test_kit::root;
 use predicates::prelude::*;
 use std::path::{Path, PathBuf};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn twin() -> Command {
     let mut c = Command::cargo_bin("twin").expect("binary");

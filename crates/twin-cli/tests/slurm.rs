@@ -3,12 +3,9 @@
 //! one fails the tests; otherwise they print "skipped: no Slurm" and return.
 
 use assert_cmd::Command;
+use plate_test_kit::root;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn twin() -> Command {
     let mut c = Command::cargo_bin("twin").expect("twin binary");

@@ -3,12 +3,9 @@
 //! is refused by name; a shadowed sweep scores each run's alarms.
 
 use assert_cmd::Command;
+use plate_test_kit::root;
 use predicates::prelude::*;
 use std::path::{Path, PathBuf};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn twin() -> Command {
     let mut c = Command::cargo_bin("twin").expect("twin binary");

@@ -153,7 +153,108 @@ impl Default for DetectorConfig {
     }
 }
 
+/// A tuning value outside what the detector can work with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("detector setting `{field}` is {found}; allowed: {allowed}")]
+pub struct InvalidConfig {
+    /// The `DetectorConfig` field.
+    pub field: &'static str,
+    /// The value found.
+    pub found: String,
+    /// What is allowed.
+    pub allowed: &'static str,
+}
+
 impl DetectorConfig {
+    /// Checks every value: time constants and intervals positive, errors
+    /// and bounds non-negative, fractions in 0..1, the frame intervals in
+    /// order; the first value outside is named. The filters divide by the
+    /// time constants and compare with the bounds: a zero, negative or
+    /// NaN one would make every residual NaN or every frame an alarm.
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        const POSITIVE: &str = "a finite number > 0";
+        const NON_NEGATIVE: &str = "a finite number >= 0";
+        const FRACTION: &str = "a number in 0..1";
+        let checks: [(&'static str, f64, &'static str, bool); 30] = [
+            ("warmup_s", self.warmup_s, NON_NEGATIVE, self.warmup_s >= 0.0),
+            (
+                "warmup_time_constant_s",
+                self.warmup_time_constant_s,
+                POSITIVE,
+                self.warmup_time_constant_s > 0.0,
+            ),
+            ("bias_time_constant_s", self.bias_time_constant_s, POSITIVE, self.bias_time_constant_s > 0.0),
+            ("model_error_k", self.model_error_k, NON_NEGATIVE, self.model_error_k >= 0.0),
+            (
+                "dynamic_error_fraction",
+                self.dynamic_error_fraction,
+                NON_NEGATIVE,
+                self.dynamic_error_fraction >= 0.0,
+            ),
+            (
+                "dynamic_error_window_s",
+                self.dynamic_error_window_s,
+                POSITIVE,
+                self.dynamic_error_window_s > 0.0,
+            ),
+            ("min_noise_k", self.min_noise_k, POSITIVE, self.min_noise_k > 0.0),
+            ("initial_noise_k", self.initial_noise_k, POSITIVE, self.initial_noise_k > 0.0),
+            ("noise_time_constant_s", self.noise_time_constant_s, POSITIVE, self.noise_time_constant_s > 0.0),
+            (
+                "fast_residual_time_constant_s",
+                self.fast_residual_time_constant_s,
+                POSITIVE,
+                self.fast_residual_time_constant_s > 0.0,
+            ),
+            (
+                "running_mean_time_constant_s",
+                self.running_mean_time_constant_s,
+                POSITIVE,
+                self.running_mean_time_constant_s > 0.0,
+            ),
+            ("nominal_frame_rate_hz", self.nominal_frame_rate_hz, POSITIVE, self.nominal_frame_rate_hz > 0.0),
+            ("min_frame_interval_s", self.min_frame_interval_s, POSITIVE, self.min_frame_interval_s > 0.0),
+            (
+                "max_frame_interval_s",
+                self.max_frame_interval_s,
+                "a finite number >= min_frame_interval_s",
+                self.max_frame_interval_s >= self.min_frame_interval_s,
+            ),
+            ("cusum_drift", self.cusum_drift, NON_NEGATIVE, self.cusum_drift >= 0.0),
+            ("cusum_threshold", self.cusum_threshold, POSITIVE, self.cusum_threshold > 0.0),
+            ("max_ffc_step_k", self.max_ffc_step_k, NON_NEGATIVE, self.max_ffc_step_k >= 0.0),
+            ("ffc_step_error_k", self.ffc_step_error_k, NON_NEGATIVE, self.ffc_step_error_k >= 0.0),
+            ("ffc_learn_factor", self.ffc_learn_factor, NON_NEGATIVE, self.ffc_learn_factor >= 0.0),
+            ("max_ffc_spread_k", self.max_ffc_spread_k, NON_NEGATIVE, self.max_ffc_spread_k >= 0.0),
+            ("ffc_uncertain_s", self.ffc_uncertain_s, NON_NEGATIVE, self.ffc_uncertain_s >= 0.0),
+            (
+                "bias_end_fraction",
+                self.bias_end_fraction,
+                FRACTION,
+                (0.0..=1.0).contains(&self.bias_end_fraction),
+            ),
+            ("frozen_min_noise_k", self.frozen_min_noise_k, NON_NEGATIVE, self.frozen_min_noise_k >= 0.0),
+            ("min_bias_k", self.min_bias_k, NON_NEGATIVE, self.min_bias_k >= 0.0),
+            ("reclassify_after_s", self.reclassify_after_s, NON_NEGATIVE, self.reclassify_after_s >= 0.0),
+            (
+                "reclassify_margin",
+                self.reclassify_margin,
+                FRACTION,
+                (0.0..=1.0).contains(&self.reclassify_margin),
+            ),
+            ("isolation_wait_s", self.isolation_wait_s, NON_NEGATIVE, self.isolation_wait_s >= 0.0),
+            ("ffc_settle_s", self.ffc_settle_s, NON_NEGATIVE, self.ffc_settle_s >= 0.0),
+            ("dropout_after_s", self.dropout_after_s, POSITIVE, self.dropout_after_s > 0.0),
+            ("history_s", self.history_s, POSITIVE, self.history_s > 0.0),
+        ];
+        for (field, v, allowed, ok) in checks {
+            if !(v.is_finite() && ok) {
+                return Err(InvalidConfig { field, found: v.to_string(), allowed });
+            }
+        }
+        Ok(())
+    }
+
     /// The default tuning with the CUSUM threshold set for
     /// `false_alarms_per_hour` over the 32 statistics at `frame_rate_hz`,
     /// for white residuals (Siegmund's approximation).
@@ -191,6 +292,19 @@ pub fn siegmund_arl0(h: f64, k: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_defaults_are_valid_and_a_bad_value_is_named() {
+        assert_eq!(DetectorConfig::default().validate(), Ok(()));
+        let bad = DetectorConfig { bias_time_constant_s: 0.0, ..Default::default() };
+        let e = bad.validate().expect_err("a zero time constant");
+        assert_eq!(e.field, "bias_time_constant_s");
+        assert!(e.to_string().contains("is 0; allowed: a finite number > 0"), "{e}");
+        let bad = DetectorConfig { max_frame_interval_s: 0.001, ..Default::default() };
+        assert_eq!(bad.validate().expect_err("intervals out of order").field, "max_frame_interval_s");
+        let bad = DetectorConfig { max_ffc_step_k: f64::NAN, ..Default::default() };
+        assert_eq!(bad.validate().expect_err("NaN").field, "max_ffc_step_k");
+    }
 
     /// Montgomery's table of the two-sided tabular CUSUM (k = 1/2): ARL0
     /// 168 for h = 4 and 465 for h = 5; a two-sided pair runs half as long

@@ -76,7 +76,7 @@ use std::fmt;
 use plate_model::{FaultKind, N_PATCHES};
 use plate_solver::{N_INPUTS, ReducedState};
 
-pub use config::{DetectorConfig, siegmund_arl0};
+pub use config::{DetectorConfig, InvalidConfig, siegmund_arl0};
 
 use crate::alarm::{Alarm, AlarmEvent};
 use crate::isolate::{ActiveFault, Family, Sample, diagnose};

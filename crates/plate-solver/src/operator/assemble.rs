@@ -54,6 +54,20 @@ impl Operator {
                 length_y_m: ly,
             });
         }
+        // A short list would repeat its last entry (PerPatch::get): refuse it
+        // here too, for rigs that did not come through scenario validation.
+        let p = &params.patches;
+        let lists = [
+            ("patches.gain_w", Some(&p.gain_w)),
+            ("patches.gain_cooling_w", p.gain_cooling_w.as_ref()),
+            ("patches.sink_conductance_w_per_m2_k", Some(&p.sink_conductance_w_per_m2_k)),
+            ("patches.joule_w_at_full_duty", Some(&p.joule_w_at_full_duty)),
+        ];
+        for (name, list) in lists {
+            if let Some(found) = list.and_then(|l| l.len_given()).filter(|&n| n != N_PATCHES) {
+                return Err(SolverError::PerPatchLength { name, found });
+            }
+        }
         let mat = &params.material;
         let k0 = positive("material.conductivity_w_per_m_k", mat.conductivity_w_per_m_k)?;
         let rho = positive("material.density_kg_per_m3", mat.density_kg_per_m3)?;

@@ -383,6 +383,20 @@ mod tests {
     }
 
     #[test]
+    fn a_per_patch_list_of_the_wrong_length_is_refused_by_name() {
+        let mut rig = RigParams::default();
+        rig.patches.gain_w = plate_model::PerPatch::Each(vec![1.0; 15]);
+        let grid = Grid::new(&rig.plate, 8, 8);
+        let Err(e) = Operator::new(&rig, &grid) else { panic!("15 gains were accepted") };
+        assert_eq!(
+            e.to_string(),
+            "`patches.gain_w` has 15 entries; allowed: one number, or a list of 16 in patch order"
+        );
+        rig.patches.gain_w = plate_model::PerPatch::Each(vec![1.0; 16]);
+        assert!(Operator::new(&rig, &grid).is_ok());
+    }
+
+    #[test]
     fn stiffness_is_symmetric_and_its_row_sums_are_the_loss_conductances() {
         // K 1 = (ambient + constant-sink conductances) = B[:,16] + B[:,17]:
         // a uniform field at the ambient and sink temperature stays put.

@@ -1,0 +1,119 @@
+//! What the workspace's tests share (a dev-dependency only): the
+//! repository root and its shipped scenarios, a recorder that keeps what a
+//! run produced, and the small (closed-loop) scenario several tests run.
+//!
+//! Tests panic on a broken fixture; so does this crate, with the path.
+
+#![allow(clippy::unwrap_used)]
+
+use plate_model::{N_PATCHES, Scenario};
+use plate_sim::camera::Frame;
+use plate_sim::{Recorder, RecorderError};
+use std::path::{Path, PathBuf};
+
+/// The repository root (scenarios/, validation/, benches/ are under it).
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// `scenarios/<name>` under the root.
+pub fn scenario_path(name: &str) -> PathBuf {
+    root().join("scenarios").join(name)
+}
+
+/// A shipped scenario, loaded as `twin run` loads it.
+pub fn scenario(name: &str) -> Scenario {
+    let path = scenario_path(name);
+    plate_io::load_scenario(&path, &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// A recorder that keeps everything a run hands it.
+#[derive(Debug, Default)]
+pub struct Collect {
+    /// Every camera frame.
+    pub frames: Vec<Frame>,
+    /// Every command change: (t, s; counts).
+    pub commands: Vec<(f64, [i16; N_PATCHES])>,
+    /// Every field snapshot: (t, s; cells, deg C).
+    pub fields: Vec<(f64, Vec<f64>)>,
+    /// Every `/ambient` sample: (t, s; deg C).
+    pub ambient: Vec<(f64, f64)>,
+}
+
+impl Recorder for Collect {
+    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
+        self.frames.push(f.clone());
+        Ok(())
+    }
+    fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
+        self.commands.push((t_s, *counts));
+        Ok(())
+    }
+    fn field(&mut self, t_s: f64, field_c: &[f64]) -> Result<(), RecorderError> {
+        self.fields.push((t_s, field_c.to_vec()));
+        Ok(())
+    }
+    fn ambient(&mut self, t_s: f64, temp_c: f64) -> Result<(), RecorderError> {
+        self.ambient.push((t_s, temp_c));
+        Ok(())
+    }
+}
+
+/// The text of a small scenario: an `n x n` grid, Crank-Nicolson at 0.25 s,
+/// 0.05 K camera noise, no automatic FFC, `duration_s` long, no input,
+/// then `extra` (more TOML: [`PI_AT_8K`], inputs, faults).
+pub fn small_plate_toml(name: &str, n: usize, duration_s: f64, extra: &str) -> String {
+    format!(
+        r#"name = "{name}"
+[grid]
+nx = {n}
+ny = {n}
+[solver]
+method = "crank_nicolson"
+dt_s = 0.25
+[camera]
+noise_std_k = 0.05
+ffc_interval_s = 0.0
+[run]
+duration_s = {duration_s:?}
+{extra}"#
+    )
+}
+
+/// The PI controller (the paper's gains, its defaults) holding every point
+/// at ambient + 8 K from t = 0, as a `[controller]` table.
+pub const PI_AT_8K: &str = "[controller]\nsetpoints = [{ t_s = 0.0, offset_k = 8.0 }]\n";
+
+/// A fault as a `[[faults]]` table, for [`small_plate_toml`]'s `extra`.
+pub fn fault_toml(kind: &str, channel: i32, t_start_s: f64, t_end_s: f64) -> String {
+    format!(
+        "[[faults]]\nkind = \"{kind}\"\nchannel = {channel}\nt_start_s = {t_start_s:?}\nt_end_s = {t_end_s:?}\n"
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_closed_loop_scenario_loads_with_its_faults() {
+        let dir = std::env::temp_dir().join(format!("test-kit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("s.toml");
+        let extra = format!("{PI_AT_8K}{}", fault_toml("peltier_open", 10, 120.0, 200.0));
+        std::fs::write(&path, small_plate_toml("kit", 12, 240.0, &extra)).unwrap();
+        let s = plate_io::load_scenario(&path, &[]).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!((s.name.as_str(), s.grid.nx, s.run.duration_s), ("kit", 12, 240.0));
+        assert_eq!(s.faults.len(), 1);
+        assert_eq!((s.faults[0].channel, s.faults[0].t_start_s), (10, 120.0));
+        assert!(s.controller.is_some());
+    }
+
+    #[test]
+    fn every_shipped_scenario_is_found() {
+        for name in ["plate16.toml", "paper-step.toml", "faults.toml", "identification.toml"] {
+            scenario(name);
+        }
+    }
+}
