@@ -2,8 +2,7 @@
 //! and the recording's `/ambient`, checked against closed forms.
 
 use plate_model::{AmbientDrift, Method, Scenario};
-use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError, Simulation};
+use plate_sim::Simulation;
 use plate_test_kit::Collect;
 use std::f64::consts::TAU;
 

@@ -6,8 +6,8 @@
 
 use plate_model::frame_flags as flags;
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
+use plate_sim::Simulation;
 use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError, Simulation};
 use plate_test_kit::{Collect, scenario};
 use std::path::Path;
 

@@ -5,7 +5,7 @@
 
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
 use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError, SimError, Simulation};
+use plate_sim::{SimError, Simulation};
 use plate_test_kit::Collect;
 
 /// A small plate heated by every module, without camera.

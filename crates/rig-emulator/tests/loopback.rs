@@ -7,8 +7,7 @@
 #![allow(clippy::field_reassign_with_default)] // tests tweak defaults one field at a time
 
 use plate_model::{Fault, FaultKind, InputSpec, Method, N_PATCHES, Scenario};
-use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError, Simulation};
+use plate_sim::Simulation;
 use plate_test_kit::Collect;
 use rig_emulator::{Emulator, EmulatorEvent, EmulatorOptions, EmulatorSummary, RigClocks};
 use rig_link::actuator_wire::{RigLine, parse_rig_line};

@@ -3,7 +3,6 @@
 use assert_cmd::Command;
 use plate_test_kit::root;
 use predicates::prelude::*;
-use std::path::{Path, PathBuf};
 
 fn twin() -> Command {
     let mut c = Command::cargo_bin("twin").expect("binary");

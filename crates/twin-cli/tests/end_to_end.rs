@@ -5,7 +5,7 @@
 use plate_io::RecordingReader;
 use plate_model::{Grid, N_PATCHES, PlateGeometry};
 use plate_test_kit::root;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
