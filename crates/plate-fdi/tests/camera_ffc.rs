@@ -95,63 +95,23 @@ fn foreign_rig3_ffc_steps_raise_nothing_and_its_camera_bias_is_isolated() {
 /// 15 minutes under the PI at ambient + 8 K with FFCs stepping the offset
 /// by a full kelvin and more than once in the same direction, then a
 /// 1.2 K camera bias that starts 40 s after an FFC.
-const FFC_STEPS: &str = r#"
-name = "ffc-steps"
-[grid]
-nx = 16
-ny = 16
-[solver]
-method = "crank_nicolson"
-dt_s = 0.25
-[camera]
-noise_std_k = 0.05
-ffc_interval_s = 0.0
-[run]
-duration_s = 900.0
-[controller]
-setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
-[[faults]]
-kind = "camera_ffc"
-channel = -1
-t_start_s = 150.0
-magnitude = 1.0
-[[faults]]
-kind = "camera_ffc"
-channel = -1
-t_start_s = 240.0
-magnitude = 1.0
-[[faults]]
-kind = "camera_ffc"
-channel = -1
-t_start_s = 330.0
-magnitude = -0.95
-[[faults]]
-kind = "camera_ffc"
-channel = -1
-t_start_s = 420.0
-magnitude = -1.0
-[[faults]]
-kind = "camera_ffc"
-channel = -1
-t_start_s = 510.0
-magnitude = 0.8
-[[faults]]
-kind = "camera_ffc"
-channel = -1
-t_start_s = 600.0
-magnitude = -1.0
-[[faults]]
-kind = "camera_bias"
-channel = -1
-t_start_s = 640.0
-t_end_s = 760.0
-magnitude = 1.2
-"#;
+fn ffc_steps() -> String {
+    let ffc = |t: f64, step_k: f64| {
+        format!(
+            "[[faults]]\nkind = \"camera_ffc\"\nchannel = -1\nt_start_s = {t:?}\nmagnitude = {step_k:?}\n"
+        )
+    };
+    let steps = [(150.0, 1.0), (240.0, 1.0), (330.0, -0.95), (420.0, -1.0), (510.0, 0.8), (600.0, -1.0)];
+    let mut extra = plate_test_kit::PI_AT_8K.to_string();
+    extra.extend(steps.iter().map(|&(t, k)| ffc(t, k)));
+    extra.push_str("[[faults]]\nkind = \"camera_bias\"\nchannel = -1\nt_start_s = 640.0\nt_end_s = 760.0\nmagnitude = 1.2\n");
+    plate_test_kit::small_plate_toml("ffc-steps", 16, 900.0, &extra)
+}
 
 #[test]
 fn ffc_steps_of_a_kelvin_raise_nothing_and_a_bias_between_ffcs_is_isolated() {
     let path = std::env::temp_dir().join(format!("plate-fdi-ffc-steps-{}.toml", std::process::id()));
-    std::fs::write(&path, FFC_STEPS).expect("scenario written");
+    std::fs::write(&path, ffc_steps()).expect("scenario written");
     let sc = plate_io::load_scenario(&path, &[]).expect("scenario loads");
     let _ = std::fs::remove_file(&path);
     let (alarms, labels) = common::watch(&sc, 16);
