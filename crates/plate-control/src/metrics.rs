@@ -143,6 +143,62 @@ pub fn metrics(trace: &Trace, from_s: f64, transient_s: f64, steady_s: f64, ener
     }
 }
 
+/// Whether a closed loop is stable on a run, from its noise-free points:
+/// the plant is stable open loop and the commands are bounded, so an
+/// unstable loop shows as a limit cycle or drift, not a blow-up; what is
+/// checked is that the points stayed near their setpoints and settled.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Stability {
+    /// Every point finite and never beyond its setpoint by more than the overshoot allowed.
+    pub bounded: bool,
+    /// Every point within the tolerance of its setpoint over the whole steady window.
+    pub converged: bool,
+    /// Largest |setpoint - point| over the steady window and the channels, K.
+    pub peak_steady_error_k: f64,
+    /// Largest excursion beyond a setpoint, in the step's direction, from `from_s`, K.
+    pub overshoot_k: f64,
+}
+
+impl Stability {
+    /// Bounded and converged.
+    pub fn stable(&self) -> bool {
+        self.bounded && self.converged
+    }
+}
+
+/// The [`Stability`] of `trace` for the step at `from_s`: converged when
+/// every point stays within `tolerance_k` over the last `steady_s`, bounded
+/// when no point overshoots by more than `max_overshoot_k`.
+pub fn stability(
+    trace: &Trace,
+    from_s: f64,
+    steady_s: f64,
+    tolerance_k: f64,
+    max_overshoot_k: f64,
+) -> Stability {
+    let m = metrics(trace, from_s, 0.0, steady_s, 0.0);
+    let end = trace.t_s.last().copied().unwrap_or(0.0);
+    let mut peak = 0.0f64;
+    let mut finite = !trace.t_s.is_empty();
+    for (k, t) in trace.t_s.iter().enumerate() {
+        finite &= trace.points_c[k].iter().all(|v| v.is_finite());
+        if *t < end - steady_s || *t < from_s {
+            continue;
+        }
+        for (p, sp) in trace.setpoints_c[k].iter().enumerate() {
+            if let Some(sp) = sp {
+                peak = peak.max((sp - trace.points_c[k][p]).abs());
+            }
+        }
+    }
+    Stability {
+        bounded: finite && m.overshoot_k <= max_overshoot_k,
+        converged: finite && peak <= tolerance_k,
+        peak_steady_error_k: if finite { peak } else { f64::INFINITY },
+        overshoot_k: m.overshoot_k,
+    }
+}
+
 /// Max - min and standard deviation of a field.
 pub fn spread(field: &[f64]) -> (f64, f64) {
     if field.is_empty() {
@@ -191,6 +247,27 @@ mod tests {
         assert!((m.itae_after_rise - after).abs() < 0.02 * after, "{} vs {after}", m.itae_after_rise);
         assert_eq!((m.overshoot_k, m.maxmin_transient_k, m.maxmin_steady_k), (0.0, 2.0, 0.5));
         assert!((m.saturated_s - 10.0).abs() < 0.15 && m.max_command_counts == 4000, "{}", m.saturated_s);
+    }
+
+    #[test]
+    fn a_settled_rise_is_stable_and_a_limit_cycle_is_not() {
+        let tr = first_order(20.0);
+        let s = stability(&tr, 0.0, 60.0, 0.05, 0.5);
+        assert!(s.stable() && s.peak_steady_error_k < 1e-6, "{s:?}");
+        // A 0.2 K oscillation that never decays: bounded, not converged.
+        let mut cyc = tr.clone();
+        for (k, p) in cyc.points_c.iter_mut().enumerate() {
+            *p = [30.0 + 0.2 * (k as f64 * 0.05).sin(); N_PATCHES];
+        }
+        let s = stability(&cyc, 0.0, 60.0, 0.05, 0.5);
+        assert!(s.bounded && !s.converged && (s.peak_steady_error_k - 0.2).abs() < 0.01, "{s:?}");
+        // Overshooting by 1 K is not bounded by 0.5 K; a NaN is neither.
+        let mut over = tr.clone();
+        over.points_c[3000] = [31.0; N_PATCHES];
+        assert!(!stability(&over, 0.0, 60.0, 0.05, 0.5).bounded);
+        over.points_c[5990][2] = f64::NAN;
+        let s = stability(&over, 0.0, 60.0, 0.05, 0.5);
+        assert!(!s.bounded && !s.converged, "{s:?}");
     }
 
     #[test]

@@ -11,6 +11,8 @@
 //! "losses.loss_w_per_m2_k" = [10, 15]
 //! [shadow]                              # optional: a study (sweep/shadow.rs)
 //! params = "fitted.toml"                # detector's parameters; adds score columns
+//! [perturb]                             # optional: random plants (sweep/perturb.rs)
+//! [control]                             # optional: controllers per plant (sweep/control.rs)
 //! ```
 //!
 //! Run i (0-based, in expansion order: keys sorted, the last key fastest,
@@ -21,7 +23,9 @@
 //! sweep/merge.rs). `--slurm` submits the shards as a job array
 //! (sweep/slurm.rs); `--resume DIR` keeps the runs already complete there.
 
+pub mod control;
 mod merge;
+pub mod perturb;
 pub mod shadow;
 mod slurm;
 mod slurm_wait;
@@ -54,6 +58,12 @@ struct SweepFile {
     /// Each run's recording replayed through the detector and scored (sweep/shadow.rs).
     #[serde(default)]
     shadow: Option<shadow::ShadowSpec>,
+    /// Parameters drawn per run from its seed (sweep/perturb.rs).
+    #[serde(default)]
+    perturb: Option<perturb::PerturbSpec>,
+    /// Controller files run on each run's plant (sweep/control.rs).
+    #[serde(default)]
+    control: Option<control::ControlSpec>,
 }
 
 #[derive(Debug, Default, Deserialize, PartialEq)]
@@ -135,6 +145,8 @@ pub struct Plan {
     pub scenarios: Vec<Scenario>,
     /// The detector each run's recording is replayed through, if asked for.
     pub shadow: Option<shadow::Shadow>,
+    /// The controllers run on each run's plant instead of one recorded run, if asked for.
+    pub control: Option<control::ControlStudy>,
 }
 
 impl Plan {
@@ -150,26 +162,50 @@ impl Plan {
             .name
             .clone()
             .unwrap_or_else(|| path.file_stem().map_or("sweep".into(), |s| s.to_string_lossy().into()));
-        let runs = expand(&file, path)?;
+        let mut runs = expand(&file, path)?;
+        if file.shadow.is_some() && file.control.is_some() {
+            bail!("{}: [shadow] and [control] cannot be combined (a control study records no run)", path.display());
+        }
+        if let Some(p) = &file.perturb {
+            p.check(path)?;
+        }
+        let control = file.control.as_ref().map(|c| control::ControlStudy::load(c, path)).transpose()?;
         let mut scenarios = Vec::with_capacity(runs.len());
-        for r in &runs {
+        for r in &mut runs {
             let mut overrides = file.set.clone();
             overrides.extend(r.values.iter().map(|(k, v)| format!("{k}={v}")));
-            let mut s = plate_io::load_scenario(&base, &overrides)
-                .with_context(|| format!("sweep run {}", r.index))?;
+            let index = r.index;
+            let load = |overrides: &[String]| {
+                plate_io::load_scenario(&base, overrides).with_context(|| format!("sweep run {index}"))
+            };
+            let mut s = load(&overrides)?;
+            if let Some(p) = &file.perturb {
+                let seed = r.seed.unwrap_or(s.run.seed);
+                let (cells, drawn) = p.draw(seed, &s).with_context(|| format!("sweep run {index}"))?;
+                overrides.extend(drawn);
+                s = load(&overrides)?;
+                r.values.extend(cells);
+            }
             if let Some(seed) = r.seed {
                 s.run.seed = seed;
             }
             s.name = format!("{name}-{:04}", r.index);
+            if let Some(c) = &control {
+                c.check(&s).with_context(|| format!("sweep run {}", r.index))?;
+            }
             scenarios.push(s);
         }
-        let keys = file.values.keys().cloned().collect();
+        let mut keys: Vec<String> = file.values.keys().cloned().collect();
+        keys.extend(file.perturb.iter().flat_map(perturb::PerturbSpec::columns));
         let shadow = file.shadow.as_ref().map(|sp| shadow::Shadow::load(sp, dir)).transpose()?;
-        Ok(Plan { path: path.to_owned(), name, keys, runs, scenarios, shadow })
+        Ok(Plan { path: path.to_owned(), name, keys, runs, scenarios, shadow, control })
     }
 
     /// The summary's columns.
     pub fn header(&self) -> Vec<String> {
+        if let Some(c) = &self.control {
+            return summary::control_header(&self.keys, &c.columns());
+        }
         let extra: &[&str] = if self.shadow.is_some() { &shadow::COLUMNS } else { &[] };
         summary::header(&self.keys, extra)
     }
@@ -263,7 +299,11 @@ fn run_local(args: &SweepArgs, plan: &Plan) -> anyhow::Result<()> {
                     Some(sh) => sh.run(&rep.path, &stop).map(|cells| summary::row(r, s, &rep, &cells)),
                     None => Ok(summary::row(r, s, &rep, &[])),
                 };
-                let row = match run_one(s, &out, &Default::default(), None, stop.clone()).and_then(shadowed) {
+                let result = match &plan.control {
+                    Some(c) => run_control(c, r, s),
+                    None => run_one(s, &out, &Default::default(), None, stop.clone()).and_then(shadowed),
+                };
+                let row = match result {
                     Ok(row) => Ok(row),
                     Err(e) => {
                         eprintln!("error: {}: {}", s.name, crate::error_chain(&e));
@@ -315,6 +355,13 @@ fn run_local(args: &SweepArgs, plan: &Plan) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A control study's row for one run (its plant): every controller's metrics.
+fn run_control(c: &control::ControlStudy, r: &SweepRun, s: &Scenario) -> anyhow::Result<Vec<String>> {
+    let t0 = std::time::Instant::now();
+    let cells = c.run(s)?;
+    Ok(summary::control_row(r, s, t0.elapsed().as_secs_f64(), &cells))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,6 +378,8 @@ mod tests {
             set: vec![],
             values,
             shadow: None,
+            perturb: None,
+            control: None,
         }
     }
 

@@ -109,7 +109,7 @@ fn name_of(path: &Path) -> String {
 }
 
 /// `base` with the controller of `path`, on `spec`'s setpoints and limit.
-fn with_controller(base: &Scenario, spec: &PiParams, path: &Path, allow_other: bool) -> Result<Scenario> {
+pub(crate) fn with_controller(base: &Scenario, spec: &PiParams, path: &Path, allow_other: bool) -> Result<Scenario> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let table: toml::Table =
         toml::from_str(&text).with_context(|| format!("{}: not TOML", path.display()))?;
@@ -144,7 +144,7 @@ fn with_controller(base: &Scenario, spec: &PiParams, path: &Path, allow_other: b
 
 /// Runs `s`, sampling the noise-free points, the field's spread and the
 /// commands every `sample_s`; returns the trace and the module energy from `from_s`, J.
-fn run_sampled(s: &Scenario, sample_s: f64, from_s: f64) -> Result<(Trace, f64)> {
+pub(crate) fn run_sampled(s: &Scenario, sample_s: f64, from_s: f64) -> Result<(Trace, f64)> {
     let mut sim = Simulation::new(s, None)?;
     let spec = s.controller.as_ref().map(|c| c.setpoints.clone()).unwrap_or_default();
     let ambient = s.losses.ambient_c;

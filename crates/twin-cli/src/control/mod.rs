@@ -4,6 +4,7 @@
 mod compare;
 
 pub(crate) use compare::Run;
+pub(crate) use compare::{run_sampled, with_controller};
 
 use std::path::PathBuf;
 

@@ -54,6 +54,25 @@ pub fn header(keys: &[String], extra: &[&str]) -> Vec<String> {
     h
 }
 
+/// A control study's columns (sweep/control.rs): run, name, seed, the swept
+/// and drawn keys, status, wall_s, then the controllers' `cells`.
+pub fn control_header(keys: &[String], columns: &[String]) -> Vec<String> {
+    let mut h = vec!["run".to_string(), "name".into(), "seed".into()];
+    h.extend(keys.iter().cloned());
+    h.extend(["status", "wall_s"].map(String::from));
+    h.extend(columns.iter().cloned());
+    h
+}
+
+/// A control study's row.
+pub fn control_row(r: &SweepRun, s: &Scenario, wall_s: f64, cells: &[String]) -> Vec<String> {
+    let mut row = identity(r, s);
+    row.push("ok".into());
+    row.push(format!("{wall_s:.3}"));
+    row.extend(cells.iter().cloned());
+    row
+}
+
 /// The leading cells that identify a run: index, name, seed, values. A row
 /// read back is this run's only when they match (not a stale row of an
 /// earlier, different sweep into the same directory).
@@ -133,6 +152,10 @@ pub fn row_is_complete(header: &[String], row: &[String]) -> bool {
     let col = |name: &str| header.iter().position(|h| h == name).and_then(|i| row.get(i));
     if col("status").map(String::as_str) != Some("ok") {
         return false;
+    }
+    // A control study records nothing: its row is the result.
+    if !header.iter().any(|h| h == "recording") {
+        return true;
     }
     match col("recording") {
         Some(p) if !p.is_empty() => plate_io::RecordingReader::open(p).is_ok(),
