@@ -6,11 +6,13 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
+use common::{emulate, root};
 use plate_io::RecordingReader;
 use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -33,52 +35,6 @@ duration_s = 100000.0
 kind = "constant"
 counts = 1500.0
 "#;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// The emulator and the addresses it printed.
-struct Emu {
-    child: Child,
-    camera: String,
-    actuator: String,
-    tap: String,
-}
-
-fn emulate(scenario: &Path) -> Emu {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_twin"))
-        .current_dir(root())
-        .arg("emulate")
-        .arg(scenario)
-        .args(["--speed", "10", "--watchdog-ms", "0"])
-        .args([
-            "--camera-listen",
-            "127.0.0.1:0",
-            "--actuator-listen",
-            "127.0.0.1:0",
-            "--tap-listen",
-            "127.0.0.1:0",
-        ])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut stderr = BufReader::new(child.stderr.take().unwrap());
-    let (mut camera, mut actuator, mut tap) = (None, None, None);
-    let mut seen = String::new();
-    while camera.is_none() || actuator.is_none() || tap.is_none() {
-        let mut line = String::new();
-        assert!(stderr.read_line(&mut line).unwrap() > 0, "twin emulate ended early:\n{seen}");
-        seen.push_str(&line);
-        let addr = |p: &str| line.strip_prefix(p).map(|a| a.trim().to_string());
-        camera = camera.or(addr("  camera stream"));
-        actuator = actuator.or(addr("  actuator link"));
-        tap = tap.or(addr("  tap"));
-    }
-    // Keep draining stderr so the emulator never blocks on a full pipe.
-    std::thread::spawn(move || std::io::copy(&mut stderr, &mut std::io::sink()));
-    Emu { child, camera: camera.unwrap(), actuator: actuator.unwrap(), tap: tap.unwrap() }
-}
 
 /// Every `APPLIED` the tap reports, as the 16 values, collected on a thread.
 fn watch_tap(addr: &str) -> Arc<Mutex<Vec<Vec<i32>>>> {
@@ -109,7 +65,7 @@ fn ends_with_stop(signals: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     let sc = dir.path().join("s.toml");
     std::fs::write(&sc, SCENARIO).unwrap();
-    let mut emu = emulate(&sc);
+    let mut emu = emulate(&sc, &["--speed", "10", "--watchdog-ms", "0"]);
     let applied = watch_tap(&emu.tap);
     let session = dir.path().join("session.h5");
     let mut live = Command::new(env!("CARGO_BIN_EXE_twin"))

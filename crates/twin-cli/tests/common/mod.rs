@@ -1,9 +1,12 @@
-//! What several of the binary's test files share: the repository root and
-//! the short faulty closed-loop scenario they replay.
+//! What several of the binary's test files share: the repository root,
+//! the short faulty closed-loop scenario they replay, and `twin emulate`
+//! started on loopback for active mode.
 
 #![allow(dead_code)] // each test file uses its own part
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 
 /// The repository root (scenarios/, benches/ are relative to it).
 pub fn root() -> PathBuf {
@@ -43,3 +46,46 @@ channel = -1
 t_start_s = 210.0
 t_end_s = 220.0
 "#;
+
+/// A running `twin emulate` and the addresses it printed.
+pub struct Emu {
+    /// The emulator process (the test kills it).
+    pub child: Child,
+    /// Camera stream address.
+    pub camera: String,
+    /// Actuator link address.
+    pub actuator: String,
+    /// Tap address.
+    pub tap: String,
+}
+
+/// `twin emulate SCENARIO ARGS` listening on loopback ports the OS picks.
+pub fn emulate(scenario: &Path, args: &[&str]) -> Emu {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_twin"))
+        .current_dir(root())
+        .arg("emulate")
+        .arg(scenario)
+        .args(args)
+        .args(["--camera-listen", "127.0.0.1:0", "--actuator-listen", "127.0.0.1:0"])
+        .args(["--tap-listen", "127.0.0.1:0"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("twin emulate starts");
+    let mut stderr = BufReader::new(child.stderr.take().expect("piped stderr"));
+    let (mut camera, mut actuator, mut tap) = (None, None, None);
+    let mut seen = String::new();
+    while camera.is_none() || actuator.is_none() || tap.is_none() {
+        let mut line = String::new();
+        let n = stderr.read_line(&mut line).expect("reading the emulator's stderr");
+        assert!(n > 0, "twin emulate ended early:\n{seen}");
+        seen.push_str(&line);
+        let addr = |p: &str| line.strip_prefix(p).map(|a| a.trim().to_string());
+        camera = camera.or(addr("  camera stream"));
+        actuator = actuator.or(addr("  actuator link"));
+        tap = tap.or(addr("  tap"));
+    }
+    // Keep draining stderr so the emulator never blocks on a full pipe.
+    std::thread::spawn(move || std::io::copy(&mut stderr, &mut std::io::sink()));
+    let (camera, actuator, tap) = (camera.unwrap_or_default(), actuator.unwrap_or_default(), tap.unwrap_or_default());
+    Emu { child, camera, actuator, tap }
+}

@@ -1,0 +1,116 @@
+//! Active mode with the LQI: `twin live` runs a scenario whose
+//! `[controller]` is a `twin control design` file and drives `twin emulate`
+//! over loopback (camera stream and actuator link, the rig's protocols).
+//! The session's recording must show commands within the limits, the STOP
+//! last, and the 16 measured points settled on the setpoint.
+
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use common::{emulate, root};
+use plate_io::RecordingReader;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The plant the emulator serves: the default rig on a 12 x 12 grid, 0.05 K
+/// camera noise, no FFC; long enough never to end by itself.
+const PLANT: &str = r#"
+name = "lqi-plant"
+[grid]
+nx = 12
+ny = 12
+[solver]
+method = "crank_nicolson"
+dt_s = 0.25
+[camera]
+noise_std_k = 0.05
+ffc_interval_s = 0.0
+[run]
+duration_s = 100000.0
+"#;
+
+/// The session: the same rig (the controller file is checked against it),
+/// 120 s of camera time to ambient + 5 K under the LQI.
+const SESSION: &str = r#"
+[controller]
+kind = "lqi"
+file = "lqi.toml"
+setpoints = [{ t_s = 0.0, offset_k = 5.0 }]
+"#;
+
+const SETPOINT_C: f64 = 25.0 + 5.0;
+
+#[test]
+fn active_mode_with_the_lqi_drives_the_emulator_to_the_setpoint_within_limits() {
+    let dir = tempfile::tempdir().unwrap();
+    let plant = dir.path().join("plant.toml");
+    std::fs::write(&plant, PLANT).unwrap();
+    let design = Command::new(env!("CARGO_BIN_EXE_twin"))
+        .current_dir(dir.path())
+        .args(["control", "design", "--scenario", "plant.toml", "-o", "lqi.toml"])
+        .output()
+        .unwrap();
+    assert!(design.status.success(), "design: {}", String::from_utf8_lossy(&design.stderr));
+    let session = dir.path().join("session.toml");
+    let text = PLANT.replace("duration_s = 100000.0", "duration_s = 120.0") + SESSION;
+    std::fs::write(&session, text).unwrap();
+
+    let mut emu = emulate(&plant, &["--speed", "10"]);
+    let rec = dir.path().join("session.h5");
+    let mut live = Command::new(env!("CARGO_BIN_EXE_twin"))
+        .current_dir(root())
+        .args(["live", "--grid", "8x8", "--alarms", "/dev/null", "--camera", &emu.camera])
+        .args(["--actuators", &emu.actuator, "--scenario"])
+        .arg(&session)
+        .arg("--record")
+        .arg(&rec)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // 120 s of camera time at 10x is 12 s of wall time; allow for a loaded machine.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let status = loop {
+        if let Some(st) = live.try_wait().unwrap() {
+            break st;
+        }
+        if Instant::now() > deadline {
+            let _ = live.kill();
+            let _ = emu.child.kill();
+            panic!("twin live did not end its 120 s session in 120 s of wall time");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut log = String::new();
+    std::io::Read::read_to_string(&mut live.stderr.take().unwrap(), &mut log).unwrap();
+    let _ = emu.child.kill();
+    let _ = emu.child.wait();
+    assert!(status.success(), "twin live: {status}\n{log}");
+
+    let r = RecordingReader::open(&rec).unwrap_or_else(|e| panic!("{e}\n{log}"));
+    let (times, rows) = r.commands();
+    // Within the limits (limit_percent 100: +-4000 counts), at full power in
+    // the rise (the controller really drives), and the STOP last.
+    let peak = rows.iter().flatten().map(|c| c.unsigned_abs()).max().unwrap_or(0);
+    assert!(peak <= 4000, "a command of {peak} counts\n{log}");
+    assert!(peak >= 3000, "the LQI never drove hard: peak {peak} counts\n{log}");
+    assert!(rows.last().is_some_and(|row| row.iter().all(|&c| c == 0)), "no STOP last\n{log}");
+    assert!(times.len() > 100, "only {} command rows\n{log}", times.len());
+
+    // Settled: the noise-free twin of this loop is within 2 % of the step by
+    // ~26 s (`twin control compare`), so over the last 30 s of the session
+    // every point's mean must sit on the setpoint. Tolerance 0.05 K: the
+    // camera's one-frame noise (0.05 K) averaged over ~260 frames leaves
+    // 0.003 K, and the noise-free steady error is 0.003 K; 0.05 K is the
+    // issue's "within the noise", and it is 1 % of the 5 K step.
+    let ft = r.frame_times();
+    let t_end = *ft.last().unwrap();
+    assert!(t_end > 100.0, "the session ended at {t_end} s of camera time\n{log}");
+    let series = r.read_pixel_series(&r.meta().camera.point_pixels()).unwrap();
+    let last: Vec<usize> = (0..ft.len()).filter(|&k| ft[k] >= t_end - 30.0).collect();
+    assert!(last.len() > 150, "{} frames in the last 30 s", last.len());
+    for p in 0..16 {
+        let mean = last.iter().map(|&k| series[[k, p]]).sum::<f64>() / last.len() as f64;
+        assert!((mean - SETPOINT_C).abs() < 0.05, "point {p}: mean {mean:.3} deg C over the last 30 s\n{log}");
+    }
+}
