@@ -164,7 +164,10 @@ impl Plan {
             .unwrap_or_else(|| path.file_stem().map_or("sweep".into(), |s| s.to_string_lossy().into()));
         let mut runs = expand(&file, path)?;
         if file.shadow.is_some() && file.control.is_some() {
-            bail!("{}: [shadow] and [control] cannot be combined (a control study records no run)", path.display());
+            bail!(
+                "{}: [shadow] and [control] cannot be combined (a control study records no run)",
+                path.display()
+            );
         }
         if let Some(p) = &file.perturb {
             p.check(path)?;

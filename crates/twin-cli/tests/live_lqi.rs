@@ -111,6 +111,9 @@ fn active_mode_with_the_lqi_drives_the_emulator_to_the_setpoint_within_limits() 
     assert!(last.len() > 150, "{} frames in the last 30 s", last.len());
     for p in 0..16 {
         let mean = last.iter().map(|&k| series[[k, p]]).sum::<f64>() / last.len() as f64;
-        assert!((mean - SETPOINT_C).abs() < 0.05, "point {p}: mean {mean:.3} deg C over the last 30 s\n{log}");
+        assert!(
+            (mean - SETPOINT_C).abs() < 0.05,
+            "point {p}: mean {mean:.3} deg C over the last 30 s\n{log}"
+        );
     }
 }

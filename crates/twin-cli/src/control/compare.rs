@@ -109,7 +109,12 @@ fn name_of(path: &Path) -> String {
 }
 
 /// `base` with the controller of `path`, on `spec`'s setpoints and limit.
-pub(crate) fn with_controller(base: &Scenario, spec: &PiParams, path: &Path, allow_other: bool) -> Result<Scenario> {
+pub(crate) fn with_controller(
+    base: &Scenario,
+    spec: &PiParams,
+    path: &Path,
+    allow_other: bool,
+) -> Result<Scenario> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let table: toml::Table =
         toml::from_str(&text).with_context(|| format!("{}: not TOML", path.display()))?;

@@ -138,9 +138,12 @@ impl ControlStudy {
         let mut cells = Vec::new();
         for ((name, _), sc) in self.controllers.iter().zip(self.scenarios(s)?) {
             let from_s = c.from_s.unwrap_or_else(|| {
-                sc.controller.as_ref().map_or(0.0, |k| k.setpoints.iter().map(|p| p.t_s).fold(f64::INFINITY, f64::min))
+                sc.controller
+                    .as_ref()
+                    .map_or(0.0, |k| k.setpoints.iter().map(|p| p.t_s).fold(f64::INFINITY, f64::min))
             });
-            let (trace, energy) = run_sampled(&sc, c.sample_s, from_s).with_context(|| format!("controller {name}"))?;
+            let (trace, energy) =
+                run_sampled(&sc, c.sample_s, from_s).with_context(|| format!("controller {name}"))?;
             let m = metrics(&trace, from_s, c.transient_s, c.steady_s, energy);
             let st = stability(&trace, from_s, c.steady_s, c.tolerance_k, c.max_overshoot_k);
             cells.extend([

@@ -70,7 +70,8 @@ impl PerturbSpec {
             if !(0.0..=1.0).contains(&s.fraction) {
                 bail!("{p}: perturb.lumped_sink.fraction = {}: allowed 0..1", s.fraction);
             }
-            for (k, [lo, hi]) in SINK_KEYS.iter().zip([s.capacity_j_per_k, s.conductance_to_ambient_w_per_k]) {
+            for (k, [lo, hi]) in SINK_KEYS.iter().zip([s.capacity_j_per_k, s.conductance_to_ambient_w_per_k])
+            {
                 if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= hi) {
                     bail!("{p}: perturb.lumped_{k} = [{lo}, {hi}]: allowed 0 < lo <= hi");
                 }
@@ -115,7 +116,9 @@ impl PerturbSpec {
         if let Some(s) = &self.lumped_sink {
             if uniform(seed, "sink.kind", 0) < s.fraction {
                 overrides.push("sink.kind=\"lumped\"".into());
-                for (k, [lo, hi]) in SINK_KEYS.iter().zip([s.capacity_j_per_k, s.conductance_to_ambient_w_per_k]) {
+                for (k, [lo, hi]) in
+                    SINK_KEYS.iter().zip([s.capacity_j_per_k, s.conductance_to_ambient_w_per_k])
+                {
                     let v = toml::Value::Float(lo + (hi - lo) * uniform(seed, k, 0)).to_string();
                     overrides.push(format!("{k}={v}"));
                     cells.push(((*k).into(), v));
@@ -156,7 +159,8 @@ fn lookup(doc: &toml::Value, key: &str) -> anyhow::Result<Base> {
 /// A uniform draw in [0, 1) from (seed, key, element): SplitMix64 over the three.
 fn uniform(seed: u64, key: &str, elem: u64) -> f64 {
     // FNV-1a of the key: stable across runs and builds.
-    let key_hash = key.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
+    let key_hash =
+        key.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
     let mut x = seed;
     for part in [key_hash, elem] {
         x = splitmix(x ^ part);

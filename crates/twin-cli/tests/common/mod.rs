@@ -86,6 +86,7 @@ pub fn emulate(scenario: &Path, args: &[&str]) -> Emu {
     }
     // Keep draining stderr so the emulator never blocks on a full pipe.
     std::thread::spawn(move || std::io::copy(&mut stderr, &mut std::io::sink()));
-    let (camera, actuator, tap) = (camera.unwrap_or_default(), actuator.unwrap_or_default(), tap.unwrap_or_default());
+    let (camera, actuator, tap) =
+        (camera.unwrap_or_default(), actuator.unwrap_or_default(), tap.unwrap_or_default());
     Emu { child, camera, actuator, tap }
 }
