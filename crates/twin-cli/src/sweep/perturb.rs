@@ -54,6 +54,9 @@ pub struct LumpedSinkSpec {
     pub conductance_to_ambient_w_per_k: [f64; 2],
 }
 
+/// A run's drawn `(column, TOML literal)` cells and its `key=value` overrides.
+pub type Draw = (Vec<(String, String)>, Vec<String>);
+
 const SINK_KEYS: [&str; 2] = ["sink.capacity_j_per_k", "sink.conductance_to_ambient_w_per_k"];
 
 impl PerturbSpec {
@@ -91,7 +94,7 @@ impl PerturbSpec {
 
     /// The drawn `(column, TOML literal)` cells of a run with `seed` on
     /// `base` (the run's scenario before the draws), and its overrides.
-    pub fn draw(&self, seed: u64, base: &Scenario) -> anyhow::Result<(Vec<(String, String)>, Vec<String>)> {
+    pub fn draw(&self, seed: u64, base: &Scenario) -> anyhow::Result<Draw> {
         let doc = toml::Value::try_from(base).context("reading the base scenario's values")?;
         let factor = |key: &str, elem: u64| 1.0 + self.relative * (2.0 * uniform(seed, key, elem) - 1.0);
         let mut cells = Vec::new();
@@ -242,13 +245,13 @@ mod tests {
         let base = Scenario::default();
         let mut s = spec(false);
         s.scale = vec!["material.nope".into()];
-        let e = s.draw(1, &base).err().expect("unknown key").to_string();
+        let e = s.draw(1, &base).expect_err("unknown key").to_string();
         assert!(e.contains("material.nope"), "{e}");
         s.scale = vec!["solver.method".into()];
-        let e = s.draw(1, &base).err().expect("not a number").to_string();
+        let e = s.draw(1, &base).expect_err("not a number").to_string();
         assert!(e.contains("solver.method") && e.contains("number"), "{e}");
         s.relative = 1.5;
-        let e = s.check(std::path::Path::new("s.toml")).err().expect("range").to_string();
+        let e = s.check(std::path::Path::new("s.toml")).expect_err("range").to_string();
         assert!(e.contains("s.toml") && e.contains("1.5"), "{e}");
     }
 }
