@@ -9,6 +9,30 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
+/// `x.round()` (half away from zero), bit for bit, without the libm call
+/// that `f64::round` is on baseline x86-64 (no SSE4.1): two of them per
+/// pixel were a third of a reduced run's time.
+#[inline]
+fn round_half_away(x: f64) -> f64 {
+    // 2^52: from there on every f64 is an integer (and NaN, inf fall back).
+    if x.abs() < 4_503_599_627_370_496.0 {
+        let t = x as i64;
+        // Exact: x minus its truncation has no rounding error below 2^52.
+        let frac = x - t as f64;
+        let r = if frac >= 0.5 {
+            t + 1
+        } else if frac <= -0.5 {
+            t - 1
+        } else {
+            t
+        };
+        // The sign too: round(-0.3) is -0.0.
+        (r as f64).copysign(x)
+    } else {
+        x.round()
+    }
+}
+
 /// One flat-field correction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FfcEvent {
@@ -244,9 +268,9 @@ impl CameraSim {
                 if sigma > 0.0 { sigma * self.noise_rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
             let mut v = clean + bias + noise;
             if q > 0.0 {
-                v = (v / q).round() * q;
+                v = round_half_away(v / q) * q;
             }
-            *px = ((v + KELVIN_OFFSET) * 100.0).round().clamp(0.0, u16::MAX as f64) as u16;
+            *px = round_half_away((v + KELVIN_OFFSET) * 100.0).clamp(0.0, u16::MAX as f64) as u16;
         }
         Some(Frame { time_s: t, frame_id, flags: fl, pixels: self.last_image.clone() })
     }
@@ -259,5 +283,60 @@ impl CameraSim {
     /// Background temperature, deg C.
     pub fn background_c(&self) -> f64 {
         self.background_c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_half_away;
+
+    /// The inline rounding gives `f64::round`'s bits: on ties, both signs,
+    /// zeros, values next to ties and integers, the 2^52 and 2^53 edges,
+    /// huge values, infinities, NaN, and a million values spread over the
+    /// range the camera rounds (counts up to 65535 and 1/q multiples).
+    #[test]
+    fn round_half_away_is_f64_round_bit_for_bit() {
+        let p52 = 4_503_599_627_370_496.0f64;
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            p52,
+            -p52,
+            p52 - 0.5,
+            -(p52 - 0.5),
+            2.0 * p52 + 2.0,
+            1e300,
+            -1e300,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for k in -2000i64..2000 {
+            let h = k as f64 + 0.5;
+            xs.extend([h, h.next_up(), h.next_down(), k as f64, (k as f64).next_up(), (k as f64).next_down()]);
+        }
+        // A cheap deterministic spread (an LCG) over -70000..70000.
+        let mut s = 12345u64;
+        for _ in 0..1_000_000 {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            xs.push(((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 140_000.0);
+        }
+        for x in xs {
+            let (want, got) = (x.round(), round_half_away(x));
+            assert!(
+                want.to_bits() == got.to_bits() || (want.is_nan() && got.is_nan()),
+                "round({x:e}): f64::round {want:e}, inline {got:e}"
+            );
+        }
     }
 }

@@ -112,6 +112,10 @@ impl ReducedState {
 /// SSE2 registers (or 2 AVX, 1 AVX-512) and stay there over all modes.
 const OUT_BLOCK: usize = 8;
 
+/// Cells per register block in [`ReducedModel::reconstruct`] (16 f64: 8
+/// SSE2 registers of accumulators).
+const RECON_BLOCK: usize = 16;
+
 /// `out[o] = base[o] + sum_{i in modes} l[i * stride + o] q[i]` for
 /// `o < out.len() <= stride`, `stride` a multiple of [`OUT_BLOCK`]: blocks
 /// of 16 (then 8) outputs accumulate in registers over all modes, instead
@@ -482,10 +486,30 @@ impl ReducedModel {
     /// inspection. `out_full` must have `n_states()` entries.
     pub fn reconstruct(&self, z: &ReducedState, out_full: &mut [f64]) -> Result<(), SolverError> {
         check_len("reconstruct out_full", self.n, out_full.len())?;
-        out_full.fill(0.0);
+        // Cells in blocks held in registers across all modes: each cell's
+        // sum runs over the modes in the same order as one pass per mode
+        // would (so the same bits), without loading and storing the whole
+        // field once per mode, which bounded the camera-rate loop.
+        let n = self.n;
+        let mut blocks = out_full.chunks_exact_mut(RECON_BLOCK);
+        for (b, out) in (&mut blocks).enumerate() {
+            let j0 = b * RECON_BLOCK;
+            let mut acc = [0.0f64; RECON_BLOCK];
+            for (i, &qi) in z.q.iter().enumerate() {
+                let col: &[f64; RECON_BLOCK] =
+                    self.basis[i * n + j0..i * n + j0 + RECON_BLOCK].try_into().expect("block length");
+                for (a, &c) in acc.iter_mut().zip(col) {
+                    *a += c * qi;
+                }
+            }
+            out.copy_from_slice(&acc);
+        }
+        let tail = blocks.into_remainder();
+        let j0 = n - tail.len();
+        tail.fill(0.0);
         for (i, &qi) in z.q.iter().enumerate() {
-            let col = &self.basis[i * self.n..(i + 1) * self.n];
-            out_full.iter_mut().zip(col).for_each(|(y, c)| *y += c * qi);
+            let col = &self.basis[i * n + j0..(i + 1) * n];
+            tail.iter_mut().zip(col).for_each(|(y, c)| *y += c * qi);
         }
         Ok(())
     }
@@ -542,6 +566,35 @@ mod tests {
         let outputs: Vec<_> = centres.iter().map(|c| op.point_functional(c[0], c[1])).collect();
         let (m, _) = ReducedModel::build(&op, &outputs, &ReducedParams::default()).unwrap();
         (op, m)
+    }
+
+    /// The blocked reconstruction gives the bits of the plain sum (one
+    /// pass per mode, in mode order) on every cell, the tail block (a grid
+    /// whose cell count is no multiple of the block) included.
+    #[test]
+    fn reconstruct_equals_the_plain_sum_bit_for_bit() {
+        for (nx, ny) in [(13, 7), (9, 9)] {
+            let rig = RigParams::default();
+            let op = Operator::new(&rig, &Grid::new(&rig.plate, nx, ny)).unwrap();
+            let centres = rig.patches.centres(&rig.plate);
+            let outputs: Vec<_> = centres.iter().map(|c| op.point_functional(c[0], c[1])).collect();
+            let (m, _) = ReducedModel::build(&op, &outputs, &ReducedParams::default()).unwrap();
+            assert_ne!(m.n_states() % RECON_BLOCK, 0, "{nx}x{ny}: no tail to check");
+            let mut z = m.init(&op.initial_state()).unwrap();
+            let mut w = op.rest_inputs();
+            w[3] = 0.7;
+            w[11] = -0.3;
+            m.step(&mut z, 7.3, &w).unwrap();
+            let mut plain = vec![0.0; m.n_states()];
+            for (i, &qi) in z.coords().iter().enumerate() {
+                plain.iter_mut().zip(m.mode_field(i)).for_each(|(y, c)| *y += c * qi);
+            }
+            let mut got = vec![f64::NAN; m.n_states()];
+            m.reconstruct(&z, &mut got).unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&plain), "{nx}x{ny}");
+            assert!(got.iter().any(|&t| (t - got[0]).abs() > 1e-3), "a field that varies");
+        }
     }
 
     /// Settling modes is exact: with inputs held long enough for most
