@@ -12,6 +12,9 @@ use thiserror::Error;
 /// can turn it into one clear sentence for the user.
 #[derive(Debug, Error)]
 pub enum CalibError {
+    /// The caller raised [`crate::calibrate::CalibrateOptions::cancel`].
+    #[error("calibration cancelled")]
+    Cancelled,
     /// The recording could not be read.
     #[error(transparent)]
     Recording(#[from] RecordingError),

@@ -680,3 +680,30 @@ fn coverage_study_over_20_recordings() {
     wall.sort_by(f64::total_cmp);
     eprintln!("wall time per calibration: median {:.1} s, max {:.1} s", wall[10], wall[19]);
 }
+
+/// A raised `cancel` flag stops a calibration with `Cancelled`: before it
+/// starts, and from another thread in the middle of a full-size fit (which
+/// takes seconds: it would return a report if nothing looked at the flag).
+#[test]
+fn a_raised_cancel_flag_stops_the_calibration() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let dir = tempfile::tempdir().unwrap();
+    let path = short(dir.path(), "cancel.h5", |_| {});
+    let flag = Arc::new(AtomicBool::new(true));
+    let o = CalibrateOptions { cancel: Some(flag.clone()), ..quick() };
+    assert!(matches!(calibrate(&path, &o), Err(CalibError::Cancelled)));
+
+    flag.store(false, Ordering::Relaxed);
+    let o = CalibrateOptions { cancel: Some(flag.clone()), ..CalibrateOptions::default() };
+    let raiser = {
+        let flag = flag.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(150));
+            flag.store(true, Ordering::Relaxed);
+        })
+    };
+    let r = calibrate(&path, &o);
+    raiser.join().unwrap();
+    assert!(matches!(r, Err(CalibError::Cancelled)), "{:?}", r.map(|r| r.fit.iterations));
+}

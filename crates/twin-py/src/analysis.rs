@@ -90,7 +90,10 @@ pub fn calibrate<'py>(
             Some(plate_io::load_params(&scenario::path_arg(p, "init")?).map_err(errors::scenario)?.rig);
     }
     let output: Option<PathBuf> = output.map(|o| scenario::path_arg(o, "output")).transpose()?;
-    let report = interrupt::run_blocking(py, None, move || plate_calib::calibrate::calibrate(&path, &opts))?
+    // Ctrl-C raises the flag; the fit stops at its next model evaluation.
+    let stop = Arc::new(AtomicBool::new(false));
+    opts.cancel = Some(stop.clone());
+    let report = interrupt::run_blocking(py, Some(stop), move || plate_calib::calibrate::calibrate(&path, &opts))?
         .map_err(errors::calib)?;
     if let Some(out) = &output {
         plate_io::write_params(out, &report.params_file).map_err(errors::scenario)?;

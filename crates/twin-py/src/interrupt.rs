@@ -3,11 +3,12 @@
 //! looks at Python's signals every 50 ms, so Ctrl-C raises
 //! `KeyboardInterrupt` at once.
 //!
-//! A job that can stop cleanly (a run, a replay) gets a stop flag: on
-//! Ctrl-C the flag is raised and the job is waited for, so that a
-//! recording being written is closed with everything simulated so far. A
-//! job that cannot (a calibration) is left to finish on its own and its
-//! result dropped: the library has no place to stop it.
+//! A job that can stop cleanly (a run, a replay, a calibration) gets a
+//! stop flag: on Ctrl-C the flag is raised and the job is waited for, so
+//! that a recording being written is closed with everything simulated so
+//! far and no fit runs on after the call returned. A job without one (an
+//! identification, seconds at most) is left to finish on its own and its
+//! result dropped.
 
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;

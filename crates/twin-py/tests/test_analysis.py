@@ -1,5 +1,9 @@
 """calibrate, identify, replay, score: reports as dicts, bad input as exceptions."""
 
+import signal
+import subprocess
+import sys
+import time
 import tomllib
 
 import numpy as np
@@ -82,3 +86,35 @@ def test_score_and_replay_bad_input(fault_recording, step_recording):
     rep = plate_twin.score([], fault_recording)
     assert rep["summary"]["detected"] == 0
     assert np.isfinite(rep["duration_s"])
+
+
+def test_ctrl_c_stops_a_calibration(prbs_recording):
+    """SIGINT during a long calibration: KeyboardInterrupt within two
+    seconds, and the fit stops with it (the process burns next to no CPU
+    afterwards; a fit left running in the background would use a core)."""
+    code = f"""
+import sys, time, plate_twin
+print("calibrating", flush=True)
+try:
+    plate_twin.calibrate({str(prbs_recording)!r}, pixels="all", grid=(40, 40))
+    print("finished", flush=True)
+    sys.exit(0)
+except KeyboardInterrupt:
+    t = time.process_time()
+    time.sleep(1.0)
+    print(f"interrupted cpu_after_s={{time.process_time() - t:.3f}}", flush=True)
+    sys.exit(3)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "calibrating"
+    time.sleep(1.5)
+    t_sig = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    line = proc.stdout.readline()
+    waited_s = time.perf_counter() - t_sig
+    proc.wait(timeout=30)
+    assert proc.returncode == 3 and line.startswith("interrupted"), (proc.returncode, line)
+    # The line comes 1 s after the interrupt (the child's CPU measurement).
+    assert waited_s < 1.0 + 2.0, waited_s
+    cpu_after_s = float(line.split("cpu_after_s=")[1])
+    assert cpu_after_s < 0.3, f"the fit ran on after the interrupt: {cpu_after_s} s of CPU in 1 s"

@@ -28,6 +28,8 @@ use faer::{Mat, MatRef, Par};
 use plate_model::{Grid, PerPatch, RigParams, Sink};
 use plate_solver::ReducedParams;
 use rayon::prelude::*;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::CalibError;
 use super::data::{Data, FrameSet};
@@ -157,6 +159,16 @@ pub(crate) struct Problem<'a> {
     pub par: Par,
     pub parallel: bool,
     pub fd_step: f64,
+    /// [`super::CalibrateOptions::cancel`], looked at before every model build.
+    pub cancel: Option<Arc<AtomicBool>>,
+}
+
+/// [`CalibError::Cancelled`] once `flag` is raised.
+pub(crate) fn check_cancel(flag: Option<&AtomicBool>) -> Result<(), CalibError> {
+    match flag {
+        Some(f) if f.load(Ordering::Relaxed) => Err(CalibError::Cancelled),
+        _ => Ok(()),
+    }
 }
 
 /// One evaluation at theta: model, gains, projected residual.
@@ -264,6 +276,8 @@ impl Problem<'_> {
     /// The model at theta, with the propagators of the first `n` intervals
     /// stored (the rest are computed as a run reaches them).
     fn modal_upto(&self, theta: &[f64], n: usize) -> Result<(Modal, Propagator), CalibError> {
+        // Every evaluation and derivative column passes here: the place to stop.
+        check_cancel(self.cancel.as_deref())?;
         let rig = rig_for(&self.base, &self.layout.nl, theta);
         let modal = Modal::build(&rig, &self.grid, &self.data.functionals, &self.reduced)?;
         let prop = modal.propagator(&self.data.timeline, n);
@@ -526,6 +540,7 @@ mod tests {
             par: Par::Seq,
             parallel: false,
             fd_step: o.fd_step,
+            cancel: None,
         };
         let predict = |pb: &Problem<'_>| {
             let (modal, prop) = pb.modal(&[]).unwrap();

@@ -101,6 +101,8 @@ mod solve;
 
 use std::path::Path;
 use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use faer::Par;
@@ -117,7 +119,7 @@ pub use series::{FittedSeries, ResidualMap, WindowSeries, fitted_series};
 
 use assemble::Solution;
 use data::{Data, FrameSet, LoadSpec};
-use engine::{Problem, scores};
+use engine::{Problem, check_cancel, scores};
 use grid_error::{GRID_ERROR_ITERATIONS, GridError, coarse_cells};
 use setup::Setup;
 use solve::LmSettings;
@@ -259,6 +261,11 @@ pub struct CalibrateOptions {
     /// Costs a few more model evaluations. Default true (ignored on grids
     /// coarser than 8 x 8).
     pub grid_error: bool,
+    /// Raised by another thread (a Ctrl-C in Python), the calibration stops
+    /// at its next model evaluation with [`CalibError::Cancelled`]: a fit
+    /// left running after its caller gave up would hold the cores for
+    /// minutes. Default None.
+    pub cancel: Option<Arc<AtomicBool>>,
 }
 
 impl Default for CalibrateOptions {
@@ -280,6 +287,7 @@ impl Default for CalibrateOptions {
             reduced: ReducedParams::default(),
             parallel: true,
             grid_error: true,
+            cancel: None,
         }
     }
 }
@@ -414,6 +422,7 @@ pub fn calibrate(
     let start = Instant::now();
     let path = path.as_ref();
     let data = load(path, options)?;
+    check_cancel(options.cancel.as_deref())?;
     let setup = setup::setup(options, &data, base_rig(options, &data));
     let pb = problem(options, &data, &setup);
     let sol = solve(options, &data, &pb, &setup)?;
@@ -431,6 +440,7 @@ fn problem<'a>(o: &CalibrateOptions, data: &'a Data, setup: &Setup) -> Problem<'
         par: Par::Seq,
         parallel: o.parallel,
         fd_step: o.fd_step,
+        cancel: o.cancel.clone(),
     }
 }
 

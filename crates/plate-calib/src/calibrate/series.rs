@@ -84,6 +84,7 @@ fn with_given<R>(
         par: Par::Seq,
         parallel: o.parallel,
         fd_step: o.fd_step,
+        cancel: o.cancel.clone(),
     };
     let (modal, prop) = pb.modal(&[])?;
     let predict = |fs: &FrameSet| predict_with_offsets(&pb, &modal, &prop, fs, &gains);

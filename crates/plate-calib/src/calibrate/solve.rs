@@ -112,6 +112,7 @@ pub(crate) fn fit(pb: &Problem<'_>, theta0: Vec<f64>, s: &LmSettings) -> Result<
         par: pb.par,
         parallel: pb.parallel,
         fd_step: pb.fd_step,
+        cancel: pb.cancel.clone(),
     };
     // The thinned problem from each start; the lowest cost wins.
     let mut best: Option<LmResult> = None;
