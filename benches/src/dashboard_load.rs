@@ -2,8 +2,12 @@
 //! recording (`twin run`) is replayed in process at 40x through the
 //! pipeline with whole frames, with no dashboard, and with the dashboard
 //! and 0, 1 and 5 viewers (threads that upgrade to the WebSocket and read
-//! everything), rounds interleaved; the pipeline's own per-frame times
-//! (detector + observer hand-off, `Pipeline::frame_times`) give p50 and p99.
+//! everything), and with 5 reading viewers plus a stalled one (it upgrades
+//! and never reads), rounds interleaved; the pipeline's own per-frame
+//! times (detector + observer hand-off, `Pipeline::frame_times`) give p50
+//! and p99. Each round's p99 is divided by the no-dashboard p99 of the
+//! same round (the machine's load drifts between rounds); the table gives
+//! the median ratio over the rounds and its range.
 
 use crate::Res;
 use plate_live::{Control, Pipeline, ReplaySource, Speed};
@@ -61,8 +65,21 @@ fn viewer(addr: String, stop: Arc<AtomicBool>, bytes: Arc<AtomicU64>) -> std::th
     })
 }
 
-/// One replay; viewers None: no dashboard. Returns (p50 s, p99 s, bytes the viewers read).
-fn round(rec_path: &Path, viewers: Option<usize>, speed: f64) -> Res<(f64, f64, u64)> {
+/// A viewer that upgrades to the WebSocket and then never reads: the
+/// server's socket buffers fill and its queue for this viewer overflows.
+fn stalled_viewer(addr: &str) -> Res<TcpStream> {
+    let mut s = TcpStream::connect(addr)?;
+    write!(
+        s,
+        "GET /ws HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+    )?;
+    Ok(s)
+}
+
+/// One replay; viewers None: no dashboard; `stalled`: one more viewer that
+/// never reads. Returns (p50 s, p99 s, bytes the reading viewers read).
+fn round(rec_path: &Path, viewers: Option<usize>, stalled: bool, speed: f64) -> Res<(f64, f64, u64)> {
     let rec = plate_io::RecordingReader::open(rec_path)?;
     let mapping = plate_live::mapping_from_meta(&rec.meta().camera);
     let rig = plate_model::RigParams::default();
@@ -72,6 +89,8 @@ fn round(rec_path: &Path, viewers: Option<usize>, speed: f64) -> Res<(f64, f64, 
     let bytes = Arc::new(AtomicU64::new(0));
     let mut threads = Vec::new();
     let mut sink = None;
+    // The stalled viewer's socket lives (unread) until the replay ends.
+    let mut keep: Option<TcpStream> = None;
     if let Some(n) = viewers {
         let points = mapping.points(&rig.plate, &rig.patches.centres(&rig.plate));
         let facts = SessionFacts {
@@ -94,14 +113,17 @@ fn round(rec_path: &Path, viewers: Option<usize>, speed: f64) -> Res<(f64, f64, 
         for _ in 0..n {
             threads.push(viewer(addr.clone(), Arc::clone(&stop), Arc::clone(&bytes)));
         }
+        let stalled = if stalled { Some(stalled_viewer(&addr)?) } else { None };
+        let want = n + usize::from(stalled.is_some());
         let t0 = Instant::now();
-        while dash.viewers() < n {
+        while dash.viewers() < want {
             if t0.elapsed() > Duration::from_secs(10) {
                 return Err("viewers did not connect".into());
             }
             std::thread::sleep(Duration::from_millis(10));
         }
         sink = Some(s);
+        keep = stalled;
     }
     let mut src = ReplaySource::new(rec, pixels, true, dropout_s)?;
     let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), None);
@@ -114,6 +136,7 @@ fn round(rec_path: &Path, viewers: Option<usize>, speed: f64) -> Res<(f64, f64, 
     plate_live::run_replay(&mut src, &mut pipe, Speed::Factor(speed), &mut ctl)?;
     let ft = pipe.frame_times().clone();
     drop(pipe);
+    drop(keep);
     stop.store(true, Ordering::Relaxed);
     for t in threads {
         let _ = t.join();
@@ -133,17 +156,22 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         return Err(format!("{} run failed", twin.display()).into());
     }
     let speed = 40.0;
-    let configs: [(&str, Option<usize>); 4] = [
-        ("no dashboard", None),
-        ("dashboard, 0 viewers", Some(0)),
-        ("1 viewer", Some(1)),
-        ("5 viewers", Some(5)),
+    let configs: [(&str, Option<usize>, bool); 5] = [
+        ("no dashboard", None, false),
+        ("dashboard, 0 viewers", Some(0), false),
+        ("1 viewer", Some(1), false),
+        ("5 viewers", Some(5), false),
+        ("5 viewers + 1 stalled", Some(5), true),
     ];
-    let reps = if quick { 1 } else { 3 };
+    let reps = std::env::var("PLATE_BENCH_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(if quick {
+        1
+    } else {
+        5
+    });
     let mut results: Vec<Vec<(f64, f64, u64)>> = vec![Vec::new(); configs.len()];
     for rep in 0..reps {
-        for (i, (name, v)) in configs.iter().enumerate() {
-            let r = round(&rec, *v, speed)?;
+        for (i, (name, v, stalled)) in configs.iter().enumerate() {
+            let r = round(&rec, *v, *stalled, speed)?;
             eprintln!(
                 "round {rep} {name}: p50 {:.1} us, p99 {:.1} us, viewers read {} MB",
                 r.0 * 1e6,
@@ -159,15 +187,21 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         v[v.len() / 2]
     };
     println!(
-        "| configuration | per-frame p50, us | per-frame p99, us | p99 / no dashboard | MB read by viewers |"
+        "| configuration | per-frame p50, us | per-frame p99, us | p99 / no dashboard (same round): median [min, max] | MB read by viewers |"
     );
     println!("|---|---|---|---|---|");
-    let base = med(&mut results[0].iter().map(|r| r.1).collect());
-    for (i, (name, _)) in configs.iter().enumerate() {
+    for (i, (name, _, _)) in configs.iter().enumerate() {
         let p50 = med(&mut results[i].iter().map(|r| r.0).collect());
         let p99 = med(&mut results[i].iter().map(|r| r.1).collect());
+        let mut ratios: Vec<f64> = results[i].iter().zip(&results[0]).map(|(r, b)| r.1 / b.1).collect();
+        let ratio = med(&mut ratios);
+        let (lo, hi) = (ratios[0], ratios[ratios.len() - 1]);
         let mb = results[i].iter().map(|r| r.2).max().unwrap_or(0) as f64 / 1e6;
-        println!("| {name} | {:.1} | {:.1} | {:.3} | {mb:.0} |", p50 * 1e6, p99 * 1e6, p99 / base);
+        println!(
+            "| {name} | {:.1} | {:.1} | {ratio:.3} [{lo:.3}, {hi:.3}] | {mb:.0} |",
+            p50 * 1e6,
+            p99 * 1e6
+        );
     }
     println!(
         "\n(600 s recording, 5220 frames, replayed at {speed}x, 12x12 shadow grid; median of {reps} interleaved rounds; times are the pipeline's 10-us buckets)"

@@ -16,18 +16,12 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 fn round_half_away(x: f64) -> f64 {
     // 2^52: from there on every f64 is an integer (and NaN, inf fall back).
     if x.abs() < 4_503_599_627_370_496.0 {
-        let t = x as i64;
+        let t = x as i64 as f64;
         // Exact: x minus its truncation has no rounding error below 2^52.
-        let frac = x - t as f64;
-        let r = if frac >= 0.5 {
-            t + 1
-        } else if frac <= -0.5 {
-            t - 1
-        } else {
-            t
-        };
-        // The sign too: round(-0.3) is -0.0.
-        (r as f64).copysign(x)
+        // No branch on it: with noisy pixels it would be a coin toss.
+        let up = f64::from(u8::from((x - t).abs() >= 0.5));
+        // t +- 1 is exact too; the sign as round's: round(-0.3) is -0.0.
+        (t + up.copysign(x)).copysign(x)
     } else {
         x.round()
     }

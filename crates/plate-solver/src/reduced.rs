@@ -77,6 +77,11 @@ pub struct ReducedModel {
     m_pad: usize,
     /// Modal basis V Q, column-major n x r.
     pub(crate) basis: Vec<f64>,
+    /// The same values for [`Self::reconstruct`]: for each full block of
+    /// [`RECON_BLOCK`] cells, the block's rows of mode 0, 1, ... in turn,
+    /// so that the reconstruction reads memory in order (one column per
+    /// mode a page apart starved the prefetcher).
+    basis_blocked: Vec<f64>,
     pub(crate) capacity: Arc<Vec<f64>>,
     pub(crate) outputs: Vec<Functional>,
 }
@@ -305,6 +310,13 @@ impl ReducedModel {
         for i in 0..r {
             basis[i * n..(i + 1) * n].copy_from_slice(vm.col_as_slice(i));
         }
+        // The full blocks of cells, each with its modes one after another.
+        let mut basis_blocked = Vec::with_capacity(n / RECON_BLOCK * RECON_BLOCK * r);
+        for b in 0..n / RECON_BLOCK {
+            for i in 0..r {
+                basis_blocked.extend_from_slice(&basis[i * n + b * RECON_BLOCK..i * n + (b + 1) * RECON_BLOCK]);
+            }
+        }
         ReducedModel {
             n,
             r,
@@ -314,6 +326,7 @@ impl ReducedModel {
             l_modal,
             m_pad,
             basis,
+            basis_blocked,
             capacity: op.capacity_arc(),
             outputs: outputs.to_vec(),
         }
@@ -492,13 +505,11 @@ impl ReducedModel {
         // field once per mode, which bounded the camera-rate loop.
         let n = self.n;
         let mut blocks = out_full.chunks_exact_mut(RECON_BLOCK);
-        for (b, out) in (&mut blocks).enumerate() {
-            let j0 = b * RECON_BLOCK;
+        let rows = self.basis_blocked.chunks_exact(RECON_BLOCK * self.r);
+        for (out, block) in (&mut blocks).zip(rows) {
             let mut acc = [0.0f64; RECON_BLOCK];
-            for (i, &qi) in z.q.iter().enumerate() {
-                let col: &[f64; RECON_BLOCK] =
-                    self.basis[i * n + j0..i * n + j0 + RECON_BLOCK].try_into().expect("block length");
-                for (a, &c) in acc.iter_mut().zip(col) {
+            for (row, &qi) in block.chunks_exact(RECON_BLOCK).zip(&z.q) {
+                for (a, &c) in acc.iter_mut().zip(row) {
                     *a += c * qi;
                 }
             }
