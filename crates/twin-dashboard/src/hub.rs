@@ -14,7 +14,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::Receiver;
+use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -24,6 +24,14 @@ pub const HISTORY_S: f64 = 1800.0;
 pub const GREETING_ROWS: usize = 3000;
 /// Shortest wall time between two image pairs sent to viewers (25 per second).
 pub const IMAGE_EVERY: Duration = Duration::from_millis(40);
+
+/// How often the hub looks at the sink's channel when it found it empty.
+/// Waiting in `recv` instead has every `try_send` of the runner wake the
+/// hub, and the scheduler then often runs the woken hub in the runner's
+/// place (wake-up preemption): on the loaded 2-core machine the detector's
+/// per-frame p99 went from 40 us to 1.9 ms with the page on. Costs the page
+/// up to this much latency.
+pub const POLL: Duration = Duration::from_millis(10);
 
 /// Image kinds in a binary message's first byte.
 pub const IMAGE_CAMERA: u8 = 1;
@@ -110,8 +118,12 @@ impl Hub {
 
     /// Runs until the sink is dropped.
     pub fn run(mut self, rx: Receiver<Observed>) {
-        while let Ok(ev) = rx.recv() {
-            self.handle(ev);
+        loop {
+            match rx.try_recv() {
+                Ok(ev) => self.handle(ev),
+                Err(TryRecvError::Empty) => std::thread::sleep(POLL),
+                Err(TryRecvError::Disconnected) => break,
+            }
         }
         self.lock().ended = true;
         self.broadcast(&Out::Text { json: json!({"type": "end"}).to_string(), droppable: false });
