@@ -9,19 +9,21 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-/// `x.round()` (half away from zero), bit for bit, without the libm call
-/// that `f64::round` is on baseline x86-64 (no SSE4.1): two of them per
-/// pixel were a third of a reduced run's time.
+/// `x.round()` (half away from zero), bit for bit, in a few SSE2 float
+/// operations: `f64::round` is a libm call on baseline x86-64 (no SSE4.1),
+/// and two of them per pixel were a sixth of a reduced run's time.
 #[inline]
 fn round_half_away(x: f64) -> f64 {
-    // 2^52: from there on every f64 is an integer (and NaN, inf fall back).
-    if x.abs() < 4_503_599_627_370_496.0 {
-        let t = x as i64 as f64;
-        // Exact: x minus its truncation has no rounding error below 2^52.
-        // No branch on it: with noisy pixels it would be a coin toss.
-        let up = f64::from(u8::from((x - t).abs() >= 0.5));
-        // t +- 1 is exact too; the sign as round's: round(-0.3) is -0.0.
-        (t + up.copysign(x)).copysign(x)
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    let a = x.abs();
+    // From 2^52 on every f64 is an integer (NaN and inf fall back too).
+    if a < TWO_52 {
+        // Nearest integer, ties to even (the FPU's rounding of the sum).
+        let even = (a + TWO_52) - TWO_52;
+        // A tie rounded down to even goes up instead; r - a is exact.
+        let r = even + f64::from(u8::from(even - a == -0.5));
+        // The sign as round's: round(-0.3) is -0.0.
+        r.copysign(x)
     } else {
         x.round()
     }
