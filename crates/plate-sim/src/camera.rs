@@ -319,7 +319,14 @@ mod tests {
         ];
         for k in -2000i64..2000 {
             let h = k as f64 + 0.5;
-            xs.extend([h, h.next_up(), h.next_down(), k as f64, (k as f64).next_up(), (k as f64).next_down()]);
+            xs.extend([
+                h,
+                h.next_up(),
+                h.next_down(),
+                k as f64,
+                (k as f64).next_up(),
+                (k as f64).next_down(),
+            ]);
         }
         // A cheap deterministic spread (an LCG) over -70000..70000.
         let mut s = 12345u64;

@@ -314,7 +314,8 @@ impl ReducedModel {
         let mut basis_blocked = Vec::with_capacity(n / RECON_BLOCK * RECON_BLOCK * r);
         for b in 0..n / RECON_BLOCK {
             for i in 0..r {
-                basis_blocked.extend_from_slice(&basis[i * n + b * RECON_BLOCK..i * n + (b + 1) * RECON_BLOCK]);
+                basis_blocked
+                    .extend_from_slice(&basis[i * n + b * RECON_BLOCK..i * n + (b + 1) * RECON_BLOCK]);
             }
         }
         ReducedModel {

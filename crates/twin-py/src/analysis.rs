@@ -93,8 +93,9 @@ pub fn calibrate<'py>(
     // Ctrl-C raises the flag; the fit stops at its next model evaluation.
     let stop = Arc::new(AtomicBool::new(false));
     opts.cancel = Some(stop.clone());
-    let report = interrupt::run_blocking(py, Some(stop), move || plate_calib::calibrate::calibrate(&path, &opts))?
-        .map_err(errors::calib)?;
+    let report =
+        interrupt::run_blocking(py, Some(stop), move || plate_calib::calibrate::calibrate(&path, &opts))?
+            .map_err(errors::calib)?;
     if let Some(out) = &output {
         plate_io::write_params(out, &report.params_file).map_err(errors::scenario)?;
     }
