@@ -705,5 +705,5 @@ fn a_raised_cancel_flag_stops_the_calibration() {
     };
     let r = calibrate(&path, &o);
     raiser.join().unwrap();
-    assert!(matches!(r, Err(CalibError::Cancelled)), "{:?}", r.map(|r| r.fit.iterations));
+    assert!(matches!(r, Err(CalibError::Cancelled)), "{:?}", r.map(|r| r.fit.frames));
 }
