@@ -14,6 +14,7 @@ mod camera_rate;
 mod cli;
 mod cn80;
 mod dashboard_load;
+mod mpc_step;
 mod peers;
 mod prbs;
 mod reference;
@@ -49,6 +50,7 @@ usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
        plate-benches --micro [--quick]
        plate-benches --solver-timing [--quick]
        plate-benches --dashboard [--quick]
+       plate-benches --mpc [--quick]
 
   --quick      fewer repetitions (2 in process, 1 per subprocess instead of 5 and 3)
   --cases      run only these cases (default all; the file then holds only them)
@@ -61,6 +63,8 @@ usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
 
   --dashboard  only the live page's cost to the detector: per-frame p50/p99 with no dashboard
                and with 0, 1 and 5 viewers (needs target/release/twin), printed
+  --mpc        only the MPC's step time (filter + QP) p50/p99 over a 30-minute closed loop,
+               next to the LQI's in the same run, printed (--quick: 5 minutes)
 
 The twin binary is taken from $CARGO_TARGET_DIR/release (default target/release).
 
@@ -74,6 +78,7 @@ struct Args {
     micro: bool,
     solver_timing: bool,
     dashboard: bool,
+    mpc: bool,
 }
 
 fn parse_args() -> Res<Args> {
@@ -85,6 +90,7 @@ fn parse_args() -> Res<Args> {
         micro: false,
         solver_timing: false,
         dashboard: false,
+        mpc: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
@@ -94,6 +100,7 @@ fn parse_args() -> Res<Args> {
             "--micro" => a.micro = true,
             "--solver-timing" => a.solver_timing = true,
             "--dashboard" => a.dashboard = true,
+            "--mpc" => a.mpc = true,
             "--cases" => {
                 let v = it.next().ok_or("--cases needs a list, e.g. 1,3")?;
                 a.cases = v
@@ -166,6 +173,9 @@ fn run() -> Res<()> {
     if args.solver_timing {
         let ctx = Ctx { root, python: PathBuf::new(), twin: PathBuf::new(), reps, sub_reps: 1 };
         return solver_timing::run(&ctx);
+    }
+    if args.mpc {
+        return mpc_step::run(&root, args.quick);
     }
     if args.dashboard {
         let target_dir =

@@ -109,6 +109,9 @@ pub fn design(
                 message: "0; allowed: at least 1 sample for an MPC".into(),
             });
         }
+        ControllerKind::Mpc => {
+            return crate::mpc_file::design_mpc(scenario, opts, &crate::mpc::MpcOptions::default());
+        }
         k => return Err(ControlError::Unsupported(k)),
     }
     let plant = DiscretePlant::from_scenario(scenario, &PlantOptions { n_modes: opts.n_modes })?;
@@ -143,5 +146,6 @@ pub fn design(
         },
         kalman: KalmanSection { gain: rows(&kalman) },
         lqi: LqiSection { k_x: rows(&gains.k_x), k_i: rows(&gains.k_i) },
+        mpc: None,
     })
 }

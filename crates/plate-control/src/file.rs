@@ -24,8 +24,11 @@ pub struct ControllerFile {
     pub plant: PlantSection,
     /// The Kalman filter's gain.
     pub kalman: KalmanSection,
-    /// The LQI's gains.
+    /// The LQI's gains (an MPC's fallback on a frame without a plan).
     pub lqi: LqiSection,
+    /// The MPC's options and band cells (kind mpc).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mpc: Option<crate::mpc_file::MpcSection>,
 }
 
 /// `[plant]`: the sampled reduced model and what it is valid for.
@@ -124,6 +127,9 @@ impl ControllerFile {
     pub fn parse(text: &str) -> Result<Self, ControlError> {
         let f: Self = toml::from_str(text).map_err(|e| ControlError::Parse(e.to_string()))?;
         f.design.validate()?;
+        if f.kind == ControllerKind::Mpc {
+            crate::mpc_file::check(&f)?;
+        }
         Ok(f)
     }
 

@@ -4,7 +4,8 @@
 //! FFCs and dropouts ([`kalman`]), LQI with a weight on the plate's
 //! non-uniformity and anti-windup ([`lqi`]), the Riccati solver they
 //! share ([`dare`]), and the controller file of `twin control design`
-//! ([`file`], [`design`]). [`build_controller`] turns a scenario's
+//! ([`file`], [`design`]), and the constrained MPC ([`mpc`], its QP
+//! [`mpc_qp`], solver [`mpc_solve`] and file section [`mpc_file`]). [`build_controller`] turns a scenario's
 //! `[controller]` into the [`plate_model::Controller`] the simulator, the
 //! emulator and the live runner run.
 //!
@@ -16,12 +17,19 @@ pub mod file;
 pub mod kalman;
 pub mod lqi;
 pub mod metrics;
+pub mod mpc;
+pub mod mpc_file;
+pub mod mpc_qp;
+pub mod mpc_solve;
 pub mod plant;
 
 pub use design::{DesignOptions, design};
 pub use file::ControllerFile;
 pub use kalman::{Estimator, KalmanNoise};
 pub use lqi::{LqiController, LqiGains, LqiWeights};
+pub use mpc::{MpcController, MpcOptions, MpcStats};
+pub use mpc_file::{design_mpc, mpc_from_file};
+pub use mpc_solve::MpcError;
 pub use plant::{DiscretePlant, PlantOptions};
 
 use plate_model::{Controller, ControllerKind, N_PATCHES, PiController, Scenario};
@@ -59,7 +67,7 @@ pub enum ControlError {
     )]
     NotLinear,
     /// This kind is not built (yet).
-    #[error("controller kind `{0}` is not available: use kind = \"pi\" or \"lqi\"")]
+    #[error("controller kind `{0}` is not available: use kind = \"pi\", \"lqi\" or \"mpc\"")]
     Unsupported(ControllerKind),
     /// The solver failed building the reduced model.
     #[error(transparent)]
@@ -73,7 +81,7 @@ pub fn build_controller(scenario: &Scenario) -> Result<Option<Box<dyn Controller
     };
     match spec.kind {
         ControllerKind::Pi => Ok(Some(Box::new(PiController::new(spec.clone())))),
-        ControllerKind::Lqi => {
+        ControllerKind::Lqi | ControllerKind::Mpc => {
             let text = spec.file_text.as_deref().ok_or_else(|| ControlError::File {
                 key: "controller.file".into(),
                 found: "no file text".into(),
@@ -88,9 +96,11 @@ pub fn build_controller(scenario: &Scenario) -> Result<Option<Box<dyn Controller
                 });
             }
             file.check_against(scenario, spec.allow_other_params)?;
+            if spec.kind == ControllerKind::Mpc {
+                return Ok(Some(Box::new(mpc_from_file(&file, spec.setpoints.clone(), spec.limit_percent)?)));
+            }
             Ok(Some(Box::new(lqi_from_file(&file, spec.setpoints.clone(), spec.limit_percent)?)))
         }
-        k => Err(ControlError::Unsupported(k)),
     }
 }
 

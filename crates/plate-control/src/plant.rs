@@ -56,9 +56,27 @@ impl Default for PlantOptions {
     }
 }
 
+/// Chosen plate cells as the kept modes see them (the MPC's band on max - min).
+#[derive(Debug, Clone)]
+pub struct CellRows {
+    /// Cell temperature per unit of each kept mode, cells x r.
+    pub rows: Mat<f64>,
+    /// The cells at rest (all modes), deg C.
+    pub rest_c: Vec<f64>,
+}
+
 impl DiscretePlant {
     /// The plant of `scenario`'s rig, grid and camera.
     pub fn from_scenario(scenario: &Scenario, opts: &PlantOptions) -> Result<Self, ControlError> {
+        Ok(Self::from_scenario_with_cells(scenario, opts, &[])?.0)
+    }
+
+    /// [`Self::from_scenario`], and the rows of `cells` (grid indices) on the kept modes.
+    pub fn from_scenario_with_cells(
+        scenario: &Scenario,
+        opts: &PlantOptions,
+        cells: &[usize],
+    ) -> Result<(Self, CellRows), ControlError> {
         let rig = scenario.rig();
         if matches!(rig.patches.actuator, ActuatorModel::Peltier(_)) {
             return Err(ControlError::NotLinear);
@@ -126,7 +144,16 @@ impl DiscretePlant {
         });
         let gain_heat_w = rig.patches.gain_w.values();
         let gain_cool_w = rig.patches.gain_cooling_w.as_ref().unwrap_or(&rig.patches.gain_w).values();
-        Ok(Self { dt_s, rates_per_s, decay, b_u, c_points, y_rest_c, q_uniformity, gain_heat_w, gain_cool_w })
+        let cells: Vec<usize> = cells.iter().copied().filter(|&c| c < n_cells).collect();
+        let cell_rows = CellRows {
+            rows: Mat::from_fn(cells.len(), r, |k, j| model.mode_outputs(kept[j])[N_PATCHES + cells[k]]),
+            rest_c: cells
+                .iter()
+                .map(|&c| (0..r_all).map(|i| model.mode_outputs(i)[N_PATCHES + c] * q_rest[i]).sum())
+                .collect(),
+        };
+        let plant = Self { dt_s, rates_per_s, decay, b_u, c_points, y_rest_c, q_uniformity, gain_heat_w, gain_cool_w };
+        Ok((plant, cell_rows))
     }
 
     /// Number of states (kept modes).

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use plate_control::DesignOptions;
+use plate_control::{DesignOptions, MpcOptions};
 use plate_model::{ControllerKind, Scenario};
 
 /// `twin control`.
@@ -23,7 +23,7 @@ pub struct ControlArgs {
 /// The subcommands of `twin control`.
 #[derive(Debug, Subcommand)]
 pub enum ControlCommand {
-    /// Design an LQI (Kalman filter + LQR with integral action) from a rig's parameters.
+    /// Design an LQI (Kalman filter + LQR with integral action) or an MPC from a rig's parameters.
     Design(DesignArgs),
     /// Run controllers on the same scenario: table, JSON and figures.
     Compare(compare::CompareArgs),
@@ -34,7 +34,7 @@ pub enum ControlCommand {
 pub enum KindArg {
     /// LQR with integral action on the Kalman filter's estimate.
     Lqi,
-    /// Model predictive control (not built yet: a clear error).
+    /// Constrained model predictive control (a QP per frame) on the Kalman filter's estimate.
     Mpc,
 }
 
@@ -68,9 +68,24 @@ pub struct DesignArgs {
     /// Measurement noise the filter assumes, K (default: the scenario camera's noise, at least 0.01).
     #[arg(long)]
     pub noise_k: Option<f64>,
-    /// MPC horizon, samples.
-    #[arg(long, default_value_t = 0)]
-    pub horizon: usize,
+    /// MPC horizon, blocks (default 30 for --kind mpc).
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    /// MPC: frames per block after the first (move blocking).
+    #[arg(long, default_value_t = MpcOptions::default().block_frames)]
+    pub block_frames: usize,
+    /// MPC: largest command change, counts per s (0: none).
+    #[arg(long, default_value_t = MpcOptions::default().rate_limit_counts_per_s.unwrap_or(0.0))]
+    pub rate_limit: f64,
+    /// MPC: weight on squared moves between blocks, per W^2.
+    #[arg(long, default_value_t = MpcOptions::default().r_rate_per_w2)]
+    pub r_rate: f64,
+    /// MPC: band on the plate's max - min, K (soft unless --band-hard).
+    #[arg(long)]
+    pub band: Option<f64>,
+    /// MPC: the band is hard (a frame that cannot meet it falls back to the LQR and is counted).
+    #[arg(long)]
+    pub band_hard: bool,
     /// Output controller file (TOML).
     #[arg(short, long, default_value = "controller.toml")]
     pub output: PathBuf,
@@ -107,10 +122,22 @@ fn design(a: DesignArgs) -> Result<()> {
         q_integral_per_k2_s2: a.q_integral,
         r_per_w2: a.r_power,
         measurement_noise_k: a.noise_k.unwrap_or(scenario.camera.noise_std_k.max(0.01)),
-        horizon: a.horizon,
+        horizon: a.horizon.unwrap_or(if kind == ControllerKind::Mpc { 30 } else { 0 }),
         ..DesignOptions::default()
     };
-    let file = plate_control::design(&scenario, kind, &opts)?;
+    let file = if kind == ControllerKind::Mpc {
+        let mpc = MpcOptions {
+            block_frames: a.block_frames,
+            rate_limit_counts_per_s: (a.rate_limit != 0.0).then_some(a.rate_limit),
+            r_rate_per_w2: a.r_rate,
+            band_k: a.band,
+            band_hard: a.band_hard,
+            ..MpcOptions::default()
+        };
+        plate_control::design_mpc(&scenario, &opts, &mpc)?
+    } else {
+        plate_control::design(&scenario, kind, &opts)?
+    };
     let header = format!(
         "# A {kind} controller designed by `twin control design` for a {} x {} grid at {} Hz\n\
          # ({} modes); run it with [controller] kind = \"{kind}\", file = \"<this file>\".\n",

@@ -1,0 +1,118 @@
+//! `--mpc`: the MPC's step time next to the LQI's, in the same run. Both
+//! are designed for scenarios/paper-step.toml (40 x 40, 8.7 Hz, 24 modes);
+//! each runs its 30-minute closed loop (the paper's +8 K step, then -5 K at
+//! 900 s) against the designed modal plant with module gains x0.9 (so the
+//! disturbance estimate has work to do) and measurement noise; the wall
+//! time of every `Controller::update` (filter + QP or law) gives p50 and
+//! p99. The MPC runs its default design (horizon 30 blocks of 9 frames),
+//! and once more with the soft band on max - min.
+
+use crate::Res;
+use plate_control::{ControllerFile, MpcOptions, design_mpc, lqi_from_file, mpc_from_file};
+use plate_model::{Controller, ControllerKind, N_PATCHES, Setpoint};
+use std::path::Path;
+use std::time::Instant;
+
+/// The file's own modal plant, module gains scaled.
+struct Truth {
+    decay: Vec<f64>,
+    b: Vec<[f64; N_PATCHES]>,
+    c: Vec<Vec<f64>>,
+    y_rest: [f64; N_PATCHES],
+    x: Vec<f64>,
+}
+
+impl Truth {
+    fn new(file: &ControllerFile, gain_scale: f64) -> Res<Self> {
+        let p = file.plant()?;
+        let r = p.n_states();
+        Ok(Self {
+            decay: p.decay.clone(),
+            b: (0..r).map(|i| std::array::from_fn(|k| p.b_u[(i, k)] * gain_scale)).collect(),
+            c: (0..N_PATCHES).map(|o| (0..r).map(|j| p.c_points[(o, j)]).collect()).collect(),
+            y_rest: p.y_rest_c,
+            x: vec![0.0; r],
+        })
+    }
+    fn points(&self) -> [f64; N_PATCHES] {
+        std::array::from_fn(|o| self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>())
+    }
+    fn step(&mut self, u_w: &[f64; N_PATCHES]) {
+        for i in 0..self.x.len() {
+            self.x[i] = self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
+        }
+    }
+}
+
+/// Powers from counts with the file's gains (what the plant receives).
+fn powers(file: &ControllerFile, counts: &[f64; N_PATCHES]) -> [f64; N_PATCHES] {
+    std::array::from_fn(|p| {
+        let g = if counts[p] >= 0.0 { file.plant.gain_heat_w[p] } else { file.plant.gain_cool_w[p] };
+        counts[p] / plate_model::PWM_FULL_COUNTS as f64 * g
+    })
+}
+
+/// Per-update wall times (s) of `ctl` over the closed loop.
+fn run_loop(ctl: &mut dyn Controller, file: &ControllerFile, frames: usize, dt: f64) -> Res<Vec<f64>> {
+    let mut truth = Truth::new(file, 0.9)?;
+    let mut seed: u64 = 7;
+    let mut noise = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.1
+    };
+    let mut times = Vec::with_capacity(frames);
+    for k in 0..frames {
+        let y = truth.points();
+        let meas: [Option<f64>; N_PATCHES] = std::array::from_fn(|p| Some(y[p] + noise()));
+        let t0 = Instant::now();
+        let counts = ctl.update(k as f64 * dt, &meas, 0, 25.0);
+        times.push(t0.elapsed().as_secs_f64());
+        truth.step(&powers(file, &counts));
+    }
+    Ok(times)
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn summary(name: &str, mut t: Vec<f64>) -> (f64, f64) {
+    t.sort_by(f64::total_cmp);
+    let (p50, p99, max) = (quantile(&t, 0.5), quantile(&t, 0.99), t[t.len() - 1]);
+    println!("{name:<34} p50 {:>9.3} ms  p99 {:>9.3} ms  max {:>9.3} ms", p50 * 1e3, p99 * 1e3, max * 1e3);
+    (p50, p99)
+}
+
+/// Runs the comparison and prints it.
+pub fn run(root: &Path, quick: bool) -> Res<()> {
+    let scenario = plate_io::load_scenario(&root.join("scenarios/paper-step.toml"), &[])?;
+    let dt = 1.0 / scenario.camera.frame_rate_hz;
+    let duration_s = if quick { 300.0 } else { 1800.0 };
+    let frames = (duration_s / dt) as usize;
+    let setpoints = vec![
+        Setpoint { t_s: 0.0, value_c: None, offset_k: Some(8.0), channels: None },
+        Setpoint { t_s: 900.0, value_c: None, offset_k: Some(3.0), channels: None },
+    ];
+    let opts = plate_control::DesignOptions { horizon: 30, ..Default::default() };
+    let t0 = Instant::now();
+    let lqi_file = plate_control::design(&scenario, ControllerKind::Lqi, &opts)?;
+    let mpc_file = design_mpc(&scenario, &opts, &MpcOptions::default())?;
+    let band_file = design_mpc(&scenario, &opts, &MpcOptions { band_k: Some(0.1), ..MpcOptions::default() })?;
+    println!("designs (LQI, MPC, MPC with band): {:.2} s; {frames} frames each", t0.elapsed().as_secs_f64());
+    let mut lqi = lqi_from_file(&lqi_file, setpoints.clone(), 100.0)?;
+    let mut mpc = mpc_from_file(&mpc_file, setpoints.clone(), 100.0)?;
+    let mut band = mpc_from_file(&band_file, setpoints, 100.0)?;
+    let t_lqi = run_loop(&mut lqi, &lqi_file, frames, dt)?;
+    let t_mpc = run_loop(&mut mpc, &mpc_file, frames, dt)?;
+    let t_band = run_loop(&mut band, &band_file, frames, dt)?;
+    let (l50, l99) = summary("LQI (filter + law)", t_lqi);
+    let (m50, m99) = summary("MPC N=30 x 9 frames", t_mpc);
+    let (b50, b99) = summary("MPC N=30 x 9, soft band 0.1 K", t_band);
+    println!("ratio MPC / LQI: p50 {:.0}x, p99 {:.0}x; with band p50 {:.0}x, p99 {:.0}x", m50 / l50, m99 / l99, b50 / l50, b99 / l99);
+    for (name, c) in [("MPC", &mpc), ("MPC band", &band)] {
+        let s = c.stats();
+        println!("{name}: {} QPs solved, {} frames without a plan", s.solves, s.failures);
+    }
+    println!("target: MPC p99 < 10 ms: {}", if m99 < 0.010 { "met" } else { "NOT met" });
+    Ok(())
+}

@@ -1,0 +1,415 @@
+//! The constrained MPC: every frame, the Kalman filter's estimate (modes
+//! and input disturbance) seeds a QP over a move-blocked horizon
+//! ([`crate::mpc_qp`]) solved by Clarabel ([`crate::mpc_solve`]); the
+//! first move is applied. Offset-free through the disturbance model: the
+//! targets (x_ss, u_ss) put the points on the setpoint under the
+//! estimated disturbance, as in the LQI.
+//!
+//! Every solve's status is checked. On a frame without a plan (the hard
+//! band infeasible, the solver stopped), [`MpcController::step`] returns
+//! the typed error; behind the [`Controller`] trait the frame falls back
+//! to the file's LQR state feedback (no integrator), clamped to the same
+//! limits and rate, and the failure is counted ([`MpcController::stats`]).
+
+use faer::Mat;
+use faer::linalg::solvers::DenseSolveCore;
+use plate_model::{Controller, N_PATCHES, PWM_FULL_COUNTS, Setpoint, setpoints_at};
+use serde::{Deserialize, Serialize};
+
+use crate::ControlError;
+use crate::dare::solve_dare;
+use crate::kalman::Estimator;
+use crate::mpc_qp::{BandSpec, MpcQp, QpSpec};
+use crate::mpc_solve::{MpcError, QpSolver, SolveInfo};
+use crate::plant::DiscretePlant;
+
+/// The MPC's design options (`[mpc.options]` of the controller file; the
+/// horizon is `design.horizon`, the weights those of `[design]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpcOptions {
+    /// Frames per block after the first (move blocking).
+    pub block_frames: usize,
+    /// Largest command change, counts per s (None: only the limits).
+    pub rate_limit_counts_per_s: Option<f64>,
+    /// Weight on squared moves between blocks, per W^2.
+    pub r_rate_per_w2: f64,
+    /// Band on the plate's max - min over the band cells, K (None: no band).
+    pub band_k: Option<f64>,
+    /// The band is hard (a frame may have no plan) rather than soft.
+    pub band_hard: bool,
+    /// Linear penalty on the soft band's slack, per K.
+    pub band_penalty_per_k: f64,
+    /// Quadratic penalty on the soft band's slack, per K^2.
+    pub band_penalty_per_k2: f64,
+    /// The band is imposed every this many blocks (and at the last).
+    pub band_every_blocks: usize,
+    /// Band cells: a regular sub-grid of this many cells per side, edges included.
+    pub band_cells_per_side: usize,
+}
+
+impl Default for MpcOptions {
+    fn default() -> Self {
+        Self {
+            block_frames: 9,
+            rate_limit_counts_per_s: Some(8000.0),
+            r_rate_per_w2: 0.0,
+            band_k: None,
+            band_hard: false,
+            band_penalty_per_k: 1e3,
+            band_penalty_per_k2: 1e4,
+            band_every_blocks: 3,
+            band_cells_per_side: 8,
+        }
+    }
+}
+
+/// Largest horizon accepted, blocks (the QP grows linearly with it).
+pub const MAX_HORIZON: usize = 200;
+
+impl MpcOptions {
+    /// Every option in range (`horizon` from `[design]`).
+    pub fn validate(&self, horizon: usize) -> Result<(), ControlError> {
+        let bad = |key: &str, found: String, allowed: &str| ControlError::Design {
+            key: format!("mpc.options.{key}"),
+            message: format!("{found}; allowed: {allowed}"),
+        };
+        if horizon == 0 || horizon > MAX_HORIZON {
+            return Err(ControlError::Design {
+                key: "design.horizon".into(),
+                message: format!("{horizon}; allowed: 1..={MAX_HORIZON} blocks for an MPC"),
+            });
+        }
+        if self.block_frames == 0 || self.block_frames > 1000 {
+            return Err(bad("block_frames", self.block_frames.to_string(), "1..=1000 frames"));
+        }
+        if let Some(v) = self.rate_limit_counts_per_s
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(bad("rate_limit_counts_per_s", v.to_string(), "a finite rate > 0, or none"));
+        }
+        if let Some(v) = self.band_k
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return Err(bad("band_k", v.to_string(), "a finite band >= 0 K, or none"));
+        }
+        for (key, v) in [
+            ("r_rate_per_w2", self.r_rate_per_w2),
+            ("band_penalty_per_k", self.band_penalty_per_k),
+            ("band_penalty_per_k2", self.band_penalty_per_k2),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(key, v.to_string(), "a finite weight >= 0"));
+            }
+        }
+        if self.band_every_blocks == 0 {
+            return Err(bad("band_every_blocks", "0".into(), "at least 1"));
+        }
+        if !(2..=64).contains(&self.band_cells_per_side) {
+            return Err(bad("band_cells_per_side", self.band_cells_per_side.to_string(), "2..=64"));
+        }
+        Ok(())
+    }
+
+    /// The band cells on an `nx x ny` grid (indices j nx + i).
+    pub fn band_cells(&self, nx: usize, ny: usize) -> Vec<usize> {
+        let pick = |n: usize| -> Vec<usize> {
+            let k = self.band_cells_per_side.min(n).max(1);
+            let mut v: Vec<usize> = (0..k)
+                .map(|i| if k == 1 { 0 } else { (i as f64 * (n - 1) as f64 / (k - 1) as f64).round() as usize })
+                .collect();
+            v.dedup();
+            v
+        };
+        let (xs, ys) = (pick(nx), pick(ny));
+        ys.iter().flat_map(|&j| xs.iter().map(move |&i| j * nx + i)).collect()
+    }
+}
+
+/// What the running MPC has done.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MpcStats {
+    /// QPs solved to a plan.
+    pub solves: usize,
+    /// Frames without a plan (the fallback ran).
+    pub failures: usize,
+    /// The last frame's error, if it had one.
+    pub last_error: Option<MpcError>,
+    /// The last successful solve.
+    pub last_solve: Option<SolveInfo>,
+}
+
+/// The running MPC.
+#[derive(Debug)]
+pub struct MpcController {
+    est: Estimator,
+    qp: MpcQp,
+    solver: QpSolver,
+    fallback_k_x: Mat<f64>,
+    dc_inverse: Mat<f64>,
+    modes_per_offset: Mat<f64>,
+    setpoints: Vec<Setpoint>,
+    limits_w: [(f64, f64); N_PATCHES],
+    rate_w_per_frame: Option<[f64; N_PATCHES]>,
+    applied_w: [f64; N_PATCHES],
+    last_t_s: Option<f64>,
+    stats: MpcStats,
+}
+
+/// The weights of `[design]` the MPC uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MpcWeights {
+    /// On squared point errors, per K^2.
+    pub q_points_per_k2: f64,
+    /// On the mean square non-uniformity, per K^2.
+    pub q_uniformity_per_k2: f64,
+    /// On squared powers off their steady value, per W^2.
+    pub r_per_w2: f64,
+}
+
+impl MpcController {
+    /// A controller at rest. `cells` are the band cells' rows and rest
+    /// values (used when `opts.band_k` is set); `fallback_k_x` the LQR gain
+    /// of a frame without a plan; `limit_percent` of full duty bounds the commands.
+    pub fn new(
+        est: Estimator,
+        horizon: usize,
+        weights: MpcWeights,
+        opts: &MpcOptions,
+        cells: Option<(Mat<f64>, Vec<f64>)>,
+        fallback_k_x: Mat<f64>,
+        setpoints: Vec<Setpoint>,
+        limit_percent: f64,
+    ) -> Result<Self, ControlError> {
+        opts.validate(horizon)?;
+        let plant = est.plant().clone();
+        let r = plant.n_states();
+        let dc_inverse = plant.dc_gain().partial_piv_lu().inverse();
+        if !dc_inverse.norm_max().is_finite() {
+            return Err(ControlError::Design {
+                key: "plant".into(),
+                message: "the steady-state gain from the 16 patches to the 16 points is singular".into(),
+            });
+        }
+        let inv_ia_b = Mat::from_fn(r, N_PATCHES, |j, p| plant.b_u[(j, p)] / (1.0 - plant.decay[j]));
+        let modes_per_offset = &inv_ia_b * &dc_inverse;
+        let frac = limit_percent / 100.0;
+        let limits_w: [(f64, f64); N_PATCHES] =
+            std::array::from_fn(|p| (-plant.gain_cool_w[p] * frac, plant.gain_heat_w[p] * frac));
+        let rate_w_per_frame = opts.rate_limit_counts_per_s.map(|c| {
+            std::array::from_fn(|p| {
+                c * plant.dt_s / PWM_FULL_COUNTS as f64 * plant.gain_heat_w[p].min(plant.gain_cool_w[p])
+            })
+        });
+        let band = match (opts.band_k, cells) {
+            (Some(band_k), Some((rows, rest_c))) if rows.ncols() == r && rows.nrows() == rest_c.len() => {
+                Some(BandSpec {
+                    band_k,
+                    hard: opts.band_hard,
+                    penalty_per_k: opts.band_penalty_per_k,
+                    penalty_per_k2: opts.band_penalty_per_k2,
+                    every_blocks: opts.band_every_blocks,
+                    rows,
+                    rest_c,
+                })
+            }
+            (Some(_), _) => {
+                return Err(ControlError::File {
+                    key: "mpc.cell_rows".into(),
+                    found: "no band cells matching the plant's modes".into(),
+                    allowed: format!("cells x {r} rows and one rest value per cell"),
+                });
+            }
+            (None, _) => None,
+        };
+        let terminal = terminal_cost(&plant, &weights, opts.block_frames)?;
+        let spec = QpSpec {
+            horizon,
+            block_frames: opts.block_frames,
+            q_points_per_k2: weights.q_points_per_k2,
+            q_uniformity_per_k2: weights.q_uniformity_per_k2,
+            r_per_w2: weights.r_per_w2,
+            r_rate_per_w2: opts.r_rate_per_w2,
+            terminal,
+            limits_w,
+            rate_w_per_frame,
+            band,
+        };
+        let qp = MpcQp::new(&plant, spec);
+        let zero = [0.0; N_PATCHES];
+        let solver = QpSolver::new(&qp, &qp.linear_cost(&vec![0.0; r], &zero, &zero), &qp.rhs(&vec![0.0; r], &zero, &zero))
+            .map_err(|e| ControlError::Design { key: "mpc".into(), message: e.to_string() })?;
+        Ok(Self {
+            est,
+            qp,
+            solver,
+            fallback_k_x,
+            dc_inverse,
+            modes_per_offset,
+            setpoints,
+            limits_w,
+            rate_w_per_frame,
+            applied_w: [0.0; N_PATCHES],
+            last_t_s: None,
+            stats: MpcStats::default(),
+        })
+    }
+
+    /// The estimator (for inspection and tests).
+    pub fn estimator(&self) -> &Estimator {
+        &self.est
+    }
+
+    /// What it has done so far.
+    pub fn stats(&self) -> &MpcStats {
+        &self.stats
+    }
+
+    /// The patch powers applied last, W.
+    pub fn applied_w(&self) -> [f64; N_PATCHES] {
+        self.applied_w
+    }
+
+    /// The power limits per patch, W.
+    pub fn limits_w(&self) -> [(f64, f64); N_PATCHES] {
+        self.limits_w
+    }
+
+    /// Predicts over the frames since the last one and takes in this frame.
+    fn observe(&mut self, t_s: f64, measured_c: &[Option<f64>; N_PATCHES], flags: u16) {
+        let dt = self.est.plant().dt_s;
+        if let Some(t0) = self.last_t_s {
+            let steps = ((t_s - t0) / dt).round().max(0.0) as usize;
+            for _ in 0..steps.min(100_000) {
+                self.est.predict(&self.applied_w);
+            }
+        }
+        self.last_t_s = Some(t_s);
+        self.est.correct(measured_c, flags);
+    }
+
+    /// The steady targets (modes, powers) at `t_s`; None before any setpoint.
+    fn targets(&self, t_s: f64, ambient_c: f64) -> Option<(Vec<f64>, [f64; N_PATCHES])> {
+        let sp = setpoints_at(&self.setpoints, t_s, ambient_c);
+        if sp.iter().all(Option::is_none) {
+            return None;
+        }
+        let plant = self.est.plant();
+        let offset: [f64; N_PATCHES] = std::array::from_fn(|p| sp[p].map_or(0.0, |v| v - plant.y_rest_c[p]));
+        let d = self.est.disturbance_w();
+        let x_ss = (0..plant.n_states())
+            .map(|j| (0..N_PATCHES).map(|o| self.modes_per_offset[(j, o)] * offset[o]).sum())
+            .collect();
+        let u_ss = std::array::from_fn(|p| (0..N_PATCHES).map(|o| self.dc_inverse[(p, o)] * offset[o]).sum::<f64>() - d[p]);
+        Some((x_ss, u_ss))
+    }
+
+    /// Within the limits and the rate from the last applied command.
+    fn clamp(&self, u: [f64; N_PATCHES]) -> [f64; N_PATCHES] {
+        std::array::from_fn(|p| {
+            let (lo, hi) = self.limits_w[p];
+            let v = match &self.rate_w_per_frame {
+                Some(rate) => u[p].clamp(self.applied_w[p] - rate[p], self.applied_w[p] + rate[p]),
+                None => u[p],
+            };
+            v.clamp(lo, hi)
+        })
+    }
+
+    /// The plan's first move for this frame, W (already observed).
+    fn plan(&mut self, t_s: f64, ambient_c: f64) -> Result<[f64; N_PATCHES], MpcError> {
+        let Some((x_ss, u_ss)) = self.targets(t_s, ambient_c) else {
+            return Ok([0.0; N_PATCHES]);
+        };
+        let q = self.qp.linear_cost(&x_ss, &u_ss, &self.applied_w);
+        let b = self.qp.rhs(self.est.modes(), &self.est.disturbance_w(), &self.applied_w);
+        let (z, info) = self.solver.solve(&q, &b)?;
+        let u0 = self.qp.first_move(z);
+        self.stats.solves += 1;
+        self.stats.last_solve = Some(info);
+        // The solver's tolerance may leave u0 a hair outside a limit.
+        Ok(self.clamp(u0))
+    }
+
+    /// One frame: the commands in counts, or why this frame has no plan
+    /// (then nothing is applied and the caller decides).
+    pub fn step(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        flags: u16,
+        ambient_c: f64,
+    ) -> Result<[f64; N_PATCHES], MpcError> {
+        self.observe(t_s, measured_c, flags);
+        let u = self.plan(t_s, ambient_c)?;
+        self.applied_w = u;
+        Ok(self.counts(&u))
+    }
+
+    /// The LQR state feedback of a frame without a plan, W.
+    fn fallback(&self, t_s: f64, ambient_c: f64) -> [f64; N_PATCHES] {
+        let Some((x_ss, u_ss)) = self.targets(t_s, ambient_c) else {
+            return [0.0; N_PATCHES];
+        };
+        let x = self.est.modes();
+        let u = std::array::from_fn(|p| {
+            u_ss[p] - (0..x.len()).map(|j| self.fallback_k_x[(p, j)] * (x[j] - x_ss[j])).sum::<f64>()
+        });
+        self.clamp(u)
+    }
+
+    fn counts(&self, u_w: &[f64; N_PATCHES]) -> [f64; N_PATCHES] {
+        let pl = self.est.plant();
+        std::array::from_fn(|p| {
+            let g = if u_w[p] >= 0.0 { pl.gain_heat_w[p] } else { pl.gain_cool_w[p] };
+            if g > 0.0 { u_w[p] / g * PWM_FULL_COUNTS as f64 } else { 0.0 }
+        })
+    }
+}
+
+/// The LQR's Riccati solution on the blocked model: the horizon's tail.
+fn terminal_cost(plant: &DiscretePlant, w: &MpcWeights, block_frames: usize) -> Result<Mat<f64>, ControlError> {
+    let r = plant.n_states();
+    let ad: Vec<f64> = plant.decay.iter().map(|d| d.powi(block_frames as i32)).collect();
+    let a = Mat::from_fn(r, r, |i, j| if i == j { ad[i] } else { 0.0 });
+    let b = Mat::from_fn(r, N_PATCHES, |i, p| (1.0 - ad[i]) / (1.0 - plant.decay[i]) * plant.b_u[(i, p)]);
+    let ctc = plant.c_points.transpose() * &plant.c_points;
+    let q = Mat::from_fn(r, r, |i, j| w.q_points_per_k2 * ctc[(i, j)] + w.q_uniformity_per_k2 * plant.q_uniformity[(i, j)]);
+    let rm = Mat::from_fn(N_PATCHES, N_PATCHES, |i, j| if i == j { w.r_per_w2 } else { 0.0 });
+    Ok(solve_dare(&a, &b, &q, &rm)?.x)
+}
+
+impl Controller for MpcController {
+    fn update(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        flags: u16,
+        ambient_c: f64,
+    ) -> [f64; N_PATCHES] {
+        self.observe(t_s, measured_c, flags);
+        let u = match self.plan(t_s, ambient_c) {
+            Ok(u) => {
+                self.stats.last_error = None;
+                u
+            }
+            Err(e) => {
+                self.stats.failures += 1;
+                self.stats.last_error = Some(e);
+                self.fallback(t_s, ambient_c)
+            }
+        };
+        self.applied_w = u;
+        self.counts(&u)
+    }
+
+    fn setpoints_c(&self, t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES] {
+        setpoints_at(&self.setpoints, t_s, ambient_c)
+    }
+
+    fn restart(&mut self) {
+        self.est.reset();
+        self.applied_w = [0.0; N_PATCHES];
+        self.last_t_s = None;
+    }
+}

@@ -1,0 +1,120 @@
+//! The MPC's part of the controller file (`[mpc]`): its options and the
+//! band cells as the kept modes see them (they need the full reduced
+//! model, so the design stores them), and the controller a file holds.
+
+use plate_model::{ControllerKind, N_PATCHES, Scenario, Setpoint};
+use serde::{Deserialize, Serialize};
+
+use crate::ControlError;
+use crate::design::{DesignOptions, design};
+use crate::file::{ControllerFile, matrix, rows};
+use crate::kalman::Estimator;
+use crate::mpc::{MpcController, MpcOptions, MpcWeights};
+use crate::plant::{DiscretePlant, PlantOptions};
+
+/// `[mpc]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpcSection {
+    /// Grid indices (j nx + i) of the band cells.
+    pub cells: Vec<usize>,
+    /// Each band cell's temperature per unit of each kept mode.
+    pub cell_rows: Vec<Vec<f64>>,
+    /// The band cells at rest, deg C.
+    pub cell_rest_c: Vec<f64>,
+    /// The options.
+    pub options: MpcOptions,
+}
+
+/// Designs an MPC: the LQI's design (filter, and the fallback gain) plus `[mpc]`.
+pub fn design_mpc(
+    scenario: &Scenario,
+    opts: &DesignOptions,
+    mpc: &MpcOptions,
+) -> Result<ControllerFile, ControlError> {
+    mpc.validate(opts.horizon)?;
+    let mut file = design(scenario, ControllerKind::Lqi, opts)?;
+    let cells = mpc.band_cells(scenario.grid.nx, scenario.grid.ny);
+    let (_, cr) =
+        DiscretePlant::from_scenario_with_cells(scenario, &PlantOptions { n_modes: opts.n_modes }, &cells)?;
+    file.kind = ControllerKind::Mpc;
+    file.mpc = Some(MpcSection {
+        cells,
+        cell_rows: rows(&cr.rows),
+        cell_rest_c: cr.rest_c,
+        options: mpc.clone(),
+    });
+    Ok(file)
+}
+
+/// The checks of an MPC file beyond the LQI's: an `[mpc]` section with
+/// options in range and cells on the design's grid.
+pub fn check(file: &ControllerFile) -> Result<(), ControlError> {
+    let Some(m) = &file.mpc else {
+        return Err(ControlError::File {
+            key: "mpc".into(),
+            found: "no [mpc] section".into(),
+            allowed: "an [mpc] section, as `twin control design --kind mpc` writes".into(),
+        });
+    };
+    m.options.validate(file.design.horizon)?;
+    let n_cells = file.plant.grid_nx * file.plant.grid_ny;
+    if let Some(c) = m.cells.iter().find(|&&c| c >= n_cells) {
+        return Err(ControlError::File {
+            key: "mpc.cells".into(),
+            found: format!("cell {c}"),
+            allowed: format!("indices below {n_cells} ({} x {} grid)", file.plant.grid_nx, file.plant.grid_ny),
+        });
+    }
+    if m.cell_rest_c.len() != m.cells.len() {
+        return Err(ControlError::File {
+            key: "mpc.cell_rest_c".into(),
+            found: format!("{} values", m.cell_rest_c.len()),
+            allowed: format!("one per cell ({})", m.cells.len()),
+        });
+    }
+    Ok(())
+}
+
+/// The MPC a file holds, on a setpoint schedule.
+pub fn mpc_from_file(
+    file: &ControllerFile,
+    setpoints: Vec<Setpoint>,
+    limit_percent: f64,
+) -> Result<MpcController, ControlError> {
+    check(file)?;
+    let m = file.mpc.as_ref().ok_or_else(|| ControlError::Parse("no [mpc] section".into()))?;
+    let plant = file.plant()?;
+    let r = plant.n_states();
+    let gain = matrix("kalman.gain", &file.kalman.gain, r + N_PATCHES, N_PATCHES)?;
+    let k_x = matrix("lqi.k_x", &file.lqi.k_x, N_PATCHES, r)?;
+    let cells = if m.options.band_k.is_some() {
+        let rows = matrix("mpc.cell_rows", &m.cell_rows, m.cells.len(), r)?;
+        if let Some(v) = m.cell_rest_c.iter().find(|v| !v.is_finite()) {
+            return Err(ControlError::File {
+                key: "mpc.cell_rest_c".into(),
+                found: format!("the entry {v}"),
+                allowed: "finite temperatures".into(),
+            });
+        }
+        Some((rows, m.cell_rest_c.clone()))
+    } else {
+        None
+    };
+    let d = &file.design;
+    let weights = MpcWeights {
+        q_points_per_k2: d.q_points_per_k2,
+        q_uniformity_per_k2: d.q_uniformity_per_k2,
+        r_per_w2: d.r_per_w2,
+    };
+    MpcController::new(
+        Estimator::new(plant, gain)?,
+        d.horizon,
+        weights,
+        &m.options,
+        cells,
+        k_x,
+        setpoints,
+        limit_percent,
+    )
+}
