@@ -35,11 +35,14 @@ impl Truth {
         })
     }
     fn points(&self) -> [f64; N_PATCHES] {
-        std::array::from_fn(|o| self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>())
+        std::array::from_fn(|o| {
+            self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>()
+        })
     }
     fn step(&mut self, u_w: &[f64; N_PATCHES]) {
         for i in 0..self.x.len() {
-            self.x[i] = self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
+            self.x[i] =
+                self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
         }
     }
 }
@@ -108,7 +111,13 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
     let (l50, l99) = summary("LQI (filter + law)", t_lqi);
     let (m50, m99) = summary("MPC N=30 x 9 frames", t_mpc);
     let (b50, b99) = summary("MPC N=30 x 9, soft band 0.1 K", t_band);
-    println!("ratio MPC / LQI: p50 {:.0}x, p99 {:.0}x; with band p50 {:.0}x, p99 {:.0}x", m50 / l50, m99 / l99, b50 / l50, b99 / l99);
+    println!(
+        "ratio MPC / LQI: p50 {:.0}x, p99 {:.0}x; with band p50 {:.0}x, p99 {:.0}x",
+        m50 / l50,
+        m99 / l99,
+        b50 / l50,
+        b99 / l99
+    );
     for (name, c) in [("MPC", &mpc), ("MPC band", &band)] {
         let s = c.stats();
         println!("{name}: {} QPs solved, {} frames without a plan", s.solves, s.failures);

@@ -115,9 +115,12 @@ impl MpcOptions {
     pub fn band_cells(&self, nx: usize, ny: usize) -> Vec<usize> {
         let pick = |n: usize| -> Vec<usize> {
             let k = self.band_cells_per_side.min(n).max(1);
-            let mut v: Vec<usize> = (0..k)
-                .map(|i| if k == 1 { 0 } else { (i as f64 * (n - 1) as f64 / (k - 1) as f64).round() as usize })
-                .collect();
+            let mut v: Vec<usize> =
+                (0..k)
+                    .map(|i| {
+                        if k == 1 { 0 } else { (i as f64 * (n - 1) as f64 / (k - 1) as f64).round() as usize }
+                    })
+                    .collect();
             v.dedup();
             v
         };
@@ -237,8 +240,12 @@ impl MpcController {
         };
         let qp = MpcQp::new(&plant, spec);
         let zero = [0.0; N_PATCHES];
-        let solver = QpSolver::new(&qp, &qp.linear_cost(&vec![0.0; r], &zero, &zero), &qp.rhs(&vec![0.0; r], &zero, &zero))
-            .map_err(|e| ControlError::Design { key: "mpc".into(), message: e.to_string() })?;
+        let solver = QpSolver::new(
+            &qp,
+            &qp.linear_cost(&vec![0.0; r], &zero, &zero),
+            &qp.rhs(&vec![0.0; r], &zero, &zero),
+        )
+        .map_err(|e| ControlError::Design { key: "mpc".into(), message: e.to_string() })?;
         Ok(Self {
             est,
             qp,
@@ -300,7 +307,9 @@ impl MpcController {
         let x_ss = (0..plant.n_states())
             .map(|j| (0..N_PATCHES).map(|o| self.modes_per_offset[(j, o)] * offset[o]).sum())
             .collect();
-        let u_ss = std::array::from_fn(|p| (0..N_PATCHES).map(|o| self.dc_inverse[(p, o)] * offset[o]).sum::<f64>() - d[p]);
+        let u_ss = std::array::from_fn(|p| {
+            (0..N_PATCHES).map(|o| self.dc_inverse[(p, o)] * offset[o]).sum::<f64>() - d[p]
+        });
         Some((x_ss, u_ss))
     }
 
@@ -368,13 +377,19 @@ impl MpcController {
 }
 
 /// The LQR's Riccati solution on the blocked model: the horizon's tail.
-fn terminal_cost(plant: &DiscretePlant, w: &MpcWeights, block_frames: usize) -> Result<Mat<f64>, ControlError> {
+fn terminal_cost(
+    plant: &DiscretePlant,
+    w: &MpcWeights,
+    block_frames: usize,
+) -> Result<Mat<f64>, ControlError> {
     let r = plant.n_states();
     let ad: Vec<f64> = plant.decay.iter().map(|d| d.powi(block_frames as i32)).collect();
     let a = Mat::from_fn(r, r, |i, j| if i == j { ad[i] } else { 0.0 });
     let b = Mat::from_fn(r, N_PATCHES, |i, p| (1.0 - ad[i]) / (1.0 - plant.decay[i]) * plant.b_u[(i, p)]);
     let ctc = plant.c_points.transpose() * &plant.c_points;
-    let q = Mat::from_fn(r, r, |i, j| w.q_points_per_k2 * ctc[(i, j)] + w.q_uniformity_per_k2 * plant.q_uniformity[(i, j)]);
+    let q = Mat::from_fn(r, r, |i, j| {
+        w.q_points_per_k2 * ctc[(i, j)] + w.q_uniformity_per_k2 * plant.q_uniformity[(i, j)]
+    });
     let rm = Mat::from_fn(N_PATCHES, N_PATCHES, |i, j| if i == j { w.r_per_w2 } else { 0.0 });
     Ok(solve_dare(&a, &b, &q, &rm)?.x)
 }

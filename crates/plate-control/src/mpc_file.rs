@@ -38,12 +38,8 @@ pub fn design_mpc(
     let (_, cr) =
         DiscretePlant::from_scenario_with_cells(scenario, &PlantOptions { n_modes: opts.n_modes }, &cells)?;
     file.kind = ControllerKind::Mpc;
-    file.mpc = Some(MpcSection {
-        cells,
-        cell_rows: rows(&cr.rows),
-        cell_rest_c: cr.rest_c,
-        options: mpc.clone(),
-    });
+    file.mpc =
+        Some(MpcSection { cells, cell_rows: rows(&cr.rows), cell_rest_c: cr.rest_c, options: mpc.clone() });
     Ok(file)
 }
 
@@ -63,7 +59,10 @@ pub fn check(file: &ControllerFile) -> Result<(), ControlError> {
         return Err(ControlError::File {
             key: "mpc.cells".into(),
             found: format!("cell {c}"),
-            allowed: format!("indices below {n_cells} ({} x {} grid)", file.plant.grid_nx, file.plant.grid_ny),
+            allowed: format!(
+                "indices below {n_cells} ({} x {} grid)",
+                file.plant.grid_nx, file.plant.grid_ny
+            ),
         });
     }
     if m.cell_rest_c.len() != m.cells.len() {

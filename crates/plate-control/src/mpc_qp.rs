@@ -101,13 +101,15 @@ impl MpcQp {
         let r = plant.n_states();
         let n = spec.horizon;
         let lens: Vec<usize> = (0..n).map(|k| if k == 0 { 1 } else { spec.block_frames }).collect();
-        let a_blk: Vec<Vec<f64>> = lens.iter().map(|&l| plant.decay.iter().map(|d| d.powi(l as i32)).collect()).collect();
+        let a_blk: Vec<Vec<f64>> =
+            lens.iter().map(|&l| plant.decay.iter().map(|d| d.powi(l as i32)).collect()).collect();
         let b_blk: Vec<Mat<f64>> = lens
             .iter()
             .map(|&l| {
                 Mat::from_fn(r, N_PATCHES, |i, p| {
                     let d = plant.decay[i];
-                    let g = if (1.0 - d).abs() < 1e-15 { l as f64 } else { (1.0 - d.powi(l as i32)) / (1.0 - d) };
+                    let g =
+                        if (1.0 - d).abs() < 1e-15 { l as f64 } else { (1.0 - d.powi(l as i32)) / (1.0 - d) };
                     g * plant.b_u[(i, p)]
                 })
             })

@@ -7,9 +7,7 @@
 //! iteration count is not reduced. Every solve's status is checked: only
 //! Solved / AlmostSolved with finite values is a plan.
 
-use clarabel::solver::{
-    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus,
-};
+use clarabel::solver::{DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus};
 
 use crate::mpc_qp::MpcQp;
 
@@ -70,9 +68,10 @@ fn settings() -> Result<DefaultSettings<f64>, MpcError> {
         .presolve_enable(false)
         .input_sparse_dropzeros(false)
         .max_iter(100)
-        .tol_gap_abs(1e-7)
-        .tol_gap_rel(1e-7)
-        .tol_feas(1e-7)
+        // Commands are needed to ~1e-4 of full power, not to 1e-8.
+        .tol_gap_abs(1e-6)
+        .tol_gap_rel(1e-6)
+        .tol_feas(1e-6)
         .build()
         .map_err(|e| MpcError::Setup(e.to_string()))
 }
@@ -95,14 +94,19 @@ impl QpSolver {
         let status = sol.status;
         match status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {}
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible if self.band_k.is_some() => {
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible
+                if self.band_k.is_some() =>
+            {
                 return Err(MpcError::Infeasible {
                     band_k: self.band_k.unwrap_or_default(),
                     status: format!("{status:?}"),
                 });
             }
             _ => {
-                return Err(MpcError::NotSolved { status: format!("{status:?}"), iterations: sol.iterations });
+                return Err(MpcError::NotSolved {
+                    status: format!("{status:?}"),
+                    iterations: sol.iterations,
+                });
             }
         }
         if let Some(i) = sol.x.iter().position(|v| !v.is_finite()) {

@@ -152,7 +152,17 @@ impl DiscretePlant {
                 .map(|&c| (0..r_all).map(|i| model.mode_outputs(i)[N_PATCHES + c] * q_rest[i]).sum())
                 .collect(),
         };
-        let plant = Self { dt_s, rates_per_s, decay, b_u, c_points, y_rest_c, q_uniformity, gain_heat_w, gain_cool_w };
+        let plant = Self {
+            dt_s,
+            rates_per_s,
+            decay,
+            b_u,
+            c_points,
+            y_rest_c,
+            q_uniformity,
+            gain_heat_w,
+            gain_cool_w,
+        };
         Ok((plant, cell_rows))
     }
 

@@ -22,8 +22,14 @@ fn scenario() -> Scenario {
     s
 }
 
+/// A short horizon (6 blocks of 27 frames, 20 s) keeps the tests quick;
+/// benches/ times the default 30-block design.
 fn opts() -> DesignOptions {
-    DesignOptions { horizon: 30, ..DesignOptions::default() }
+    DesignOptions { horizon: 6, ..DesignOptions::default() }
+}
+
+fn mpc_opts() -> MpcOptions {
+    MpcOptions { block_frames: 27, ..MpcOptions::default() }
 }
 
 fn step_to(offset_k: f64) -> Vec<Setpoint> {
@@ -52,20 +58,23 @@ impl Truth {
     }
     fn step(&mut self, u_w: &[f64; N_PATCHES]) {
         for i in 0..self.x.len() {
-            self.x[i] = self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
+            self.x[i] =
+                self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
         }
     }
     fn points(&self) -> [f64; N_PATCHES] {
-        std::array::from_fn(|o| self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>())
+        std::array::from_fn(|o| {
+            self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>()
+        })
     }
 }
 
 #[test]
 fn mpc_tracks_a_step_within_the_limits_and_rate_on_the_nominal_and_perturbed_plants() {
     let s = scenario();
-    let mpc = MpcOptions { rate_limit_counts_per_s: Some(2000.0), ..MpcOptions::default() };
+    let mpc = MpcOptions { rate_limit_counts_per_s: Some(2000.0), ..mpc_opts() };
     let file = design_mpc(&s, &opts(), &mpc).expect("designs");
-    let frames = (300.0 / DT_S) as usize;
+    let frames = (200.0 / DT_S) as usize;
     for gain_scale in [1.0, 0.8, 1.2] {
         let mut ctl = mpc_from_file(&file, step_to(6.0), 100.0).expect("controller");
         let mut truth = Truth::new(&file, gain_scale);
@@ -98,7 +107,7 @@ fn hot_corner(k: usize) -> [Option<f64>; N_PATCHES] {
 #[test]
 fn a_hard_band_that_cannot_be_met_is_a_clear_error_and_a_soft_one_stays_feasible() {
     let s = scenario();
-    let hard = MpcOptions { band_k: Some(0.01), band_hard: true, ..MpcOptions::default() };
+    let hard = MpcOptions { band_k: Some(0.01), band_hard: true, ..mpc_opts() };
     let file = design_mpc(&s, &opts(), &hard).expect("designs");
     let mut ctl = mpc_from_file(&file, step_to(0.0), 100.0).expect("controller");
     let mut first_err = None;
@@ -122,7 +131,7 @@ fn a_hard_band_that_cannot_be_met_is_a_clear_error_and_a_soft_one_stays_feasible
     let soft = MpcOptions { band_hard: false, ..hard };
     let file = design_mpc(&s, &opts(), &soft).expect("designs");
     let mut ctl = mpc_from_file(&file, step_to(0.0), 100.0).expect("controller");
-    for k in 0..200 {
+    for k in 0..100 {
         ctl.step(k as f64 * DT_S, &hot_corner(k), 0, 25.0).expect("a soft band is always feasible");
     }
 }
@@ -147,13 +156,16 @@ fn mpc_files_round_trip_and_bad_options_or_another_grid_are_errors_naming_the_ke
     for (bad, key) in [
         (MpcOptions { block_frames: 0, ..MpcOptions::default() }, "mpc.options.block_frames"),
         (MpcOptions { band_k: Some(-0.1), ..MpcOptions::default() }, "mpc.options.band_k"),
-        (MpcOptions { rate_limit_counts_per_s: Some(f64::NAN), ..MpcOptions::default() }, "mpc.options.rate_limit_counts_per_s"),
+        (
+            MpcOptions { rate_limit_counts_per_s: Some(f64::NAN), ..MpcOptions::default() },
+            "mpc.options.rate_limit_counts_per_s",
+        ),
         (MpcOptions { r_rate_per_w2: -1.0, ..MpcOptions::default() }, "mpc.options.r_rate_per_w2"),
     ] {
         assert_eq!(key_of(design_mpc(&s, &opts(), &bad).expect_err("refused")), key);
     }
     // The same checks on a file's text, and a file without its [mpc] section.
-    let zero_text = text.replace("horizon = 30", "horizon = 0");
+    let zero_text = text.replace("horizon = 6", "horizon = 0");
     assert_eq!(key_of(ControllerFile::parse(&zero_text).expect_err("refused")), "design.horizon");
     let mut no_mpc = file.clone();
     no_mpc.mpc = None;
