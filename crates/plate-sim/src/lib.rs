@@ -499,8 +499,13 @@ impl Simulation {
         let mut t = self.breakpoints.get(self.next_bp).copied().unwrap_or(f64::INFINITY);
         if let Some(cam) = &self.camera {
             t = t.min(cam.next_frame_time_s());
-        } else if self.controller.is_some() || self.scenario.inputs.iter().any(|i| i.is_continuous()) {
-            // Without a camera, commands are recomputed every solver step.
+        } else if self.controller.is_some()
+            || self.scenario.inputs.iter().any(|i| i.is_continuous())
+            || !self.ambient.is_constant()
+        {
+            // Without a camera, commands (and a drifting air) are taken
+            // anew every solver step: the reduced model's one step per
+            // interval is exact only for inputs constant over it.
             t = t.min(self.t_s + self.scenario.solver.dt_s);
         }
         t

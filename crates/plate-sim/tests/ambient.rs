@@ -72,6 +72,29 @@ fn the_plate_mean_follows_a_drifting_air_as_the_closed_form_says() {
     }
 }
 
+/// Without a camera nothing else makes events: the air must still be
+/// followed step by step, not sampled once per field interval.
+#[test]
+fn the_reduced_model_follows_the_air_without_a_camera() {
+    let drift = AmbientDrift {
+        ramp_k_per_h: RAMP_K_PER_H,
+        sine_amplitude_k: AMP_K,
+        sine_period_s: PERIOD_S,
+        ..Default::default()
+    };
+    let mut s = still_plate(drift);
+    s.camera.enabled = false;
+    s.solver.method = Method::Reduced;
+    s.solver.dt_s = 1.0;
+    let mut rec = Collect::default();
+    Simulation::new(&s, None).expect("valid").run(&mut rec).expect("runs");
+    for (t, f) in &rec.fields {
+        let mean = f.iter().sum::<f64>() / f.len() as f64;
+        let want = mean_closed_form_c(*t);
+        assert!((mean - want).abs() < 2e-3, "mean {mean} at {t} s, closed form {want}");
+    }
+}
+
 #[test]
 fn without_drift_nothing_changes_and_nothing_is_recorded() {
     let mut s = still_plate(AmbientDrift::default());

@@ -219,7 +219,12 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
     if let Some(p) = &args.record {
         eprintln!("session recorded in {}", p.display());
     }
-    if server.is_some() {
+    if let Some(server) = &server {
+        // The hub polls its channel: let it take in the last frames (the
+        // pipeline, and with it the sink, is gone) before saying so.
+        if !server.wait_ended(std::time::Duration::from_secs(5)) {
+            eprintln!("dashboard: the page had not caught up with the session's end after 5 s");
+        }
         dashboard::linger(args.dashboard_linger_s, &stop);
     }
     if let Outcome::OverTemperature { .. } = outcome {

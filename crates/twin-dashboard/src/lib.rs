@@ -157,6 +157,22 @@ impl Dashboard {
         s.viewers.len()
     }
 
+    /// Waits (at most `timeout`) until the hub has taken in everything the
+    /// dropped sink sent and marked the session ended, so that the page and
+    /// `/api/status` show the final state; false if it had not by then.
+    pub fn wait_ended(&self, timeout: std::time::Duration) -> bool {
+        let t0 = std::time::Instant::now();
+        loop {
+            if self.shared.lock().unwrap_or_else(|e| e.into_inner()).ended {
+                return true;
+            }
+            if t0.elapsed() >= timeout {
+                return false;
+            }
+            std::thread::sleep(hub::POLL);
+        }
+    }
+
     /// Frames the hub has taken in.
     pub fn frames(&self) -> u64 {
         self.shared.lock().unwrap_or_else(|e| e.into_inner()).frames
