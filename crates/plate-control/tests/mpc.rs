@@ -4,23 +4,15 @@
 //! cannot be met reported as a clear error (the soft band stays feasible
 //! on the same data), and the file's validation.
 
+mod common;
+
+use common::{Truth, scenario, step_to};
 use plate_control::{
     ControlError, ControllerFile, DesignOptions, MpcError, MpcOptions, design, design_mpc, mpc_from_file,
 };
-use plate_model::{Controller, ControllerKind, N_PATCHES, PerPatch, Scenario, Setpoint};
+use plate_model::{Controller, ControllerKind, N_PATCHES, PerPatch};
 
 const DT_S: f64 = 1.0 / 8.7;
-
-/// A plate16-like rig (1 W modules, 200 W/(m^2 K) to a 25 deg C sink) on a coarse grid.
-fn scenario() -> Scenario {
-    let mut s = Scenario::default();
-    s.grid.nx = 20;
-    s.grid.ny = 20;
-    s.patches.gain_w = PerPatch::All(1.0);
-    s.patches.sink_conductance_w_per_m2_k = PerPatch::All(200.0);
-    s.losses.loss_w_per_m2_k = 10.0;
-    s
-}
 
 /// A short horizon (6 blocks of 27 frames, 20 s) keeps the tests quick;
 /// benches/ times the default 30-block design.
@@ -30,43 +22,6 @@ fn opts() -> DesignOptions {
 
 fn mpc_opts() -> MpcOptions {
     MpcOptions { block_frames: 27, ..MpcOptions::default() }
-}
-
-fn step_to(offset_k: f64) -> Vec<Setpoint> {
-    vec![Setpoint { t_s: 0.0, value_c: None, offset_k: Some(offset_k), channels: None }]
-}
-
-/// The true plant: the file's model with scaled module gains.
-struct Truth {
-    decay: Vec<f64>,
-    b: Vec<[f64; N_PATCHES]>,
-    c: Vec<Vec<f64>>,
-    y_rest: [f64; N_PATCHES],
-    x: Vec<f64>,
-}
-impl Truth {
-    fn new(file: &ControllerFile, gain_scale: f64) -> Self {
-        let p = file.plant().expect("plant");
-        let r = p.n_states();
-        Self {
-            decay: p.decay.clone(),
-            b: (0..r).map(|i| std::array::from_fn(|k| p.b_u[(i, k)] * gain_scale)).collect(),
-            c: (0..N_PATCHES).map(|o| (0..r).map(|j| p.c_points[(o, j)]).collect()).collect(),
-            y_rest: p.y_rest_c,
-            x: vec![0.0; r],
-        }
-    }
-    fn step(&mut self, u_w: &[f64; N_PATCHES]) {
-        for i in 0..self.x.len() {
-            self.x[i] =
-                self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
-        }
-    }
-    fn points(&self) -> [f64; N_PATCHES] {
-        std::array::from_fn(|o| {
-            self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>()
-        })
-    }
 }
 
 #[test]
