@@ -14,21 +14,10 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// The plant the emulator serves: the default rig on a 12 x 12 grid, 0.05 K
-/// camera noise, no FFC; long enough never to end by itself.
-const PLANT: &str = r#"
-name = "lqi-plant"
-[grid]
-nx = 12
-ny = 12
-[solver]
-method = "crank_nicolson"
-dt_s = 0.25
-[camera]
-noise_std_k = 0.05
-ffc_interval_s = 0.0
-[run]
-duration_s = 100000.0
-"#;
+/// camera noise, no FFC, `duration_s` long (the emulator's: long enough never to end).
+fn plant_toml(duration_s: f64) -> String {
+    plate_test_kit::small_plate_toml("lqi-plant", 12, duration_s, "")
+}
 
 /// The session: the same rig (the controller file is checked against it),
 /// 120 s of camera time to ambient + 5 K under the LQI.
@@ -45,7 +34,7 @@ const SETPOINT_C: f64 = 25.0 + 5.0;
 fn active_mode_with_the_lqi_drives_the_emulator_to_the_setpoint_within_limits() {
     let dir = tempfile::tempdir().unwrap();
     let plant = dir.path().join("plant.toml");
-    std::fs::write(&plant, PLANT).unwrap();
+    std::fs::write(&plant, plant_toml(100000.0)).unwrap();
     let design = Command::new(env!("CARGO_BIN_EXE_twin"))
         .current_dir(dir.path())
         .args(["control", "design", "--scenario", "plant.toml", "-o", "lqi.toml"])
@@ -53,7 +42,7 @@ fn active_mode_with_the_lqi_drives_the_emulator_to_the_setpoint_within_limits() 
         .unwrap();
     assert!(design.status.success(), "design: {}", String::from_utf8_lossy(&design.stderr));
     let session = dir.path().join("session.toml");
-    let text = PLANT.replace("duration_s = 100000.0", "duration_s = 120.0") + SESSION;
+    let text = plant_toml(120.0) + SESSION;
     std::fs::write(&session, text).unwrap();
 
     let mut emu = emulate(&plant, &["--speed", "10"]);

@@ -18,23 +18,10 @@ use std::time::{Duration, Instant};
 
 /// Constant 1500 counts on every module (the plate warms by a few K, far
 /// from the over-temperature limit), long enough never to end by itself.
-const SCENARIO: &str = r#"
-name = "signals"
-[grid]
-nx = 12
-ny = 12
-[solver]
-method = "crank_nicolson"
-dt_s = 0.25
-[camera]
-noise_std_k = 0.05
-ffc_interval_s = 0.0
-[run]
-duration_s = 100000.0
-[[inputs]]
-kind = "constant"
-counts = 1500.0
-"#;
+fn scenario() -> String {
+    let inputs = "[[inputs]]\nkind = \"constant\"\ncounts = 1500.0\n";
+    plate_test_kit::small_plate_toml("signals", 12, 100000.0, inputs)
+}
 
 /// Every `APPLIED` the tap reports, as the 16 values, collected on a thread.
 fn watch_tap(addr: &str) -> Arc<Mutex<Vec<Vec<i32>>>> {
@@ -64,7 +51,7 @@ fn signal(pid: u32, sig: &str) {
 fn ends_with_stop(signals: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     let sc = dir.path().join("s.toml");
-    std::fs::write(&sc, SCENARIO).unwrap();
+    std::fs::write(&sc, scenario()).unwrap();
     let mut emu = emulate(&sc, &["--speed", "10", "--watchdog-ms", "0"]);
     let applied = watch_tap(&emu.tap);
     let session = dir.path().join("session.h5");
