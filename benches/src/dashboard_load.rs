@@ -204,7 +204,7 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         );
     }
     println!(
-        "\n(600 s recording, 5220 frames, replayed at {speed}x, 12x12 shadow grid; median of {reps} interleaved rounds; times are the pipeline's 10-us buckets)"
+        "\n(600 s recording, 5220 frames, replayed at {speed}x, 12x12 shadow grid; median of {reps} interleaved rounds; times are the pipeline's frame times, buckets at most 1.6 % wide)"
     );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())

@@ -10,6 +10,7 @@
 //! scenario through `twin run`; 4 point-only prediction, reduced vs full;
 //! 5 a 64-run sweep on one and two threads. Timings never gate CI.
 
+mod calib_time;
 mod camera_rate;
 mod cli;
 mod cn80;
@@ -65,6 +66,8 @@ usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
                and with 0, 1 and 5 viewers (needs target/release/twin), printed
   --mpc        only the MPC's step time (filter + QP) p50/p99 over a 30-minute closed loop,
                next to the LQI's in the same run, printed (--quick: 5 minutes)
+  --calib      only `twin calibrate`'s time on a 20-minute recording (defaults, and --pixels
+               points) next to `twin run` of it (needs target/release/twin), printed
 
 The twin binary is taken from $CARGO_TARGET_DIR/release (default target/release).
 
@@ -79,6 +82,7 @@ struct Args {
     solver_timing: bool,
     dashboard: bool,
     mpc: bool,
+    calib: bool,
 }
 
 fn parse_args() -> Res<Args> {
@@ -91,6 +95,7 @@ fn parse_args() -> Res<Args> {
         solver_timing: false,
         dashboard: false,
         mpc: false,
+        calib: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
@@ -101,6 +106,7 @@ fn parse_args() -> Res<Args> {
             "--solver-timing" => a.solver_timing = true,
             "--dashboard" => a.dashboard = true,
             "--mpc" => a.mpc = true,
+            "--calib" => a.calib = true,
             "--cases" => {
                 let v = it.next().ok_or("--cases needs a list, e.g. 1,3")?;
                 a.cases = v
@@ -176,6 +182,11 @@ fn run() -> Res<()> {
     }
     if args.mpc {
         return mpc_step::run(&root, args.quick);
+    }
+    if args.calib {
+        let target_dir =
+            std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+        return calib_time::run(&target_dir.join("release/twin"), args.quick);
     }
     if args.dashboard {
         let target_dir =

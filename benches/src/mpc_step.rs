@@ -4,8 +4,9 @@
 //! 900 s) against the designed modal plant with module gains x0.9 (so the
 //! disturbance estimate has work to do) and measurement noise; the wall
 //! time of every `Controller::update` (filter + QP or law) gives p50 and
-//! p99. The MPC runs its default design (horizon 30 blocks of 9 frames),
-//! and once more with the soft band on max - min.
+//! p99. The MPC runs its default design (condensed QP: horizon 30 steps of
+//! 9 frames, 6 independent moves, 96 variables), and once more with the
+//! soft band on max - min (64 cells every 3 steps).
 
 use crate::Res;
 use plate_control::{ControllerFile, MpcOptions, design_mpc, lqi_from_file, mpc_from_file};
@@ -109,7 +110,7 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
     let t_mpc = run_loop(&mut mpc, &mpc_file, frames, dt)?;
     let t_band = run_loop(&mut band, &band_file, frames, dt)?;
     let (l50, l99) = summary("LQI (filter + law)", t_lqi);
-    let (m50, m99) = summary("MPC N=30 x 9 frames", t_mpc);
+    let (m50, m99) = summary("MPC N=30 x 9 frames, 6 moves", t_mpc);
     let (b50, b99) = summary("MPC N=30 x 9, soft band 0.1 K", t_band);
     println!(
         "ratio MPC / LQI: p50 {:.0}x, p99 {:.0}x; with band p50 {:.0}x, p99 {:.0}x",

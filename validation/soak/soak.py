@@ -8,9 +8,14 @@ README's "Reliability of the live runner".
         actuators :B <- proxy (cuts)       <- twin live --actuators (active mode, the paper's PI)
 
 Invariants checked at the end, each printed with its figure:
-- `twin live` ends by itself (duration reached), exit 0, no panic;
-- the session recording opens (`twin info`) and its last /actuators row is
-  all zeros (the exit STOP, confirmed and recorded);
+- `twin live` ends by itself, exit 0, no panic: `--until-rig-gone 10` ends it
+  10 wall seconds after the emulator (the rig's session) is gone, whatever
+  the camera clock reached (frames lost to cuts and stalls put it behind);
+- the session recording opens (`twin info`) and its exit STOP is recorded:
+  `/twin/exit_stop` has its row, and either the rig confirmed (`confirmed`
+  1, the last /actuators row all zeros) or it could not be reached
+  (`confirmed` 0, `watchdog_zeroed_by_s` = `last_line_s` + 2 s: the rig's
+  watchdog zeroed the modules; /actuators keeps what the rig reported);
 - memory bounded: RSS of `twin live` sampled every second; its growth over
   the second half of the session is reported;
 - no frame lost without being counted: the frame ids missing from the
@@ -154,9 +159,9 @@ async def soak(a):
     live = await asyncio.create_subprocess_exec(
         a.twin, "live", "--camera", f"127.0.0.1:{ports['pcam']}", "--actuators", f"127.0.0.1:{ports['pact']}",
         "--scenario", sc, "--record", rec, "--alarms", alarms, "--status-every", "5",
-        # Frames lost to cuts and stalls put the session's camera clock behind
-        # the emulator's: end it 2 simulated minutes before the emulator ends.
-        "--duration-s", str(a.hours * 3600.0 - 120.0), "--camera-timeout-s", "30",
+        # The session ends when the rig is gone (no frame, no line for 10 wall
+        # seconds): the camera clock is not assumed to keep up with the emulator's.
+        "--until-rig-gone", "10", "--camera-timeout-s", "30",
         stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
     rss = []
     stderr_lines = []
@@ -177,9 +182,9 @@ async def soak(a):
                 rss.append((time.monotonic() - t0, r))
             if emu_done_at is None and emu.poll() is not None:
                 emu_done_at = time.monotonic()
-            # The rig is gone and the session did not end by itself: the
-            # operator's Ctrl-C (which must still end with a recorded STOP).
-            if emu_done_at and time.monotonic() - emu_done_at > 15.0 and not interrupted:
+            # The rig is gone and the session did not end by itself (it should
+            # 10 s after): the operator's Ctrl-C, and the check fails.
+            if emu_done_at and time.monotonic() - emu_done_at > 60.0 and not interrupted:
                 interrupted = True
                 live.send_signal(2)
     await reader
@@ -202,6 +207,20 @@ async def soak(a):
         frames = len(ids)
         gaps = int(sum(max(0, int(b) - int(a) - 1) for a, b in zip(ids[:-1], ids[1:])))
         checks["last_actuators_row_zero"] = bool(len(cmds) and not cmds[-1].any())
+        t_last_frame = float(f["camera/time"][-1]) if frames else None
+        es = f.get("twin/exit_stop")
+        if es is not None and len(es["time"]) == 1:
+            e = {k: float(es[k][0].item()) for k in ["time", "confirmed", "stops_sent", "last_line_s",
+                                                        "watchdog_zeroed_by_s"]}
+            checks["exit_stop"] = e
+            if e["confirmed"] == 1.0:
+                checks["exit_stop_recorded"] = checks["last_actuators_row_zero"]
+            else:
+                checks["exit_stop_recorded"] = abs(e["watchdog_zeroed_by_s"] - e["last_line_s"] - 2.0) < 1e-9
+        else:
+            checks["exit_stop"] = None
+            checks["exit_stop_recorded"] = False
+    checks["ended_by_rig_gone"] = any("the rig is gone" in l for l in stderr_lines)
     last = next((l for l in reversed(stderr_lines) if " frames " in l and "dropped" in l), "")
     m = re.search(r"frames (\d+).*dropped (\d+)\s+superseded (\d+)\s+reconnects (\d+)", last)
     counters = dict(zip(["frames", "dropped", "superseded", "reconnects"], map(int, m.groups()))) if m else {}
@@ -209,12 +228,13 @@ async def soak(a):
     out = {"setup": {"hours": a.hours, "speed": a.speed, "seed": a.seed, "faults": n_faults},
            "wall_s": round(wall_s, 1), "checks": checks,
            "frames_recorded": frames, "frame_id_gaps": gaps, "counters": counters,
+           "session_end_camera_s": t_last_frame, "emulated_s": a.hours * 3600.0,
            "camera_cuts": cam.cuts, "camera_stalls": cam.stalls, "actuator_cuts": act.cuts,
            "rss_max_mib": round(max(r for _, r in rss) / 1024, 1) if rss else None,
            "rss_growth_second_half_mib": round((half[-1] - half[0]) / 1024, 1) if len(half) > 1 else None,
            "last_status": last, "stderr_tail": stderr_lines[-15:]}
     ok = (checks["exit_code"] == 0 and not interrupted and not checks["panicked"] and checks["recording_opens"]
-          and checks["last_actuators_row_zero"]
+          and checks["ended_by_rig_gone"] and checks["exit_stop_recorded"]
           and counters.get("dropped", -1) + counters.get("superseded", -1) == gaps)
     out["ok"] = ok
     (HERE / f"{a.out}.json").write_text(json.dumps(out, indent=1) + "\n")
@@ -225,7 +245,10 @@ async def soak(a):
           "| figure | value |", "|---|---|",
           f"| exit code, ended by itself, panics | {checks['exit_code']}, {'no (Ctrl-C)' if interrupted else 'yes'}, "
           f"{'yes' if checks['panicked'] else 'none'} |",
-          f"| recording opens, last /actuators row zero (STOP) | {checks['recording_opens']}, {checks['last_actuators_row_zero']} |",
+          f"| ended by `--until-rig-gone`, session camera clock at the end / emulated | {checks['ended_by_rig_gone']}, "
+          f"{t_last_frame} s / {a.hours * 3600.0:.0f} s |",
+          f"| recording opens, last /actuators row zero | {checks['recording_opens']}, {checks['last_actuators_row_zero']} |",
+          f"| exit STOP recorded (/twin/exit_stop), its row | {checks['exit_stop_recorded']}, {checks['exit_stop']} |",
           f"| camera cuts, camera stalls, actuator cuts | {cam.cuts}, {cam.stalls}, {act.cuts} |",
           f"| reconnects counted by the runner | {counters.get('reconnects')} |",
           f"| frames recorded, frame-id gaps, counted dropped, superseded | {frames}, {gaps}, {counters.get('dropped')}, {counters.get('superseded')} |",

@@ -28,8 +28,13 @@ use crate::plant::DiscretePlant;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MpcOptions {
-    /// Frames per block after the first (move blocking).
+    /// Frames per prediction step after the first.
     pub block_frames: usize,
+    /// Independent moves over the horizon (move blocking: the steps after
+    /// the first share `move_blocks - 1` moves); the QP has 16 x this many
+    /// variables.
+    #[serde(default = "default_move_blocks")]
+    pub move_blocks: usize,
     /// Largest command change, counts per s (None: only the limits).
     pub rate_limit_counts_per_s: Option<f64>,
     /// Weight on squared moves between blocks, per W^2.
@@ -48,10 +53,15 @@ pub struct MpcOptions {
     pub band_cells_per_side: usize,
 }
 
+fn default_move_blocks() -> usize {
+    MpcOptions::default().move_blocks
+}
+
 impl Default for MpcOptions {
     fn default() -> Self {
         Self {
             block_frames: 9,
+            move_blocks: 6,
             rate_limit_counts_per_s: Some(8000.0),
             r_rate_per_w2: 0.0,
             band_k: None,
@@ -82,6 +92,13 @@ impl MpcOptions {
         }
         if self.block_frames == 0 || self.block_frames > 1000 {
             return Err(bad("block_frames", self.block_frames.to_string(), "1..=1000 frames"));
+        }
+        if self.move_blocks == 0 || self.move_blocks > MAX_HORIZON {
+            return Err(bad(
+                "move_blocks",
+                self.move_blocks.to_string(),
+                "1..=200 (more than the horizon means one per step)",
+            ));
         }
         if let Some(v) = self.rate_limit_counts_per_s
             && !(v.is_finite() && v > 0.0)
@@ -229,6 +246,7 @@ impl MpcController {
         let spec = QpSpec {
             horizon,
             block_frames: opts.block_frames,
+            move_blocks: opts.move_blocks,
             q_points_per_k2: weights.q_points_per_k2,
             q_uniformity_per_k2: weights.q_uniformity_per_k2,
             r_per_w2: weights.r_per_w2,
@@ -242,7 +260,7 @@ impl MpcController {
         let zero = [0.0; N_PATCHES];
         let solver = QpSolver::new(
             &qp,
-            &qp.linear_cost(&vec![0.0; r], &zero, &zero),
+            &qp.linear_cost(&vec![0.0; r], &zero, &vec![0.0; r], &zero, &zero),
             &qp.rhs(&vec![0.0; r], &zero, &zero),
         )
         .map_err(|e| ControlError::Design { key: "mpc".into(), message: e.to_string() })?;
@@ -330,8 +348,9 @@ impl MpcController {
         let Some((x_ss, u_ss)) = self.targets(t_s, ambient_c) else {
             return Ok([0.0; N_PATCHES]);
         };
-        let q = self.qp.linear_cost(&x_ss, &u_ss, &self.applied_w);
-        let b = self.qp.rhs(self.est.modes(), &self.est.disturbance_w(), &self.applied_w);
+        let (x0, d) = (self.est.modes(), self.est.disturbance_w());
+        let q = self.qp.linear_cost(x0, &d, &x_ss, &u_ss, &self.applied_w);
+        let b = self.qp.rhs(x0, &d, &self.applied_w);
         let (z, info) = self.solver.solve(&q, &b)?;
         let u0 = self.qp.first_move(z);
         self.stats.solves += 1;

@@ -1,27 +1,29 @@
-//! The MPC's quadratic program, in the sparse (non-condensed) form: the
-//! predicted modes are variables tied by equality rows, so the KKT matrix
-//! stays sparse (A is diagonal) and its pattern is fixed; each frame only
-//! the linear cost q and the right-hand side b change.
+//! The MPC's quadratic program in CONDENSED form: the decision variables
+//! are the blocked moves only (16 per move), the predicted modes are
+//! eliminated through the (diagonal) dynamics, so the Hessian and the
+//! constraint matrix are fixed, built once here, and each frame only the
+//! linear cost q and the right-hand side b change (cheap maps of the
+//! estimate). Clarabel then factors a small dense KKT (16 x moves
+//! variables) instead of one over every predicted mode: the sparse form
+//! (modes as variables, 30 x (24 + 16) unknowns) took ~70 ms a frame, most
+//! of it in QDLDL's factorization (perf, benches/results.md).
 //!
-//! Move blocking: block 0 is one frame (the move actually applied), blocks
-//! 1..N-1 hold `block_frames` frames each, so a 30-block horizon sees
-//! 1 + 29 m frames ahead (the plate's slow modes need tens of seconds)
-//! at the cost of 30 moves. Variables, in order:
-//! u_0..u_{N-1} (16 each, W), x_1..x_N (r each, modes from rest), then per
-//! band step the cells' max and min (K) and the band's slack (K).
+//! Prediction steps: step 0 is one frame, steps 1..N-1 hold `block_frames`
+//! frames each (30 steps of 9 frames see 1 + 29 x 9 frames, 30 s). Moves:
+//! step 0 has its own move (the one applied); steps 1..N-1 share
+//! `move_blocks - 1` further moves, split evenly (move blocking).
+//! Variables, in order: the moves u_0..u_{M-1} (W), then per band step the
+//! cells' max and min (K) and the band's slack (K) when the band is soft.
 //!
-//! Cost (over x~ = x - x_ss, u~ = u - u_ss, both from the setpoint's
-//! steady state under the estimated disturbance), each stage weighted by
-//! its length in blocks: x~'(q_p C'C + q_u Q_u)x~ + r_w |u~|^2 +
-//! r_rate |u_k - u_{k-1}|^2, and x~_N' P x~_N with P the LQR's Riccati
-//! solution of the blocked model (the infinite tail).
+//! Cost (over x~ = x - x_ss, u~ = u - u_ss, from the setpoint's steady
+//! state under the estimated input disturbance d), each step weighted by
+//! its length in blocks: x~'(q_p C'C + q_u Q_u)x~ + r_w |u~|^2, the
+//! terminal x~_N' P x~_N with P the blocked model's Riccati solution, and
+//! r_rate |u_i - u_{i-1}|^2 between moves (u_{-1} the last command).
 //!
-//! Rows (A z + s = b): the dynamics (s = 0); then s >= 0 for the limits,
-//! the rate limit (per frame for u_0 against the last applied command,
-//! per block after), and the band: cells <= max, cells >= min,
-//! max - min - slack <= band (no slack when the band is hard).
-
-use std::collections::BTreeMap;
+//! Rows (A z + s = b, s >= 0): the limits; the rate (u_0 against the last
+//! applied command per frame, later moves per step); the band: cells <=
+//! max, cells >= min, max - min - slack <= band (no slack when hard).
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::SupportedConeT;
@@ -33,17 +35,19 @@ use crate::plant::DiscretePlant;
 /// Everything the QP is assembled from.
 #[derive(Debug, Clone)]
 pub struct QpSpec {
-    /// Blocks in the horizon (N).
+    /// Prediction steps in the horizon (N).
     pub horizon: usize,
-    /// Frames per block after the first.
+    /// Frames per step after the first.
     pub block_frames: usize,
+    /// Independent moves over the horizon (1..=N; move blocking).
+    pub move_blocks: usize,
     /// Weight on squared point errors, per K^2.
     pub q_points_per_k2: f64,
     /// Weight on the mean square non-uniformity, per K^2.
     pub q_uniformity_per_k2: f64,
     /// Weight on squared powers off their steady value, per W^2.
     pub r_per_w2: f64,
-    /// Weight on squared moves between blocks, per W^2.
+    /// Weight on squared changes between moves, per W^2.
     pub r_rate_per_w2: f64,
     /// Terminal cost on the modes, r x r.
     pub terminal: Mat<f64>,
@@ -66,12 +70,37 @@ pub struct BandSpec {
     pub penalty_per_k: f64,
     /// Quadratic penalty on the slack, per K^2.
     pub penalty_per_k2: f64,
-    /// Constrain every this many blocks (and the last).
+    /// Constrain every this many steps (and the last).
     pub every_blocks: usize,
     /// Cell temperatures per mode, cells x r.
     pub rows: Mat<f64>,
     /// The cells at rest, deg C.
     pub rest_c: Vec<f64>,
+}
+
+/// A dense row-major matrix (the condensed maps).
+#[derive(Debug, Clone)]
+struct Dense {
+    cols: usize,
+    v: Vec<f64>,
+}
+
+impl Dense {
+    fn zeros(rows: usize, cols: usize) -> Self {
+        Self { cols, v: vec![0.0; rows * cols] }
+    }
+    fn at(&self, i: usize, j: usize) -> f64 {
+        self.v[i * self.cols + j]
+    }
+    fn add(&mut self, i: usize, j: usize, x: f64) {
+        self.v[i * self.cols + j] += x;
+    }
+    /// y += M x.
+    fn mul_add(&self, x: &[f64], y: &mut [f64]) {
+        for (yi, row) in y.iter_mut().zip(self.v.chunks_exact(self.cols)) {
+            *yi += row.iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
+        }
+    }
 }
 
 /// The assembled QP: fixed P, A and cones; q and b filled per frame.
@@ -84,14 +113,17 @@ pub struct MpcQp {
     /// Cones of the rows of A, in order.
     pub cones: Vec<SupportedConeT<f64>>,
     spec: QpSpec,
-    r: usize,
-    /// Per block: decay^len and the input gain factor (1 - decay^len)/(1 - decay).
-    a_blk: Vec<Vec<f64>>,
-    b_blk: Vec<Mat<f64>>,
-    /// Stage weight of u_k and of x_{k+1} (block lengths in blocks).
-    w_stage: Vec<f64>,
-    q_x: Mat<f64>,
-    band_steps: Vec<usize>,
+    n_moves: usize,
+    /// q = f_x x0 + f_d d - f_ss x_ss + (u_ss, u_prev terms).
+    f_x: Dense,
+    f_d: Dense,
+    f_ss: Dense,
+    /// Per move: twice the input weight summed over its steps.
+    r_move: Vec<f64>,
+    /// Per band step: the modes' free response to x0 (decay products) and
+    /// to d (r x 16), and the band cells' rows on the moves (cells x n).
+    band_free_x: Vec<Vec<f64>>,
+    band_free_d: Vec<Dense>,
     n_rows: usize,
 }
 
@@ -99,116 +131,130 @@ impl MpcQp {
     /// Assembles the QP for `plant` (spec.horizon >= 1, block_frames >= 1).
     pub fn new(plant: &DiscretePlant, spec: QpSpec) -> Self {
         let r = plant.n_states();
-        let n = spec.horizon;
-        let lens: Vec<usize> = (0..n).map(|k| if k == 0 { 1 } else { spec.block_frames }).collect();
-        let a_blk: Vec<Vec<f64>> =
-            lens.iter().map(|&l| plant.decay.iter().map(|d| d.powi(l as i32)).collect()).collect();
-        let b_blk: Vec<Mat<f64>> = lens
-            .iter()
-            .map(|&l| {
-                Mat::from_fn(r, N_PATCHES, |i, p| {
-                    let d = plant.decay[i];
-                    let g =
-                        if (1.0 - d).abs() < 1e-15 { l as f64 } else { (1.0 - d.powi(l as i32)) / (1.0 - d) };
-                    g * plant.b_u[(i, p)]
-                })
-            })
-            .collect();
-        let w_stage: Vec<f64> = lens.iter().map(|&l| l as f64 / spec.block_frames as f64).collect();
+        let n_steps = spec.horizon.max(1);
+        let n_moves = spec.move_blocks.clamp(1, n_steps);
+        let step_frames: Vec<usize> =
+            (0..n_steps).map(|k| if k == 0 { 1 } else { spec.block_frames }).collect();
+        let move_of =
+            |k: usize| if k == 0 || n_moves == 1 { 0 } else { 1 + (k - 1) * (n_moves - 1) / (n_steps - 1) };
+        let nv = N_PATCHES * n_moves;
         let ctc = plant.c_points.transpose() * &plant.c_points;
         let q_x = Mat::from_fn(r, r, |i, j| {
             spec.q_points_per_k2 * ctc[(i, j)] + spec.q_uniformity_per_k2 * plant.q_uniformity[(i, j)]
         });
+        let w_step: Vec<f64> = step_frames.iter().map(|&l| l as f64 / spec.block_frames as f64).collect();
         let band_steps: Vec<usize> = match &spec.band {
             Some(bs) => {
                 let every = bs.every_blocks.max(1);
-                let mut v: Vec<usize> = (1..=n).filter(|k| (k - 1) % every == 0).collect();
-                if v.last() != Some(&n) {
-                    v.push(n);
+                let mut v: Vec<usize> = (1..=n_steps).filter(|k| (k - 1) % every == 0).collect();
+                if v.last() != Some(&n_steps) {
+                    v.push(n_steps);
                 }
                 v
             }
             None => Vec::new(),
         };
-        let mut qp = Self {
-            p: CscMatrix::zeros((0, 0)),
-            a: CscMatrix::zeros((0, 0)),
-            cones: Vec::new(),
-            spec,
-            r,
-            a_blk,
-            b_blk,
-            w_stage,
-            q_x,
-            band_steps,
-            n_rows: 0,
-        };
-        qp.assemble();
-        qp
-    }
-
-    /// Number of variables.
-    pub fn n_vars(&self) -> usize {
-        let nb = self.band_steps.len();
-        let band_vars = if self.spec.band.as_ref().is_some_and(|b| !b.hard) { 3 * nb } else { 2 * nb };
-        N_PATCHES * self.spec.horizon + self.r * self.spec.horizon + band_vars
-    }
-
-    fn u(&self, k: usize) -> usize {
-        N_PATCHES * k
-    }
-    fn x(&self, k: usize) -> usize {
-        // x_k, k = 1..=N
-        N_PATCHES * self.spec.horizon + self.r * (k - 1)
-    }
-    fn band_var(&self, j: usize, which: usize) -> usize {
-        let per = if self.spec.band.as_ref().is_some_and(|b| !b.hard) { 3 } else { 2 };
-        N_PATCHES * self.spec.horizon + self.r * self.spec.horizon + per * j + which
-    }
-
-    fn x_weight(&self, k: usize) -> (&Mat<f64>, f64) {
-        if k == self.spec.horizon { (&self.spec.terminal, 1.0) } else { (&self.q_x, self.w_stage[k]) }
-    }
-
-    fn assemble(&mut self) {
-        let n = self.spec.horizon;
-        let r = self.r;
-        let nv = self.n_vars();
-        // Hessian (upper triangle; repeated entries add up).
-        let mut h: BTreeMap<(usize, usize), f64> = BTreeMap::new();
-        let mut add = |i: usize, j: usize, v: f64| *h.entry((i.min(j), i.max(j))).or_insert(0.0) += v;
-        let rr = self.spec.r_rate_per_w2;
-        for k in 0..n {
-            for p in 0..N_PATCHES {
-                let i = self.u(k) + p;
-                add(i, i, 2.0 * self.spec.r_per_w2 * self.w_stage[k] + 2.0 * rr);
-                if k > 0 {
-                    add(i - N_PATCHES, i - N_PATCHES, 2.0 * rr);
-                    add(i - N_PATCHES, i, -2.0 * rr);
-                }
-            }
-        }
-        for k in 1..=n {
-            let (w, s) = self.x_weight(k);
+        // Walk the prediction: x_{k+1} = a_k x_k + b_k (u_{m(k)} + d);
+        // s holds d x_{k+1} / d U (r x nv), t the decay products (d/d x0).
+        let mut s = Dense::zeros(r, nv);
+        let mut t = vec![1.0; r];
+        let mut h = Dense::zeros(nv, nv);
+        let (mut f_x, mut f_ss) = (Dense::zeros(nv, r), Dense::zeros(nv, r));
+        let mut band_s: Vec<Dense> = Vec::new();
+        let (mut band_free_x, mut band_free_d) = (Vec::new(), Vec::new());
+        let mut qs = Dense::zeros(r, nv);
+        for (k, &len) in step_frames.iter().enumerate() {
+            let mv = move_of(k);
             for i in 0..r {
-                for j in i..r {
-                    add(self.x(k) + i, self.x(k) + j, 2.0 * s * w[(i, j)]);
+                let d = plant.decay[i];
+                let a = d.powi(len as i32);
+                let g = if (1.0 - d).abs() < 1e-15 { len as f64 } else { (1.0 - a) / (1.0 - d) };
+                for j in 0..nv {
+                    s.v[i * nv + j] *= a;
+                }
+                for p in 0..N_PATCHES {
+                    s.add(i, N_PATCHES * mv + p, g * plant.b_u[(i, p)]);
+                }
+                t[i] *= a;
+            }
+            // The weight on x_{k+1}: the stage's, or the terminal one.
+            let (w, wt) = if k + 1 == n_steps { (&spec.terminal, 1.0) } else { (&q_x, w_step[k + 1]) };
+            // qs = W s (r x nv); H += 2 wt s' qs; F_x += 2 wt qs' t; F_ss += 2 wt qs'.
+            for i in 0..r {
+                for j in 0..nv {
+                    qs.v[i * nv + j] = (0..r).map(|l| w[(i, l)] * s.at(l, j)).sum();
+                }
+            }
+            for a in 0..nv {
+                for b in a..nv {
+                    let v: f64 = (0..r).map(|l| s.at(l, a) * qs.at(l, b)).sum();
+                    h.add(a, b, 2.0 * wt * v);
+                }
+                for l in 0..r {
+                    f_x.add(a, l, 2.0 * wt * qs.at(l, a) * t[l]);
+                    f_ss.add(a, l, 2.0 * wt * qs.at(l, a));
+                }
+            }
+            if let Some(bs) = &spec.band
+                && band_steps.contains(&(k + 1))
+            {
+                let nc = bs.rows.nrows();
+                let mut rs = Dense::zeros(nc, nv);
+                for c in 0..nc {
+                    for j in 0..nv {
+                        rs.v[c * nv + j] = (0..r).map(|l| bs.rows[(c, l)] * s.at(l, j)).sum();
+                    }
+                }
+                band_free_x.push(t.clone());
+                band_free_d.push(tile_sum(&s, r));
+                band_s.push(rs);
+            }
+        }
+        // d enters like a move on every step: its map is H tiled.
+        let f_d = {
+            let mut m = Dense::zeros(nv, N_PATCHES);
+            for a in 0..nv {
+                for b in 0..nv {
+                    let v = if a <= b { h.at(a, b) } else { h.at(b, a) };
+                    m.add(a, b % N_PATCHES, v);
+                }
+            }
+            m
+        };
+        let mut r_move = vec![0.0; n_moves];
+        for (k, w) in w_step.iter().enumerate() {
+            r_move[move_of(k)] += 2.0 * spec.r_per_w2 * w;
+        }
+        let rr = spec.r_rate_per_w2;
+        for (mv, rm) in r_move.iter().enumerate() {
+            for p in 0..N_PATCHES {
+                let i = N_PATCHES * mv + p;
+                h.add(i, i, rm + 2.0 * rr);
+                if mv > 0 {
+                    h.add(i - N_PATCHES, i - N_PATCHES, 2.0 * rr);
+                    h.add(i - N_PATCHES, i, -2.0 * rr);
                 }
             }
         }
-        if let Some(b) = self.spec.band.as_ref().filter(|b| !b.hard) {
-            for j in 0..self.band_steps.len() {
-                let s = self.band_var(j, 2);
-                add(s, s, 2.0 * b.penalty_per_k2);
+        let band_vars = if spec.band.as_ref().is_some_and(|b| !b.hard) { 3 } else { 2 } * band_steps.len();
+        let n_all = nv + band_vars;
+        let (mut hi, mut hj, mut hv) = (Vec::new(), Vec::new(), Vec::new());
+        for a in 0..nv {
+            for b in a..nv {
+                hi.push(a);
+                hj.push(b);
+                hv.push(h.at(a, b));
             }
         }
-        let (mut hi, mut hj, mut hv) = (Vec::new(), Vec::new(), Vec::new());
-        for ((i, j), v) in h {
-            hi.push(i);
-            hj.push(j);
-            hv.push(v);
+        if let Some(b) = spec.band.as_ref().filter(|b| !b.hard) {
+            for j in 0..band_steps.len() {
+                let v = nv + 3 * j + 2;
+                hi.push(v);
+                hj.push(v);
+                hv.push(2.0 * b.penalty_per_k2);
+            }
         }
-        self.p = CscMatrix::new_from_triplets(nv, nv, hi, hj, hv);
+        let p = CscMatrix::new_from_triplets(n_all, n_all, hi, hj, hv);
         // Constraint rows.
         let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
         let mut row = 0;
@@ -217,48 +263,37 @@ impl MpcQp {
             aj.push(j);
             av.push(v);
         };
-        for k in 0..n {
-            for i in 0..r {
-                put(row + i, self.x(k + 1) + i, 1.0);
-                if k > 0 {
-                    put(row + i, self.x(k) + i, -self.a_blk[k][i]);
-                }
-                for p in 0..N_PATCHES {
-                    put(row + i, self.u(k) + p, -self.b_blk[k][(i, p)]);
-                }
-            }
-            row += r;
+        for j in 0..nv {
+            put(row, j, 1.0);
+            put(row + 1, j, -1.0);
+            row += 2;
         }
-        self.cones = vec![SupportedConeT::ZeroConeT(row)];
-        let ineq_start = row;
-        for k in 0..n {
-            for p in 0..N_PATCHES {
-                put(row, self.u(k) + p, 1.0);
-                put(row + 1, self.u(k) + p, -1.0);
-                row += 2;
-            }
-        }
-        if self.spec.rate_w_per_frame.is_some() {
-            for k in 0..n {
+        if spec.rate_w_per_frame.is_some() {
+            for mv in 0..n_moves {
                 for p in 0..N_PATCHES {
-                    put(row, self.u(k) + p, 1.0);
-                    put(row + 1, self.u(k) + p, -1.0);
-                    if k > 0 {
-                        put(row, self.u(k - 1) + p, -1.0);
-                        put(row + 1, self.u(k - 1) + p, 1.0);
+                    let j = N_PATCHES * mv + p;
+                    put(row, j, 1.0);
+                    put(row + 1, j, -1.0);
+                    if mv > 0 {
+                        put(row, j - N_PATCHES, -1.0);
+                        put(row + 1, j - N_PATCHES, 1.0);
                     }
                     row += 2;
                 }
             }
         }
-        if let Some(b) = &self.spec.band {
-            let nc = b.rows.nrows();
-            for (j, &k) in self.band_steps.iter().enumerate() {
-                let (vmax, vmin) = (self.band_var(j, 0), self.band_var(j, 1));
+        let per = if spec.band.as_ref().is_some_and(|b| !b.hard) { 3 } else { 2 };
+        if let Some(b) = &spec.band {
+            for (j, rs) in band_s.iter().enumerate() {
+                let nc = b.rows.nrows();
+                let (vmax, vmin) = (nv + per * j, nv + per * j + 1);
                 for c in 0..nc {
-                    for m in 0..r {
-                        put(row + c, self.x(k) + m, b.rows[(c, m)]);
-                        put(row + nc + c, self.x(k) + m, -b.rows[(c, m)]);
+                    for m in 0..nv {
+                        let x = rs.at(c, m);
+                        if x != 0.0 {
+                            put(row + c, m, x);
+                            put(row + nc + c, m, -x);
+                        }
                     }
                     put(row + c, vmax, -1.0);
                     put(row + nc + c, vmin, 1.0);
@@ -267,39 +302,56 @@ impl MpcQp {
                 put(row, vmax, 1.0);
                 put(row, vmin, -1.0);
                 if !b.hard {
-                    put(row, self.band_var(j, 2), -1.0);
-                    put(row + 1, self.band_var(j, 2), -1.0);
+                    put(row, nv + per * j + 2, -1.0);
+                    put(row + 1, nv + per * j + 2, -1.0);
                     row += 1;
                 }
                 row += 1;
             }
         }
-        self.cones.push(SupportedConeT::NonnegativeConeT(row - ineq_start));
-        self.n_rows = row;
-        self.a = CscMatrix::new_from_triplets(row, nv, ai, aj, av);
+        let a = CscMatrix::new_from_triplets(row, n_all, ai, aj, av);
+        let cones = vec![SupportedConeT::NonnegativeConeT(row)];
+        Self { p, a, cones, spec, n_moves, f_x, f_d, f_ss, r_move, band_free_x, band_free_d, n_rows: row }
     }
 
-    /// The linear cost for steady targets `x_ss` (modes), `u_ss` (W) and
-    /// the command applied last, `u_prev`.
-    pub fn linear_cost(&self, x_ss: &[f64], u_ss: &[f64; N_PATCHES], u_prev: &[f64; N_PATCHES]) -> Vec<f64> {
+    /// Number of variables.
+    pub fn n_vars(&self) -> usize {
+        self.p.n
+    }
+
+    /// Number of independent moves.
+    pub fn n_moves(&self) -> usize {
+        self.n_moves
+    }
+
+    /// The linear cost for the modes now `x0`, the estimated input
+    /// disturbance `d` (W), the steady targets `x_ss` (modes) and `u_ss`
+    /// (W), and the command applied last, `u_prev`.
+    pub fn linear_cost(
+        &self,
+        x0: &[f64],
+        d: &[f64; N_PATCHES],
+        x_ss: &[f64],
+        u_ss: &[f64; N_PATCHES],
+        u_prev: &[f64; N_PATCHES],
+    ) -> Vec<f64> {
+        let nv = N_PATCHES * self.n_moves;
         let mut q = vec![0.0; self.n_vars()];
-        for k in 0..self.spec.horizon {
+        self.f_x.mul_add(x0, &mut q[..nv]);
+        self.f_d.mul_add(d, &mut q[..nv]);
+        let neg_ss: Vec<f64> = x_ss.iter().map(|v| -v).collect();
+        self.f_ss.mul_add(&neg_ss, &mut q[..nv]);
+        for (mv, rm) in self.r_move.iter().enumerate() {
             for p in 0..N_PATCHES {
-                q[self.u(k) + p] = -2.0 * self.spec.r_per_w2 * self.w_stage[k] * u_ss[p];
+                q[N_PATCHES * mv + p] -= rm * u_ss[p];
             }
         }
         for p in 0..N_PATCHES {
-            q[self.u(0) + p] -= 2.0 * self.spec.r_rate_per_w2 * u_prev[p];
-        }
-        for k in 1..=self.spec.horizon {
-            let (w, s) = self.x_weight(k);
-            for i in 0..self.r {
-                q[self.x(k) + i] = -2.0 * s * (0..self.r).map(|j| w[(i, j)] * x_ss[j]).sum::<f64>();
-            }
+            q[p] -= 2.0 * self.spec.r_rate_per_w2 * u_prev[p];
         }
         if let Some(b) = self.spec.band.as_ref().filter(|b| !b.hard) {
-            for j in 0..self.band_steps.len() {
-                q[self.band_var(j, 2)] = b.penalty_per_k;
+            for j in 0..self.band_free_x.len() {
+                q[nv + 3 * j + 2] = b.penalty_per_k;
             }
         }
         q
@@ -308,33 +360,37 @@ impl MpcQp {
     /// The right-hand side for the modes now `x0`, the estimated input
     /// disturbance `d` (W) and the command applied last.
     pub fn rhs(&self, x0: &[f64], d: &[f64; N_PATCHES], u_prev: &[f64; N_PATCHES]) -> Vec<f64> {
-        let r = self.r;
         let mut b = Vec::with_capacity(self.n_rows);
-        for k in 0..self.spec.horizon {
-            for i in 0..r {
-                let drive: f64 = (0..N_PATCHES).map(|p| self.b_blk[k][(i, p)] * d[p]).sum();
-                b.push(drive + if k == 0 { self.a_blk[0][i] * x0[i] } else { 0.0 });
-            }
-        }
-        for _ in 0..self.spec.horizon {
+        for _ in 0..self.n_moves {
             for &(lo, hi) in &self.spec.limits_w {
                 b.extend([hi, -lo]);
             }
         }
         if let Some(rate) = &self.spec.rate_w_per_frame {
-            for k in 0..self.spec.horizon {
-                let frames = if k == 0 { 1.0 } else { self.spec.block_frames as f64 };
+            // A move's change may take the frames of the step before it.
+            let mut frames_before = vec![1.0; self.n_moves];
+            for mv in 1..self.n_moves {
+                frames_before[mv] = self.spec.block_frames as f64;
+            }
+            for (mv, frames) in frames_before.iter().enumerate() {
                 for p in 0..N_PATCHES {
                     let delta = rate[p] * frames;
-                    let prev = if k == 0 { u_prev[p] } else { 0.0 };
+                    let prev = if mv == 0 { u_prev[p] } else { 0.0 };
                     b.extend([delta + prev, delta - prev]);
                 }
             }
         }
         if let Some(bs) = &self.spec.band {
-            for _ in &self.band_steps {
-                b.extend(bs.rest_c.iter().map(|v| -v));
-                b.extend(bs.rest_c.iter().copied());
+            let r = x0.len();
+            for (tx, gd) in self.band_free_x.iter().zip(&self.band_free_d) {
+                // The modes' free response at this step: decay x0 + G d.
+                let mut free: Vec<f64> = (0..r).map(|i| tx[i] * x0[i]).collect();
+                gd.mul_add(d, &mut free);
+                let cells: Vec<f64> = (0..bs.rows.nrows())
+                    .map(|c| bs.rest_c[c] + (0..r).map(|l| bs.rows[(c, l)] * free[l]).sum::<f64>())
+                    .collect();
+                b.extend(cells.iter().map(|v| -v));
+                b.extend(cells.iter().copied());
                 b.push(bs.band_k);
                 if !bs.hard {
                     b.push(0.0);
@@ -346,16 +402,30 @@ impl MpcQp {
 
     /// The first move u_0 of a solution, W.
     pub fn first_move(&self, z: &[f64]) -> [f64; N_PATCHES] {
-        std::array::from_fn(|p| z[self.u(0) + p])
+        std::array::from_fn(|p| z[p])
     }
 
     /// The predicted cells' max - min at each band step of a solution, K.
     pub fn band_spreads_k(&self, z: &[f64]) -> Vec<f64> {
-        (0..self.band_steps.len()).map(|j| z[self.band_var(j, 0)] - z[self.band_var(j, 1)]).collect()
+        let nv = N_PATCHES * self.n_moves;
+        let per = if self.spec.band.as_ref().is_some_and(|b| !b.hard) { 3 } else { 2 };
+        (0..self.band_free_x.len()).map(|j| z[nv + per * j] - z[nv + per * j + 1]).collect()
     }
 
     /// The spec it was built from.
     pub fn spec(&self) -> &QpSpec {
         &self.spec
     }
+}
+
+/// The sum of a (r x 16 M) map's move blocks: the response to one input
+/// held over every move (r x 16).
+fn tile_sum(s: &Dense, r: usize) -> Dense {
+    let mut m = Dense::zeros(r, N_PATCHES);
+    for i in 0..r {
+        for j in 0..s.cols {
+            m.add(i, j % N_PATCHES, s.at(i, j));
+        }
+    }
+    m
 }

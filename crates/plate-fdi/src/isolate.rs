@@ -485,6 +485,30 @@ fn fit_window(
 /// must explain than a gain change of the same module.
 const STUCK_PREFERENCE: f64 = 0.02;
 
+/// For a module fault, the other explanation of the same module (a gain
+/// change for a stuck one, and back) when it fits within
+/// [`STUCK_PREFERENCE`] of the chosen one: under a saturating loop a module
+/// stuck at a limit, a reversed one and an open one differ only where the
+/// commands move. Then the alarm names both rather than one confidently;
+/// the detector reclassifies it later if the data comes to tell them apart.
+fn undecided_module_kind(shadow: &ShadowModel, chosen: Family, m: &ModuleFit) -> Option<String> {
+    let rr = m.sums[0].max(f64::MIN_POSITIVE);
+    let (mine, other, other_param, other_rss) = match (chosen, m.gain(), m.stuck()) {
+        (Family::Stuck(_), Some((theta, rg)), Some((_, rs))) => (rs, Family::Gain(m.patch), theta, rg),
+        (Family::Gain(_), Some((_, rg)), Some((a, rs))) => (rg, Family::Stuck(m.patch), a, rs),
+        _ => return None,
+    };
+    if other_rss - mine >= STUCK_PREFERENCE * rr {
+        return None;
+    }
+    let (kind, _, _, what) = describe(shadow, other, other_param, &[]);
+    Some(format!(
+        "; or {} ({what}): the two fit within {:.1}% of the residual, the commands have not moved enough to tell them apart",
+        kind.as_str(),
+        100.0 * (other_rss - mine).abs() / rr
+    ))
+}
+
 /// How much more of the residual's weighted sum of squares a new fault
 /// must explain than an adopted fault's end to be preferred.
 const END_PREFERENCE: f64 = 0.05;
@@ -513,7 +537,10 @@ pub(crate) fn diagnose(
     }
     let (fit, start) = best?;
     let explained = (1.0 - fit.rss / fit.rr).clamp(0.0, 1.0);
-    let (kind, channel, _magnitude, message) = describe(shadow, fit.family, fit.param, active);
+    let (kind, channel, _magnitude, mut message) = describe(shadow, fit.family, fit.param, active);
+    if let Some(other) = fit.module.as_ref().and_then(|m| undecided_module_kind(shadow, fit.family, m)) {
+        message.push_str(&other);
+    }
     let mut fitted = fit.unit.scaled(fit.param);
     if let Some(f) = &fit.fixed {
         fitted.axpy(1.0, f);

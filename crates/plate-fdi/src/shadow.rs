@@ -3,7 +3,7 @@
 //! applied commands through the healthy (linear) actuator model.
 
 use plate_model::{
-    ActuatorModel, CameraMapping, Grid, N_INPUTS, N_PATCHES, PixelFootprints, RigParams,
+    ActuatorModel, CameraMapping, Grid, INPUT_AMBIENT, N_INPUTS, N_PATCHES, PixelFootprints, RigParams,
     disturbance_footprint, disturbance_heat_w, module_heat,
 };
 use plate_solver::{Operator, ReducedModel, ReducedParams, ReducedState, SolverError};
@@ -32,6 +32,9 @@ pub struct ShadowModel {
     background: [f64; N_PATCHES],
     /// Camera pixel (col, row) of each measurement point.
     point_pixels: [(usize, usize); N_PATCHES],
+    /// The air the model assumes now, deg C: the parameters' ambient until
+    /// a measured one is given ([`ShadowModel::set_air_c`]).
+    air_c: f64,
 }
 
 impl ShadowModel {
@@ -75,7 +78,14 @@ impl ShadowModel {
             }
             disturbance_modal.push(model.project_source(&source)?);
         }
-        Ok(Self { rig: rig.clone(), model, disturbance_modal, background, point_pixels })
+        Ok(Self {
+            rig: rig.clone(),
+            model,
+            disturbance_modal,
+            background,
+            point_pixels,
+            air_c: rig.losses.ambient_c,
+        })
     }
 
     /// The parameters it was built from.
@@ -94,9 +104,20 @@ impl ShadowModel {
         self.point_pixels
     }
 
-    /// Ambient temperature of the parameters, deg C.
+    /// The air temperature the model assumes now, deg C: the parameters'
+    /// ambient, or the last measured air given to [`ShadowModel::set_air_c`].
     pub fn ambient_c(&self) -> f64 {
-        self.rig.losses.ambient_c
+        self.air_c
+    }
+
+    /// The air near the rig is now `air_c` (a measured one, e.g. a
+    /// recording's `/ambient`): it drives the plate's losses and the
+    /// background part of the measurement pixels from here on. Not finite:
+    /// ignored (the last good value holds).
+    pub fn set_air_c(&mut self, air_c: f64) {
+        if air_c.is_finite() {
+            self.air_c = air_c;
+        }
     }
 
     /// Heat each healthy module puts into the plate under `counts`, W.
@@ -107,7 +128,9 @@ impl ShadowModel {
     /// The solver's 18 inputs under `counts` for healthy modules.
     pub fn inputs(&self, counts: &[i16; N_PATCHES]) -> [f64; N_INPUTS] {
         let u = counts.map(|c| c as f64);
-        module_heat(&self.rig, &u, &[1.0; N_PATCHES], &[0.0; N_PATCHES], 0.0).inputs(&self.rig)
+        let mut w = module_heat(&self.rig, &u, &[1.0; N_PATCHES], &[0.0; N_PATCHES], 0.0).inputs(&self.rig);
+        w[INPUT_AMBIENT] = self.air_c;
+        w
     }
 
     /// A state with every cell (and a lumped sink) at `temp_c`.
@@ -128,7 +151,7 @@ impl ShadowModel {
         const FOREVER_S: f64 = 1.0e6;
         let rest = self.inputs(&[0; N_PATCHES]);
         let at_rest = |w: &[f64; N_INPUTS]| {
-            let mut z = self.uniform_state(self.rig.losses.ambient_c);
+            let mut z = self.uniform_state(self.air_c);
             self.step(&mut z, FOREVER_S, w);
             z
         };
@@ -173,7 +196,7 @@ impl ShadowModel {
         let mut y = [0.0; N_PATCHES];
         self.model.outputs(z, &mut y);
         for p in 0..N_PATCHES {
-            y[p] += self.background[p] * self.rig.losses.ambient_c;
+            y[p] += self.background[p] * self.air_c;
         }
         y
     }

@@ -38,6 +38,7 @@
 
 mod camera;
 pub mod clock;
+mod frame_times;
 pub mod live;
 pub mod observe;
 pub mod pipeline;
@@ -45,11 +46,12 @@ pub mod replay;
 pub mod session;
 
 pub use clock::ClockSync;
+pub use frame_times::FrameTimes;
 pub use live::{LiveOptions, ScenarioDriver, run_active, run_passive};
 pub use observe::{FrameSnapshot, LinkState, Observed, Observer};
-pub use pipeline::{Counters, Event, FrameInput, FrameTimes, Pipeline, StatusLine};
+pub use pipeline::{Counters, Event, FrameInput, Pipeline, StatusLine};
 pub use replay::{ReplaySource, Speed, run_replay};
-pub use session::SessionRecorder;
+pub use session::{ExitStop, SessionRecorder};
 
 use plate_fdi::{Detector, DetectorConfig, ShadowError, ShadowModel};
 use plate_io::recording::{CameraMeta, ParamValue, RecordingError, RecordingMeta};
@@ -86,6 +88,12 @@ pub enum Outcome {
     DurationReached,
     /// The stop flag was raised (Ctrl-C).
     Stopped,
+    /// Neither link delivered a frame or a line for [`LiveOptions::rig_gone_after`]
+    /// of wall time: the rig's session is over (or the rig is unreachable).
+    RigGone {
+        /// Wall seconds of silence when the session ended.
+        silent_s: f64,
+    },
     /// A measurement point passed the over-temperature limit (active mode: the rig was stopped).
     OverTemperature {
         /// Camera time, s.

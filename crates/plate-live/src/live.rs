@@ -47,8 +47,9 @@
 //!   whichever came last; when it differs from the wanted commands (after
 //!   a watchdog, another client's PWM, a rig reboot) they are sent again.
 //! - **STOP** on exit (end of the scenario or `duration_s`, Ctrl-C, an error
-//!   of the pipeline), when no frame came for `camera_timeout_s` of wall time
-//!   (the runner then holds the rig at 0 and resumes when frames come back,
+//!   of the pipeline), when no live image came for `camera_timeout_s` of wall
+//!   time (no frame, or frames with the shutter closed or repeating the one
+//!   before: the over-temperature guard cannot see through them; the runner then holds the rig at 0 and resumes when a live image comes back,
 //!   the controller restarting from rest, as the simulator does when it
 //!   takes control back), and when a point reads above `max_temp_c` (the
 //!   session then ends with [`Outcome::OverTemperature`]). The `STOP` on exit
@@ -69,6 +70,7 @@
 pub use crate::camera::{CLOCK_JUMP_S, CameraSide, FRAME_BACKLOG};
 use crate::observe::LinkState;
 use crate::pipeline::{Event, FrameInput};
+use crate::session::{ExitStop, WATCHDOG_PERIOD_S};
 use crate::{Control, LiveError, Outcome, Pipeline};
 use plate_model::inputs::to_pwm_counts;
 use plate_model::{Controller, InputSpec, N_PATCHES, Scenario};
@@ -104,13 +106,20 @@ pub struct LiveOptions {
     pub camera_timeout: Duration,
     /// Active mode: a point above this stops the rig and ends the session, deg C.
     pub max_temp_c: f64,
+    /// End the session ([`Outcome::RigGone`], with the exit STOP in active
+    /// mode) when neither the camera nor the command link has delivered a
+    /// frame or a line for this long of wall time (None: never). Unlike
+    /// `duration_s` it needs no assumption about the camera clock, which
+    /// falls behind the rig's when frames are lost.
+    pub rig_gone_after: Option<Duration>,
 }
 
 /// Commands waiting for the frame they precede.
 #[derive(Debug, Default)]
 struct PendingCommands {
-    /// (camera time, or None when no frame had come yet; counts).
-    queue: VecDeque<(Option<f64>, [i16; N_PATCHES])>,
+    /// (camera time, or None when no frame had come yet; counts, or None
+    /// for "the commands are unknown from here", see [`WATCHDOG_PERIOD_S`]).
+    queue: VecDeque<(Option<f64>, Option<[i16; N_PATCHES]>)>,
 }
 
 impl PendingCommands {
@@ -119,7 +128,17 @@ impl PendingCommands {
             // Before the first frame only the last one matters.
             self.queue.retain(|(t, _)| t.is_some());
         }
-        self.queue.push_back((t_s, counts));
+        self.queue.push_back((t_s, Some(counts)));
+    }
+
+    /// The commands are unknown from `t_s` until the next one.
+    fn push_unknown(&mut self, t_s: f64) {
+        self.queue.push_back((Some(t_s), None));
+    }
+
+    /// The rig answered before its watchdog could fire: nothing was unknown.
+    fn cancel_unknown(&mut self) {
+        self.queue.retain(|(_, c)| c.is_some());
     }
 
     /// Hands every command due by `t_s` to the pipeline (an undated one at `t_s`).
@@ -129,7 +148,13 @@ impl PendingCommands {
                 Some(t) if t > t_s => break,
                 _ => {
                     self.queue.pop_front();
-                    pipe.handle(Event::Command { t_s: t.unwrap_or(t_s).min(t_s), counts })?;
+                    let t = t.unwrap_or(t_s).min(t_s);
+                    match counts {
+                        Some(counts) => {
+                            pipe.handle(Event::Command { t_s: t, counts })?;
+                        }
+                        None => pipe.commands_unknown(t),
+                    }
                 }
             }
         }
@@ -213,6 +238,9 @@ struct Driver {
     recorded: Option<[i16; N_PATCHES]>,
     /// The exit STOP was done (confirmed or given up): `Drop` need not send it.
     exit_stop_done: bool,
+    /// When the last line was handed to the link: the rig heard nothing
+    /// later, so its watchdog has zeroed the modules one period after it.
+    last_written: Option<Instant>,
 }
 
 impl Driver {
@@ -231,6 +259,7 @@ impl Driver {
             held: false,
             recorded: None,
             exit_stop_done: false,
+            last_written: None,
         }
     }
 
@@ -294,7 +323,10 @@ impl Driver {
         if self.in_flight.is_none() && retry_ok && self.acked != Some(self.wanted) {
             self.retry_at = None;
             match self.client.send_pwm(&self.wanted) {
-                Ok(seq) => self.in_flight = Some((seq, self.wanted, now)),
+                Ok(seq) => {
+                    self.in_flight = Some((seq, self.wanted, now));
+                    self.last_written = Some(now);
+                }
                 Err(e) => log::warn!("actuator link: PWM not sent: {e}"),
             }
             self.last_sent = Some(now);
@@ -302,8 +334,9 @@ impl Driver {
         }
         let quiet = self.last_sent.is_none_or(|t| now.duration_since(t) >= ping_after(rate));
         if self.in_flight.is_none() && quiet {
-            if let Err(e) = self.client.send_ping() {
-                log::debug!("actuator link: PING not sent: {e}");
+            match self.client.send_ping() {
+                Ok(_) => self.last_written = Some(now),
+                Err(e) => log::debug!("actuator link: PING not sent: {e}"),
             }
             self.last_sent = Some(now);
         }
@@ -318,6 +351,7 @@ impl Driver {
                 log::warn!("actuator link: STOP {seq} sent ({why})");
                 self.in_flight = Some((seq, [0; N_PATCHES], Instant::now()));
                 self.last_sent = Some(Instant::now());
+                self.last_written = self.last_sent;
             }
             Err(e) => log::error!("actuator link: STOP not sent ({why}): {e}"),
         }
@@ -382,13 +416,42 @@ fn run_loop(
     // change it makes on the runner's PWM); passive mode must hear one first.
     let mut applied_seen = matches!(commands, Commands::Active(_));
     let mut told_waiting = false;
+    // When either link last delivered a frame or a line (the rig-gone end).
+    let mut last_heard = Instant::now();
+    // Active mode: the last line from the rig, and after losing the link the
+    // camera time from which its watchdog may have zeroed the modules unheard.
+    let mut last_rig_line: Option<Instant> = None;
+    let mut unknown_from: Option<f64> = None;
     let result = (|| -> Result<Outcome, LiveError> {
         loop {
             if ctl.stopped() {
                 return Ok(Outcome::Stopped);
             }
+            if let Some(limit) = opts.rig_gone_after
+                && last_heard.elapsed() >= limit
+            {
+                let silent_s = last_heard.elapsed().as_secs_f64();
+                log::warn!(
+                    "no camera frame and no rig line for {silent_s:.1} s: the rig is gone, ending the session"
+                );
+                return Ok(Outcome::RigGone { silent_s });
+            }
             // The command link first: its lines carry their own receive times.
             while let Some(ev) = commands.next_event() {
+                if matches!(ev, RigEvent::Line { .. } | RigEvent::Malformed { .. }) {
+                    last_heard = Instant::now();
+                }
+                if let (Commands::Active(_), RigEvent::Line { line, received }) = (&commands, &ev) {
+                    last_rig_line = Some(*received);
+                    // The first reply after an outage: the rig heard a line of ours by
+                    // then, so its watchdog did not fire if that is before the mark.
+                    if matches!(line, RigLine::Ok { .. } | RigLine::Err { .. } | RigLine::Pong { .. })
+                        && let Some(t_u) = unknown_from.take()
+                        && cam.camera_s(*received).is_some_and(|t| t < t_u)
+                    {
+                        pending.cancel_unknown();
+                    }
+                }
                 match ev {
                     RigEvent::Connected => {
                         link_opened += 1;
@@ -429,10 +492,29 @@ fn run_loop(
                     RigEvent::Malformed { text, reason } => {
                         log::warn!("rig line refused ({reason}): {text:?}");
                     }
-                    RigEvent::Lost { reason } => log::warn!("command link lost: {reason}"),
+                    RigEvent::Lost { reason } => {
+                        log::warn!("command link lost: {reason}");
+                        // The rig's watchdog zeroes the modules one period after the
+                        // last line it heard, and nobody hears it say so: from then
+                        // until it reports again the detector must not trust the commands.
+                        if let (Commands::Active(_), Some(at)) = (&commands, last_rig_line)
+                            && let Some(t) = cam.camera_s(at)
+                        {
+                            let t_u = t + WATCHDOG_PERIOD_S;
+                            // Reopened and lost again without a line: the same stretch.
+                            if unknown_from != Some(t_u) {
+                                pending.push_unknown(t_u);
+                                unknown_from = Some(t_u);
+                            }
+                        }
+                    }
                 }
             }
-            match cam.recv_timeout(POLL) {
+            let camera_event = cam.recv_timeout(POLL);
+            if matches!(camera_event, Some(CameraEvent::Frame(_))) {
+                last_heard = Instant::now();
+            }
+            match camera_event {
                 Some(CameraEvent::Frame(_)) if !applied_seen => {
                     // The tap only reports changes: until one comes, what the
                     // plate is given is unknown, and a twin fed zeros would
@@ -458,8 +540,10 @@ fn run_loop(
                             lag_s,
                         });
                     }
+                    // A frozen image (shutter closed, repeated frames) is no image.
+                    let live = cam.last_live_at().is_some_and(|t| t.elapsed() < opts.camera_timeout);
                     if let Some(f) = input
-                        && let Some(o) = on_frame(f, &mut commands, &mut pending, pipe, opts, ctl)?
+                        && let Some(o) = on_frame(f, live, &mut commands, &mut pending, pipe, opts, ctl)?
                     {
                         return Ok(o);
                     }
@@ -517,9 +601,11 @@ fn run_loop(
 }
 
 /// Everything one frame causes: commands due before it, the frame itself,
-/// and in active mode the over-temperature check and the next commands.
+/// and in active mode the over-temperature check and the next commands
+/// (none while the rig is held at 0 and the image is not `live` again).
 fn on_frame(
     f: FrameInput,
+    live: bool,
     commands: &mut Commands,
     pending: &mut PendingCommands,
     pipe: &mut Pipeline,
@@ -539,12 +625,14 @@ fn on_frame(
         if elapsed >= d.scenario.duration_s() {
             return Ok(Some(Outcome::Finished));
         }
-        if d.held {
+        if d.held && live {
             d.held = false;
             d.scenario.restart();
-            log::warn!("camera frames again at t = {t:.2} s: resuming control");
+            log::warn!("a live camera image again at t = {t:.2} s: resuming control");
         }
-        d.wanted = d.scenario.commands(elapsed, &points, flags);
+        if !d.held {
+            d.wanted = d.scenario.commands(elapsed, &points, flags);
+        }
     }
     if ctl.duration_s.is_some_and(|dur| elapsed >= dur) {
         return Ok(Some(Outcome::DurationReached));
@@ -554,7 +642,9 @@ fn on_frame(
 
 /// STOP on the way out ([`Driver::stop_until_confirmed`]), the rig's
 /// confirmation handed to the pipeline at its camera time so that the
-/// recording's `/actuators` ends with it.
+/// recording's `/actuators` ends with it, and what was known of it
+/// ([`ExitStop`]: confirmed or not, and when the rig's watchdog zeroes the
+/// modules if not) recorded in `/twin/exit_stop`.
 fn final_stop(
     d: &mut Driver,
     why: &str,
@@ -569,15 +659,31 @@ fn final_stop(
             log::error!("the exit STOP's zeros could not be recorded: {e}");
         }
     };
-    d.stop_until_confirmed(why, &mut record);
+    let started = Instant::now();
+    let (confirmed, stops_sent) = d.stop_until_confirmed(why, &mut record);
+    let session_s = |at: Instant| cam.camera_s(at).map(|t| t.max(pipe.last_t_s()));
+    let last_t = if pipe.last_t_s().is_finite() { pipe.last_t_s() } else { 0.0 };
+    let exit = ExitStop {
+        t_s: session_s(started).unwrap_or(last_t),
+        confirmed,
+        stops_sent,
+        last_line_s: d.last_written.and_then(|at| cam.camera_s(at)),
+    };
+    if let Err(e) = pipe.record_exit_stop(&exit) {
+        log::error!("the exit STOP could not be recorded: {e}");
+    }
 }
 
 impl Driver {
     /// Sends STOP until the rig confirms zeros or [`STOP_DEADLINE`] passes
     /// (see the module docs); `record` gets every `APPLIED` that comes
     /// meanwhile, and the zeros an `OK` confirms when no `APPLIED` said so.
-    /// Returns whether the rig confirmed.
-    fn stop_until_confirmed(&mut self, why: &str, record: &mut dyn FnMut(Instant, [i16; N_PATCHES])) -> bool {
+    /// Returns whether the rig confirmed, and how many STOPs were sent.
+    fn stop_until_confirmed(
+        &mut self,
+        why: &str,
+        record: &mut dyn FnMut(Instant, [i16; N_PATCHES]),
+    ) -> (bool, u32) {
         self.exit_stop_done = true;
         self.wanted = [0; N_PATCHES];
         let started = Instant::now();
@@ -587,7 +693,10 @@ impl Driver {
         while Instant::now() < deadline {
             if Instant::now() >= next_send && self.client.is_connected() {
                 match self.client.send_stop() {
-                    Ok(seq) => stops.push(seq),
+                    Ok(seq) => {
+                        stops.push(seq);
+                        self.last_written = Some(Instant::now());
+                    }
                     Err(e) => log::debug!("actuator link: STOP on exit not sent: {e}"),
                 }
                 next_send = Instant::now() + STOP_RESEND;
@@ -600,7 +709,7 @@ impl Driver {
                     }
                     if counts == [0; N_PATCHES] && !stops.is_empty() {
                         log::info!("actuator link: rig at 0 after STOP on exit ({why})");
-                        return true;
+                        return (true, stops.len() as u32);
                     }
                 }
                 Some(RigEvent::Line { line: RigLine::Ok { seq }, received }) if stops.contains(&seq) => {
@@ -609,7 +718,7 @@ impl Driver {
                         record(received, [0; N_PATCHES]);
                     }
                     log::info!("actuator link: STOP {seq} acknowledged ({why})");
-                    return true;
+                    return (true, stops.len() as u32);
                 }
                 // A reopened link: send at once.
                 Some(RigEvent::Connected) => next_send = Instant::now(),
@@ -622,7 +731,7 @@ impl Driver {
             STOP_DEADLINE.as_secs_f64(),
             stops.len()
         );
-        false
+        (false, stops.len() as u32)
     }
 }
 

@@ -3,6 +3,7 @@
 //! session into an optional [`SessionRecorder`].
 
 use crate::LiveError;
+use crate::frame_times::FrameTimes;
 use crate::observe::{FrameSnapshot, LinkState, Observed, Observer};
 use crate::session::SessionRecorder;
 use plate_fdi::{Alarm, AlarmEvent, Detector};
@@ -45,13 +46,20 @@ pub enum Event {
         /// Camera time, s.
         t_s: f64,
     },
+    /// The air near the rig was measured (a recording's `/ambient`; held until the next).
+    Air {
+        /// Camera time, s.
+        t_s: f64,
+        /// Air temperature, deg C.
+        air_c: f64,
+    },
 }
 
 impl Event {
     /// The event's camera time, s.
     pub fn t_s(&self) -> f64 {
         match self {
-            Event::Command { t_s, .. } | Event::Tick { t_s } => *t_s,
+            Event::Command { t_s, .. } | Event::Tick { t_s } | Event::Air { t_s, .. } => *t_s,
             Event::Frame(f) => f.t_s,
         }
     }
@@ -73,6 +81,8 @@ pub struct Counters {
     pub reconnects: u64,
     /// Commands handed to the detector.
     pub commands: u64,
+    /// Air temperature samples handed to the detector.
+    pub air_samples: u64,
     /// Alarm lines written.
     pub alarms: u64,
 }
@@ -111,61 +121,6 @@ impl fmt::Display for StatusLine {
             c.frames_superseded,
             c.reconnects
         )
-    }
-}
-
-/// Distribution of the per-frame processing time (detector and recording,
-/// from the pipeline receiving the frame to its alarm decision): 10 us
-/// buckets up to 20 ms, and the largest.
-#[derive(Debug, Clone)]
-pub struct FrameTimes {
-    buckets: Vec<u64>,
-    n: u64,
-    max_s: f64,
-}
-
-/// Width of a [`FrameTimes`] bucket, s.
-const BUCKET_S: f64 = 10e-6;
-
-impl Default for FrameTimes {
-    fn default() -> Self {
-        Self { buckets: vec![0; 2001], n: 0, max_s: 0.0 }
-    }
-}
-
-impl FrameTimes {
-    fn add(&mut self, dt_s: f64) {
-        let i = ((dt_s / BUCKET_S) as usize).min(self.buckets.len() - 1);
-        self.buckets[i] += 1;
-        self.n += 1;
-        self.max_s = self.max_s.max(dt_s);
-    }
-
-    /// Frames timed.
-    pub fn count(&self) -> u64 {
-        self.n
-    }
-
-    /// The `q` quantile (0..=1), s, to the bucket's upper edge (the largest
-    /// time when it falls past 20 ms); 0 before any frame.
-    pub fn quantile_s(&self, q: f64) -> f64 {
-        if self.n == 0 {
-            return 0.0;
-        }
-        let target = (q.clamp(0.0, 1.0) * self.n as f64).ceil().max(1.0) as u64;
-        let mut seen = 0;
-        for (i, &c) in self.buckets.iter().enumerate() {
-            seen += c;
-            if seen >= target {
-                return if i + 1 == self.buckets.len() { self.max_s } else { (i + 1) as f64 * BUCKET_S };
-            }
-        }
-        self.max_s
-    }
-
-    /// The longest, s.
-    pub fn max_s(&self) -> f64 {
-        self.max_s
     }
 }
 
@@ -225,6 +180,29 @@ impl Pipeline {
         self.recorder.is_some()
     }
 
+    /// The applied commands are unknown from `t_s` until the next command
+    /// (an outage of the actuator link): the detector tests no frame meanwhile.
+    pub fn commands_unknown(&mut self, t_s: f64) {
+        let t = t_s.max(self.last_t_s);
+        if self.det.commands_are_unknown() {
+            return;
+        }
+        log::warn!(
+            "commands unknown from t = {t:.2} s (the actuator link was lost; the rig's watchdog may have \
+             zeroed them): frames are not tested until the rig reports its commands again"
+        );
+        self.det.commands_unknown(t);
+    }
+
+    /// Records the active session's exit STOP (see [`crate::session`]);
+    /// nothing without a recording.
+    pub fn record_exit_stop(&mut self, stop: &crate::session::ExitStop) -> Result<(), LiveError> {
+        if let Some(r) = &mut self.recorder {
+            r.push_exit_stop(stop)?;
+        }
+        Ok(())
+    }
+
     /// Camera time of the last event handled, s (-inf before the first).
     pub fn last_t_s(&self) -> f64 {
         self.last_t_s
@@ -264,6 +242,16 @@ impl Pipeline {
                 }
                 if let Some(o) = &mut self.observer {
                     o.observe(Observed::Command { t_s: t, counts });
+                }
+                Vec::new()
+            }
+            Event::Air { t_s, air_c } => {
+                let t = t_s.max(self.last_t_s);
+                self.last_t_s = t;
+                self.det.air(t, air_c);
+                self.counters.air_samples += 1;
+                if let Some(r) = &mut self.recorder {
+                    r.push_air(t, air_c)?;
                 }
                 Vec::new()
             }

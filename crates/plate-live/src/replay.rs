@@ -1,7 +1,8 @@
 //! Replay: a recording fed through the pipeline as if it were live.
 //!
-//! Frames and command rows are merged in time order (a command at the same
-//! time as a frame goes first: it took effect at that instant). Only the 16
+//! Frames, command rows and the air samples of `/ambient` (when the
+//! recording has them) are merged in time order (a command or an air sample
+//! at the same time as a frame goes first: it took effect at that instant). Only the 16
 //! measurement pixels are read, in blocks of [`POINT_BLOCK_FRAMES`] frames,
 //! unless the session is recorded, which needs whole frames (read in blocks
 //! of [`FRAME_BLOCK_FRAMES`]). Where consecutive frames are further apart
@@ -52,6 +53,8 @@ pub struct ReplaySource {
     dropout_after_s: f64,
     next_frame: usize,
     next_command: usize,
+    next_air: usize,
+    use_air: bool,
     pending_tick: Option<f64>,
     block_start: usize,
     block_points: Vec<[f64; N_PATCHES]>,
@@ -82,12 +85,27 @@ impl ReplaySource {
             dropout_after_s,
             next_frame: 0,
             next_command: 0,
+            next_air: 0,
+            use_air: true,
             pending_tick: None,
             block_start: 0,
             block_points: Vec::new(),
             block_pixels: Vec::new(),
             frame_len: w * h,
         })
+    }
+
+    /// Whether the recording's `/ambient` (when it has one) is handed on as
+    /// [`Event::Air`] (the default), or the parameters' constant ambient is
+    /// kept.
+    pub fn with_air(mut self, use_air: bool) -> Self {
+        self.use_air = use_air;
+        self
+    }
+
+    /// Samples of the recording's `/ambient` the replay hands on (0 without one or when off).
+    pub fn air_samples(&self) -> usize {
+        if self.use_air { self.rec.ambient().map_or(0, |(t, _)| t.len()) } else { 0 }
     }
 
     /// The recording.
@@ -101,13 +119,20 @@ impl ReplaySource {
         let t_cmd = ctimes.get(self.next_command).copied().unwrap_or(f64::INFINITY);
         let t_frame = self.rec.frame_times().get(self.next_frame).copied().unwrap_or(f64::INFINITY);
         let t_tick = self.pending_tick.unwrap_or(f64::INFINITY);
-        if t_cmd.is_infinite() && t_frame.is_infinite() && t_tick.is_infinite() {
+        let air = if self.use_air { self.rec.ambient() } else { None };
+        let air_next = air.and_then(|(t, v)| Some((*t.get(self.next_air)?, *v.get(self.next_air)?)));
+        let t_air = air_next.map_or(f64::INFINITY, |(t, _)| t);
+        if t_cmd.is_infinite() && t_frame.is_infinite() && t_tick.is_infinite() && t_air.is_infinite() {
             return Ok(None);
         }
-        if t_cmd <= t_tick && t_cmd <= t_frame {
+        if t_cmd <= t_tick && t_cmd <= t_frame && t_cmd <= t_air {
             let ev = Event::Command { t_s: t_cmd, counts: crows[self.next_command] };
             self.next_command += 1;
             return Ok(Some(ev));
+        }
+        if let Some((t_s, air_c)) = air_next.filter(|_| t_air <= t_tick && t_air <= t_frame) {
+            self.next_air += 1;
+            return Ok(Some(Event::Air { t_s, air_c }));
         }
         if t_tick <= t_frame {
             self.pending_tick = None;
@@ -252,5 +277,67 @@ mod pacing_tests {
         assert_eq!(due - now, Duration::from_secs(5));
         // An event before the first one is due at once.
         assert_eq!(paced_due(now, 1.0, 2.0, 2.0).unwrap(), now);
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod air_tests {
+    use super::*;
+    use plate_io::recording::{RecordingMeta, RecordingWriter};
+    use plate_model::{CameraMapping, RigParams};
+
+    /// A recording of 3 frames (t = 0, 1, 2 s), a command at 1 s and air
+    /// samples at 0, 1 and 1.5 s.
+    fn recording(path: &std::path::Path) {
+        let meta = RecordingMeta::for_rig(
+            &RigParams::default(),
+            &CameraMapping::default(),
+            "test",
+            "2026-12-17T00:00:00Z",
+        );
+        let mut w = RecordingWriter::create(path, &meta).unwrap();
+        let px = vec![30_000u16; (meta.camera.width * meta.camera.height) as usize];
+        for k in 0..3u32 {
+            w.push_frame(f64::from(k), k, 0, &px).unwrap();
+        }
+        w.push_command(1.0, &[100; N_PATCHES]).unwrap();
+        for (t, a) in [(0.0, 21.0), (1.0, 22.0), (1.5, 23.0)] {
+            w.push_ambient(t, a).unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    fn kinds(src: &mut ReplaySource) -> Vec<String> {
+        let mut out = Vec::new();
+        while let Some(ev) = src.next_event().unwrap() {
+            out.push(match ev {
+                Event::Frame(f) => format!("frame {}", f.t_s),
+                Event::Command { t_s, .. } => format!("command {t_s}"),
+                Event::Air { t_s, air_c } => format!("air {t_s} {air_c}"),
+                Event::Tick { t_s } => format!("tick {t_s}"),
+            });
+        }
+        out
+    }
+
+    #[test]
+    fn air_samples_are_merged_in_time_order_before_a_frame_of_the_same_time() {
+        let path = std::env::temp_dir().join(format!("plate-live-air-{}.h5", std::process::id()));
+        recording(&path);
+        let pixels = [(40, 30); N_PATCHES];
+        let mut src = ReplaySource::new(RecordingReader::open(&path).unwrap(), pixels, false, 10.0).unwrap();
+        assert_eq!(src.air_samples(), 3);
+        assert_eq!(
+            kinds(&mut src),
+            ["air 0 21", "frame 0", "command 1", "air 1 22", "frame 1", "air 1.5 23", "frame 2"]
+        );
+        // Off: the parameters' air is kept, nothing of /ambient is handed on.
+        let mut off = ReplaySource::new(RecordingReader::open(&path).unwrap(), pixels, false, 10.0)
+            .unwrap()
+            .with_air(false);
+        assert_eq!(off.air_samples(), 0);
+        assert_eq!(kinds(&mut off), ["frame 0", "command 1", "frame 1", "frame 2"]);
+        let _ = std::fs::remove_file(&path);
     }
 }

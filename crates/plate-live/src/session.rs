@@ -8,6 +8,17 @@
 //! `predicted_c` [N, 16], `residual_k` [N, 16] (NaN for frames the detector
 //! skipped) and, in the live modes, `receive_time_s` [N, 1] (the runner's
 //! monotonic receive time, s since it started).
+//!
+//! Active mode adds `/twin/exit_stop`, one row for the STOP the runner sent
+//! on its way out ([`ExitStop`]): `time` [1] (when it was first tried),
+//! `confirmed` [1, 1] (1: the rig confirmed zeros, which are then the last
+//! `/actuators` row; 0: it did not answer), `stops_sent` [1, 1],
+//! `last_line_s` [1, 1] (the last line the runner handed the actuator
+//! link; NaN if none) and `watchdog_zeroed_by_s` [1, 1] (unconfirmed only,
+//! else NaN: `last_line_s` plus the protocol's 2 s watchdog period, when the
+//! rig has zeroed the modules by itself at the latest). `/actuators` itself
+//! keeps only what the rig reported applied, as the spec defines it: an
+//! unconfirmed STOP adds no row there.
 
 use plate_io::recording::{RecordingError, RecordingMeta, RecordingWriter};
 use plate_model::N_PATCHES;
@@ -19,6 +30,34 @@ pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
 /// Group of the twin's own datasets.
 pub const TWIN_GROUP: &str = "twin";
+
+/// Table of the exit STOP, under [`TWIN_GROUP`].
+pub const EXIT_STOP_TABLE: &str = "/twin/exit_stop";
+
+/// The rig's watchdog period of spec/rig-protocol.md (its default), s: a rig
+/// that hears no line for this long sets every command to 0.
+pub const WATCHDOG_PERIOD_S: f64 = 2.0;
+
+/// What is known of the STOP sent on the way out of an active session.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExitStop {
+    /// Session time at which it was first tried, s.
+    pub t_s: f64,
+    /// The rig confirmed zeros (an `APPLIED` of zeros or the STOP's `OK`).
+    pub confirmed: bool,
+    /// STOP lines handed to the link.
+    pub stops_sent: u32,
+    /// Session time of the last line handed to the link (None: none was).
+    pub last_line_s: Option<f64>,
+}
+
+impl ExitStop {
+    /// Unconfirmed: when the rig's watchdog has zeroed the modules at the
+    /// latest (the last line it can have heard plus its period), s.
+    pub fn watchdog_zeroed_by_s(&self) -> Option<f64> {
+        if self.confirmed { None } else { self.last_line_s.map(|t| t + WATCHDOG_PERIOD_S) }
+    }
+}
 
 /// Streams a session into a recording.
 pub struct SessionRecorder {
@@ -69,6 +108,13 @@ impl SessionRecorder {
         self.maybe_flush()
     }
 
+    /// Appends an air temperature sample to `/ambient` (times in order, as
+    /// the pipeline hands them).
+    pub fn push_air(&mut self, t_s: f64, air_c: f64) -> Result<(), RecordingError> {
+        self.writer.push_ambient(t_s, air_c)?;
+        self.maybe_flush()
+    }
+
     /// Appends a frame and the twin's row for it (a missing receive time is
     /// written as NaN when the table has the column).
     pub fn push_frame(
@@ -87,6 +133,24 @@ impl SessionRecorder {
         let n = if self.with_receive { 3 } else { 2 };
         self.writer.push_extra_row(self.twin, t_s, &row[..n])?;
         self.maybe_flush()
+    }
+
+    /// Writes the exit STOP's row in `/twin/exit_stop` and flushes: it is
+    /// the session's last word on what the rig holds.
+    pub fn push_exit_stop(&mut self, stop: &ExitStop) -> Result<(), RecordingError> {
+        let one = |x: f64| [x];
+        let columns = [("confirmed", 1), ("stops_sent", 1), ("last_line_s", 1), ("watchdog_zeroed_by_s", 1)];
+        let table = self.writer.create_extra_table(EXIT_STOP_TABLE, &columns)?;
+        let row = [
+            one(if stop.confirmed { 1.0 } else { 0.0 }),
+            one(f64::from(stop.stops_sent)),
+            one(stop.last_line_s.unwrap_or(f64::NAN)),
+            one(stop.watchdog_zeroed_by_s().unwrap_or(f64::NAN)),
+        ];
+        let refs: Vec<&[f64]> = row.iter().map(|r| r.as_slice()).collect();
+        self.writer.push_extra_row(table, stop.t_s, &refs)?;
+        self.last_flush = Instant::now();
+        self.writer.flush()
     }
 
     /// Flushes if the last flush is [`FLUSH_EVERY`] ago (call it when idle too).

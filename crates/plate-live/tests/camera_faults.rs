@@ -56,6 +56,7 @@ fn session(script: impl FnOnce(&CameraServer, (u32, u32)) -> u64) -> (Counters, 
         point_pixels: det.shadow().point_pixels(),
         camera_timeout: Duration::from_secs(3),
         max_temp_c: 80.0,
+        rig_gone_after: None,
     };
     let tap_addr = tap.local_addr().to_string();
     let stop = Arc::new(AtomicBool::new(false));

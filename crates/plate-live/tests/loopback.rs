@@ -7,192 +7,17 @@
 
 #![allow(clippy::unwrap_used)]
 
-use plate_fdi::{Alarm, AlarmEvent, parse_alarm_lines};
+mod common;
+
+use common::*;
+use plate_fdi::AlarmEvent;
 use plate_io::recording::RecordingReader;
-use plate_live::{Control, Counters, LiveOptions, Outcome, Pipeline, SessionRecorder, StatusLine};
-use plate_model::{N_PATCHES, Scenario};
-use plate_sim::{NullRecorder, Simulation};
-use rig_emulator::{Emulator, EmulatorOptions};
+use plate_live::{Control, LiveOptions, Outcome, Pipeline, StatusLine};
+use plate_model::N_PATCHES;
 use rig_link::actuator_client::{ActuatorClient, RigEvent, Transport};
 use rig_link::actuator_wire::{HostLine, RigLine};
-use std::io::Write;
-use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
-
-const SPEED: f64 = 20.0;
-
-/// The kit's small 16 x 16 plate with `extra` TOML appended, written to
-/// `dir`, loaded.
-fn scenario(dir: &Path, duration_s: f64, extra: &str) -> (Scenario, PathBuf) {
-    let path = dir.join("scenario.toml");
-    std::fs::write(&path, plate_test_kit::small_plate_toml("loopback", 16, duration_s, extra)).unwrap();
-    (plate_io::load_scenario(&path, &[]).unwrap(), path)
-}
-
-const PI: &str = plate_test_kit::PI_AT_8K;
-
-/// An emulator serving `s` on a thread until stopped.
-struct Emu {
-    camera: SocketAddr,
-    actuator: SocketAddr,
-    tap: SocketAddr,
-    stop: Arc<AtomicBool>,
-    thread: JoinHandle<Emulator>,
-}
-
-impl Emu {
-    /// Binds (ports 0: ephemeral) and runs. `watchdog_ms = 0` disables the
-    /// watchdog, so that commands going to 0 prove a STOP.
-    fn start(s: &Scenario, internal_control: bool, watchdog_ms: u32, addrs: Option<[SocketAddr; 3]>) -> Emu {
-        let a = |i: usize| addrs.map_or("127.0.0.1:0".to_string(), |a| a[i].to_string());
-        let opts = EmulatorOptions {
-            camera_listen: a(0),
-            actuator_listen: a(1),
-            tap_listen: a(2),
-            speed: SPEED,
-            internal_control,
-            watchdog_ms,
-            ..EmulatorOptions::default()
-        };
-        let sim = Simulation::new(s, None).unwrap();
-        // A restarted emulator rebinds the ports the old one just closed.
-        let deadline = Instant::now() + Duration::from_secs(10);
-        let mut emu = loop {
-            match Emulator::new(sim.clone_for_test(), opts.clone()) {
-                Ok(e) => break e,
-                Err(e) if Instant::now() < deadline => {
-                    let _ = e;
-                    std::thread::sleep(Duration::from_millis(50));
-                }
-                Err(e) => panic!("emulator cannot start: {e}"),
-            }
-        };
-        let (camera, actuator, tap) = (emu.camera_addr(), emu.actuator_addr(), emu.tap_addr());
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = stop.clone();
-        let thread = std::thread::spawn(move || {
-            emu.run(&mut NullRecorder, &flag, &mut |_| {}).unwrap();
-            emu
-        });
-        Emu { camera, actuator, tap, stop, thread }
-    }
-
-    fn addrs(&self) -> [SocketAddr; 3] {
-        [self.camera, self.actuator, self.tap]
-    }
-
-    /// Stops the emulation and closes its sockets (as a killed process would).
-    fn kill(self) -> Emulator {
-        self.stop.store(true, Ordering::Relaxed);
-        self.thread.join().unwrap()
-    }
-}
-
-/// Building a simulation twice from one scenario.
-trait CloneForTest {
-    fn clone_for_test(&self) -> Simulation;
-}
-impl CloneForTest for Simulation {
-    fn clone_for_test(&self) -> Simulation {
-        Simulation::new(self.scenario(), None).unwrap()
-    }
-}
-
-/// Alarm lines collected in memory.
-#[derive(Clone, Default)]
-struct Shared(Arc<Mutex<Vec<u8>>>);
-impl Write for Shared {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(b);
-        Ok(b.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-impl Shared {
-    fn alarms(&self) -> Vec<Alarm> {
-        parse_alarm_lines(&String::from_utf8_lossy(&self.0.lock().unwrap())).unwrap()
-    }
-}
-
-struct Runner {
-    alarms: Shared,
-    stop: Arc<AtomicBool>,
-    thread: JoinHandle<(Outcome, Counters)>,
-}
-
-enum Mode {
-    Passive(SocketAddr),
-    Active(Box<Scenario>, SocketAddr),
-}
-
-/// Starts a session against `camera` with the scenario's rig and mapping,
-/// recording to `record` if given, for `duration_s` of camera time.
-fn run(
-    s: &Scenario,
-    camera: SocketAddr,
-    mode: Mode,
-    record: Option<PathBuf>,
-    duration_s: f64,
-    opts_edit: impl FnOnce(&mut LiveOptions),
-) -> Runner {
-    let rig = s.rig();
-    let mapping = s.camera.mapping();
-    let det = plate_live::build_detector(&rig, &mapping, 16, 16).unwrap();
-    let mut opts = LiveOptions {
-        camera_addr: camera.to_string(),
-        image_size: (mapping.width, mapping.height),
-        point_pixels: det.shadow().point_pixels(),
-        camera_timeout: Duration::from_secs(3),
-        max_temp_c: 60.0,
-    };
-    opts_edit(&mut opts);
-    let recorder = record.map(|p| {
-        let meta = plate_live::session_meta(&rig, &mapping, "rig", "2026-12-13T00:00:00Z", "test", (16, 16));
-        SessionRecorder::create(&p, &meta, true).unwrap()
-    });
-    let alarms = Shared::default();
-    let mut pipe = Pipeline::new(det, Box::new(alarms.clone()), recorder);
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let thread = std::thread::spawn(move || {
-        let mut on_status = |_: &StatusLine| {};
-        let mut ctl = Control {
-            stop: &flag,
-            duration_s: Some(duration_s),
-            status_every: None,
-            on_status: &mut on_status,
-        };
-        let outcome = match mode {
-            Mode::Passive(tap) => plate_live::run_passive(&opts, &tap.to_string(), &mut pipe, &mut ctl),
-            Mode::Active(sc, act) => {
-                plate_live::run_active(&opts, Transport::Tcp(act.to_string()), &sc, &mut pipe, &mut ctl)
-            }
-        };
-        (outcome.unwrap(), pipe.finish().unwrap())
-    });
-    Runner { alarms, stop, thread }
-}
-
-/// Waits for the runner to end by itself (its duration), within `limit`.
-fn join(r: Runner, limit: Duration) -> (Outcome, Counters, Vec<Alarm>) {
-    let deadline = Instant::now() + limit;
-    while !r.thread.is_finished() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    r.stop.store(true, Ordering::Relaxed);
-    let (o, c) = r.thread.join().unwrap();
-    (o, c, r.alarms.alarms())
-}
-
-fn raised(alarms: &[Alarm], kind: &str) -> Vec<Alarm> {
-    alarms.iter().filter(|a| a.event == AlarmEvent::Raise && a.kind.as_str() == kind).cloned().collect()
-}
 
 #[test]
 fn passive_mode_follows_an_internally_controlled_rig_and_isolates_an_injected_fault() {
@@ -301,6 +126,14 @@ fn active_mode_drives_the_rig_survives_an_emulator_restart_and_stops_it_on_exit(
         "no command applied after the restart"
     );
     assert!(r.read_extra_f64("/twin", "predicted_c").unwrap().is_some());
+    // The rig answered the exit STOP: confirmed, its zeros the last row.
+    assert_eq!(rows.last(), Some(&[0; N_PATCHES]), "the exit STOP's zeros are not the last row");
+    let (confirmed, _) =
+        r.read_extra_f64(plate_live::session::EXIT_STOP_TABLE, "confirmed").unwrap().unwrap();
+    assert_eq!(confirmed, vec![1.0], "the exit STOP not recorded as confirmed");
+    let (zeroed, _) =
+        r.read_extra_f64(plate_live::session::EXIT_STOP_TABLE, "watchdog_zeroed_by_s").unwrap().unwrap();
+    assert!(zeroed[0].is_nan(), "a confirmed STOP needs no watchdog: {zeroed:?}");
 }
 
 #[test]
@@ -340,6 +173,7 @@ fn a_panic_in_the_run_loop_still_stops_the_rig() {
         point_pixels: det.shadow().point_pixels(),
         camera_timeout: Duration::from_secs(3),
         max_temp_c: 80.0,
+        rig_gone_after: None,
     };
     // The tap reports every change the rig makes (connected before the runner).
     let tap = rig_link::actuator_client::TapClient::spawn(emu.tap.to_string());

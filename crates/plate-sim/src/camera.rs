@@ -29,6 +29,17 @@ fn round_half_away(x: f64) -> f64 {
     }
 }
 
+/// A pixel's counts from its noise-free value, the offset and the noise
+/// (K), quantized by `q` K when `q` > 0.
+#[inline]
+fn pixel_counts(clean_c: f64, bias_k: f64, noise_k: f64, q: f64) -> u16 {
+    let mut v = clean_c + bias_k + noise_k;
+    if q > 0.0 {
+        v = round_half_away(v / q) * q;
+    }
+    round_half_away((v + KELVIN_OFFSET) * 100.0).clamp(0.0, u16::MAX as f64) as u16
+}
+
 /// One flat-field correction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FfcEvent {
@@ -83,6 +94,10 @@ pub struct CameraSim {
     clean: Vec<f64>,
     last_image: Vec<u16>,
     was_frozen: bool,
+    /// [`CameraSim::capture_points`]: the noise generator before the last
+    /// rendered frame's draws, and that frame's offset, K.
+    lazy: Option<(Xoshiro256PlusPlus, f64)>,
+    point_counts: Vec<u16>,
 }
 
 impl CameraSim {
@@ -154,6 +169,8 @@ impl CameraSim {
             clean: vec![0.0; (params.width * params.height) as usize],
             last_image: vec![0; (params.width * params.height) as usize],
             was_frozen: false,
+            lazy: None,
+            point_counts: Vec::new(),
         };
         cam.next_time_s = cam.frame_time(0);
         cam
@@ -227,6 +244,24 @@ impl CameraSim {
     /// Takes the frame due now from the plate field (deg C, cells first);
     /// None when a dropout fault hides it. Advances to the next frame time.
     pub fn capture(&mut self, grid: &Grid, field_c: &[f64]) -> Option<Frame> {
+        let (t, frame_id, fl) = self.begin_frame()?;
+        if fl & flags::FFC_IN_PROGRESS != 0 {
+            return Some(Frame { time_s: t, frame_id, flags: fl, pixels: self.last_image.clone() });
+        }
+        self.footprints.render(grid, field_c, self.background_c, &mut self.clean);
+        let bias = self.bias_k(t);
+        let (sigma, q) = (self.params.noise_std_k, self.params.quantization_k);
+        for (px, &clean) in self.last_image.iter_mut().zip(&self.clean) {
+            let noise: f64 =
+                if sigma > 0.0 { sigma * self.noise_rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
+            *px = pixel_counts(clean, bias, noise, q);
+        }
+        Some(Frame { time_s: t, frame_id, flags: fl, pixels: self.last_image.clone() })
+    }
+
+    /// The frame's time, id and flags, or None in a dropout; advances to
+    /// the next frame. Sets the FFC state (`was_frozen`).
+    fn begin_frame(&mut self) -> Option<(f64, u32, u16)> {
         let t = self.next_time_s;
         self.next_index += 1;
         self.next_time_s = self.frame_time(self.next_index);
@@ -244,33 +279,85 @@ impl CameraSim {
         if frozen {
             fl |= flags::FFC_IN_PROGRESS;
             self.was_frozen = true;
-            return Some(Frame { time_s: t, frame_id, flags: fl, pixels: self.last_image.clone() });
-        }
-        if self.was_frozen {
+        } else if self.was_frozen {
             fl |= flags::FFC_FINISHED;
             self.was_frozen = false;
         }
-        self.footprints.render(grid, field_c, self.background_c, &mut self.clean);
-        let bias: f64 = self.params.bias_k
-            + self.ffc_offset_k(t)
+        Some((t, frame_id, fl))
+    }
+
+    /// The offset of every pixel at `t_s` (bias, FFC offsets, bias faults), K.
+    fn bias_k(&self, t_s: f64) -> f64 {
+        self.params.bias_k
+            + self.ffc_offset_k(t_s)
             + self
                 .faults
                 .iter()
-                .filter(|f| f.kind == FaultKind::CameraBias && f.active_at(t))
+                .filter(|f| f.kind == FaultKind::CameraBias && f.active_at(t_s))
                 .map(|f| f.magnitude)
-                .sum::<f64>();
-        let sigma = self.params.noise_std_k;
-        let q = self.params.quantization_k;
-        for (px, &clean) in self.last_image.iter_mut().zip(&self.clean) {
-            let noise: f64 =
-                if sigma > 0.0 { sigma * self.noise_rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
-            let mut v = clean + bias + noise;
-            if q > 0.0 {
-                v = round_half_away(v / q) * q;
+                .sum::<f64>()
+    }
+
+    /// [`Self::capture`] without the image: only the counts at `pixels`
+    /// (row-major indices) from their noise-free values `clean_c`, deg C.
+    /// Every pixel's noise is still drawn, so the noise stream stays where
+    /// a whole frame would leave it, and the counts are those a whole frame
+    /// of the same noise-free values has there. The frame's `pixels` are
+    /// empty; [`Self::point_counts`] has the points and
+    /// [`Self::lazy_image`] builds the image of the last rendered frame. A
+    /// frozen frame (FFC) repeats the last counts.
+    pub fn capture_points(&mut self, pixels: &[usize], clean_c: &[f64]) -> Option<Frame> {
+        let (t, frame_id, fl) = self.begin_frame()?;
+        if fl & flags::FFC_IN_PROGRESS == 0 {
+            let bias = self.bias_k(t);
+            self.lazy = Some((self.noise_rng.clone(), bias));
+            let (sigma, q) = (self.params.noise_std_k, self.params.quantization_k);
+            let mut noise = vec![0.0; pixels.len()];
+            if sigma > 0.0 {
+                let n = self.last_image.len();
+                let mut order: Vec<usize> = (0..pixels.len()).collect();
+                order.sort_by_key(|&k| pixels[k]);
+                let mut next = order.iter().peekable();
+                for i in 0..n {
+                    let z: f64 = self.noise_rng.sample(StandardNormal);
+                    while let Some(&&k) = next.peek().filter(|&&&k| pixels[k] == i) {
+                        noise[k] = sigma * z;
+                        next.next();
+                    }
+                }
             }
-            *px = round_half_away((v + KELVIN_OFFSET) * 100.0).clamp(0.0, u16::MAX as f64) as u16;
+            self.point_counts.clear();
+            self.point_counts.extend(clean_c.iter().zip(&noise).map(|(&c, &z)| pixel_counts(c, bias, z, q)));
         }
-        Some(Frame { time_s: t, frame_id, flags: fl, pixels: self.last_image.clone() })
+        Some(Frame { time_s: t, frame_id, flags: fl, pixels: Vec::new() })
+    }
+
+    /// Counts at the points of the last [`Self::capture_points`] frame.
+    pub fn point_counts(&self) -> &[u16] {
+        &self.point_counts
+    }
+
+    /// The whole image of the last frame [`Self::capture_points`] rendered
+    /// (the one a frozen frame repeats), from the noise-free image `clean_c`
+    /// of its time: its noise drawn again from where the generator stood
+    /// then. The points' pixels get [`Self::point_counts`] (the same counts
+    /// but for a last-bit difference between the two ways of summing a
+    /// pixel). None before such a frame.
+    pub fn lazy_image(&self, clean_c: &[f64], pixels: &[usize]) -> Option<Vec<u16>> {
+        let (rng, bias) = self.lazy.as_ref()?;
+        let mut rng = rng.clone();
+        let (sigma, q) = (self.params.noise_std_k, self.params.quantization_k);
+        let mut out: Vec<u16> = clean_c
+            .iter()
+            .map(|&c| {
+                let noise: f64 = if sigma > 0.0 { sigma * rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
+                pixel_counts(c, *bias, noise, q)
+            })
+            .collect();
+        for (&i, &c) in pixels.iter().zip(&self.point_counts) {
+            out[i] = c;
+        }
+        Some(out)
     }
 
     /// The pixel footprints (for noise-free point values).

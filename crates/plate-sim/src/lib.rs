@@ -17,6 +17,7 @@
 
 pub mod ambient;
 pub mod camera;
+pub mod file_recorder;
 
 use ambient::AmbientPath;
 use camera::{CameraSim, Frame};
@@ -53,6 +54,23 @@ pub trait Recorder {
     /// Called after every frame (or event); `Break` stops the run cleanly.
     fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
         ControlFlow::Continue(())
+    }
+    /// Whether [`Self::truth`] should be called (it costs one more render of
+    /// the image per frame): a view of the emulated rig's own state.
+    fn wants_truth(&self) -> bool {
+        false
+    }
+    /// The noise-free view at a frame's time, just before [`Self::frame`]
+    /// (only when [`Self::wants_truth`]): the camera's image as its optics
+    /// see the plate (deg C per pixel, row-major; no bias, FFC offset,
+    /// freeze, noise or quantization) and the 16 points read from it.
+    fn truth(
+        &mut self,
+        _t_s: f64,
+        _points_c: &[f64; N_PATCHES],
+        _image_c: &[f64],
+    ) -> Result<(), RecorderError> {
+        Ok(())
     }
 }
 
@@ -159,6 +177,22 @@ pub struct Simulation {
     tracking_sum: f64,
     tracking_n: u64,
     started: bool,
+    /// The noise-free image for [`Recorder::truth`] (empty until asked for).
+    truth_image_c: Vec<f64>,
+    /// Frames synthesized lazily (see [`Simulation::set_lazy_frames`]).
+    lazy: Option<LazyFrames>,
+}
+
+/// What [`Simulation::last_frame_pixels`] needs to build the last frame.
+struct LazyFrames {
+    /// Row-major pixel index of each measurement point.
+    pixels: Vec<usize>,
+    /// The plate's state at the last rendered frame: the modal coordinates
+    /// (reduced) or the whole state (full), and the camera's background then.
+    state: Vec<f64>,
+    background_c: f64,
+    /// Whether a frame has been rendered.
+    rendered: bool,
 }
 
 /// Events closer than this are one event, s.
@@ -270,6 +304,8 @@ impl Simulation {
             tracking_sum: 0.0,
             tracking_n: 0,
             started: false,
+            truth_image_c: Vec::new(),
+            lazy: None,
         })
     }
 
@@ -420,6 +456,85 @@ impl Simulation {
         labels
     }
 
+    /// Synthesizes camera frames lazily from now on (call before the first
+    /// [`Self::advance_to`]; no effect without a camera): each frame's
+    /// noise-free values are taken at the 16 measurement pixels only (the
+    /// reduced model's outputs, no reconstruction of the field), the noise
+    /// of every pixel is still drawn, so the random stream and the points
+    /// are what a whole frame gives, and the recorder gets frames with no
+    /// pixels. [`Self::last_frame_pixels`] builds the last frame's image on
+    /// demand, [`Self::last_frame_points_c`] has its points. For a caller
+    /// that reads points every frame and images seldom (`plate_twin.Twin`).
+    pub fn set_lazy_frames(&mut self) {
+        let Some(cam) = &self.camera else { return };
+        let width = cam.size().0;
+        let pts = self
+            .scenario
+            .camera
+            .mapping()
+            .point_pixels(&self.rig.plate, &self.rig.patches.centres(&self.rig.plate));
+        let pixels = pts.iter().map(|&(c, r)| r * width + c).collect();
+        self.lazy = Some(LazyFrames { pixels, state: Vec::new(), background_c: 0.0, rendered: false });
+    }
+
+    /// The 16 points of the last frame, deg C, in lazy mode (None before a frame).
+    pub fn last_frame_points_c(&self) -> Option<[f64; N_PATCHES]> {
+        let counts = self.camera.as_ref()?.point_counts();
+        (counts.len() == N_PATCHES)
+            .then(|| std::array::from_fn(|p| counts[p] as f64 / 100.0 - plate_model::KELVIN_OFFSET))
+    }
+
+    /// The image of the last frame in lazy mode (row-major counts; the
+    /// frozen frames of an FFC repeat the last rendered one), built now;
+    /// None before a frame or when not lazy.
+    pub fn last_frame_pixels(&self) -> Option<Vec<u16>> {
+        let (lazy, cam) = (self.lazy.as_ref()?, self.camera.as_ref()?);
+        if !lazy.rendered {
+            return None;
+        }
+        let mut state = vec![0.0; self.op.n_states()];
+        match &self.integ {
+            // Cannot fail: the lengths are the model's.
+            Integrator::Reduced { model, .. } => model.reconstruct_coords(&lazy.state, &mut state).ok()?,
+            Integrator::Full { .. } => state.copy_from_slice(&lazy.state),
+        }
+        let (w, h) = cam.size();
+        let mut clean = vec![0.0; w * h];
+        cam.footprints().render(&self.grid, &state[..self.grid.n_cells()], lazy.background_c, &mut clean);
+        cam.lazy_image(&clean, &lazy.pixels)
+    }
+
+    /// Noise-free values at the measurement pixels now, without
+    /// reconstructing the reduced model's field when it is stale.
+    fn points_fast_c(&mut self) -> [f64; N_PATCHES] {
+        match &self.integ {
+            Integrator::Reduced { model, z } if !self.state_fresh => {
+                let mut out = [0.0; N_PATCHES];
+                model.outputs(z, &mut out);
+                let bg = self.camera.as_ref().map_or(0.0, CameraSim::background_c);
+                std::array::from_fn(|p| out[p] + self.point_background[p] * bg)
+            }
+            _ => self.points_c(),
+        }
+    }
+
+    /// The lazy frame due now (see [`Self::set_lazy_frames`]).
+    fn capture_lazy(&mut self) -> Option<Frame> {
+        let clean = self.points_fast_c();
+        let (lazy, cam) = (self.lazy.as_mut()?, self.camera.as_mut()?);
+        let frame = cam.capture_points(&lazy.pixels, &clean)?;
+        if frame.flags & plate_model::frame_flags::FFC_IN_PROGRESS == 0 {
+            lazy.state.clear();
+            match &self.integ {
+                Integrator::Reduced { z, .. } => lazy.state.extend_from_slice(z.coords()),
+                Integrator::Full { .. } => lazy.state.extend_from_slice(&self.state),
+            }
+            lazy.background_c = cam.background_c();
+            lazy.rendered = true;
+        }
+        Some(frame)
+    }
+
     /// The plate's cell temperatures now, deg C.
     pub fn field_c(&mut self) -> &[f64] {
         self.refresh_state();
@@ -533,7 +648,24 @@ impl Simulation {
             self.next_ambient_record_s = ((t + EVENT_EPS_S) / dt).floor() * dt + dt;
         }
         let frame_due = self.camera.as_ref().is_some_and(|c| c.next_frame_time_s() <= t + EVENT_EPS_S);
-        if frame_due {
+        if frame_due && self.lazy.is_some() {
+            if let Some(cam) = self.camera.as_mut().filter(|_| !self.ambient.is_constant()) {
+                cam.set_ambient_c(self.ambient.temperature_c(t));
+            }
+            match self.capture_lazy() {
+                Some(frame) => {
+                    let pts = self.last_frame_points_c();
+                    self.measured = std::array::from_fn(|p| pts.map(|v| v[p]));
+                    self.measured_flags = frame.flags;
+                    self.summary.frames += 1;
+                    rec.frame(&frame).map_err(rec_err)?;
+                }
+                None => {
+                    self.measured = [None; N_PATCHES];
+                    self.measured_flags = 0;
+                }
+            }
+        } else if frame_due {
             self.refresh_state();
             let cam = self.camera.as_mut().expect("frame_due implies a camera");
             if !self.ambient.is_constant() {
@@ -549,13 +681,22 @@ impl Simulation {
                 self.measured = std::array::from_fn(|p| Some(frame.pixel_c(width, pts[p].0, pts[p].1)));
                 self.measured_flags = frame.flags;
                 self.summary.frames += 1;
+                if rec.wants_truth() {
+                    let bg = cam.background_c();
+                    let n = self.grid.n_cells();
+                    self.truth_image_c.resize(frame.pixels.len(), 0.0);
+                    cam.footprints().render(&self.grid, &self.state[..n], bg, &mut self.truth_image_c);
+                    let img = &self.truth_image_c;
+                    let points = std::array::from_fn(|p| img[pts[p].1 * width + pts[p].0]);
+                    rec.truth(t, &points, img).map_err(rec_err)?;
+                }
                 rec.frame(&frame).map_err(rec_err)?;
             } else {
                 self.measured = [None; N_PATCHES];
                 self.measured_flags = 0;
             }
         }
-        let points = self.points_c();
+        let points = if self.lazy.is_some() { self.points_fast_c() } else { self.points_c() };
         for p in 0..N_PATCHES {
             self.summary.peak_points_c[p] = self.summary.peak_points_c[p].max(points[p]);
         }

@@ -499,7 +499,14 @@ impl ReducedModel {
     /// The full field of `z` (all states), for camera synthesis and
     /// inspection. `out_full` must have `n_states()` entries.
     pub fn reconstruct(&self, z: &ReducedState, out_full: &mut [f64]) -> Result<(), SolverError> {
+        self.reconstruct_coords(&z.q, out_full)
+    }
+
+    /// [`Self::reconstruct`] from modal coordinates kept aside (a copy of
+    /// [`ReducedState::coords`]): the same bits.
+    pub fn reconstruct_coords(&self, q: &[f64], out_full: &mut [f64]) -> Result<(), SolverError> {
         check_len("reconstruct out_full", self.n, out_full.len())?;
+        check_len("reconstruct coordinates", self.r, q.len())?;
         // Cells in blocks held in registers across all modes: each cell's
         // sum runs over the modes in the same order as one pass per mode
         // would (so the same bits), without loading and storing the whole
@@ -509,7 +516,7 @@ impl ReducedModel {
         let rows = self.basis_blocked.chunks_exact(RECON_BLOCK * self.r);
         for (out, block) in (&mut blocks).zip(rows) {
             let mut acc = [0.0f64; RECON_BLOCK];
-            for (row, &qi) in block.chunks_exact(RECON_BLOCK).zip(&z.q) {
+            for (row, &qi) in block.chunks_exact(RECON_BLOCK).zip(q) {
                 for (a, &c) in acc.iter_mut().zip(row) {
                     *a += c * qi;
                 }
@@ -519,7 +526,7 @@ impl ReducedModel {
         let tail = blocks.into_remainder();
         let j0 = n - tail.len();
         tail.fill(0.0);
-        for (i, &qi) in z.q.iter().enumerate() {
+        for (i, &qi) in q.iter().enumerate() {
             let col = &self.basis[i * n + j0..(i + 1) * n];
             tail.iter_mut().zip(col).for_each(|(y, c)| *y += c * qi);
         }

@@ -696,6 +696,14 @@ impl Recorder for Tee<'_> {
         self.inner.ambient(t_s, temp_c)
     }
 
+    fn wants_truth(&self) -> bool {
+        self.inner.wants_truth()
+    }
+
+    fn truth(&mut self, t_s: f64, points_c: &[f64; N_PATCHES], image_c: &[f64]) -> Result<(), RecorderError> {
+        self.inner.truth(t_s, points_c, image_c)
+    }
+
     fn progress(&mut self, t_s: f64) -> ControlFlow<()> {
         let flow = self.inner.progress(t_s);
         self.stopped |= flow.is_break();

@@ -25,6 +25,7 @@ use crate::actuator_wire::{
     parse_host_line, parse_rig_line,
 };
 use crate::backoff::{Backoff, StopSignal};
+use crate::tap_probe::{TAP_PROBE_AFTER, TapLiveness};
 use crate::tcp::connect;
 use std::io::{self, Read, Write};
 use std::net::{Shutdown, TcpStream};
@@ -134,6 +135,10 @@ pub struct LinkOptions {
     /// No line for this long declares the link lost and reopens it (None: never,
     /// for a link that may stay quiet, as the tap).
     pub silence_timeout: Option<Duration>,
+    /// Tap only: after this long without a line, a probe connection checks
+    /// that the tap still greets, with the `APPLIED` this one last got
+    /// ([`crate::tap_probe`]); None: never.
+    pub probe_after: Option<Duration>,
 }
 
 impl Default for LinkOptions {
@@ -144,6 +149,7 @@ impl Default for LinkOptions {
             backoff_min: Duration::from_millis(100),
             backoff_max: Duration::from_secs(5),
             silence_timeout: None,
+            probe_after: None,
         }
     }
 }
@@ -349,8 +355,12 @@ impl Link {
         let mut reader = LineReader::new(o.reader);
         let mut got_lines = false;
         let mut last_line = Instant::now();
+        let mut liveness = TapLiveness::new(self.opts.probe_after.filter(|_| !self.writable));
         let reason = loop {
             if let Some(why) = state.trouble() {
+                break why;
+            }
+            if let Err(why) = liveness.check(&self.transport, &self.opts, last_line) {
                 break why;
             }
             if let Some(limit) = self.opts.silence_timeout
@@ -364,7 +374,10 @@ impl Link {
                     got_lines = true;
                     last_line = Instant::now();
                     let ev = match parse_rig_line(&text) {
-                        Ok(line) => RigEvent::Line { line, received: Instant::now() },
+                        Ok(line) => {
+                            liveness.heard(&line);
+                            RigEvent::Line { line, received: Instant::now() }
+                        }
                         Err(e) => {
                             log::debug!("{} {}: malformed line {text:?}: {e}", self.name(), self.transport);
                             RigEvent::Malformed { text, reason: e.to_string() }
@@ -549,9 +562,10 @@ pub struct TapClient {
 }
 
 impl TapClient {
-    /// Starts the client for `addr` (`host:port`) with the default [`LinkOptions`].
+    /// Starts the client for `addr` (`host:port`) with the default [`LinkOptions`]
+    /// and the probe of a quiet tap after [`TAP_PROBE_AFTER`].
     pub fn spawn(addr: String) -> TapClient {
-        Self::spawn_with(addr, LinkOptions::default())
+        Self::spawn_with(addr, LinkOptions { probe_after: Some(TAP_PROBE_AFTER), ..LinkOptions::default() })
     }
 
     /// Starts the client with explicit pacing.

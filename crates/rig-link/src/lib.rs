@@ -105,5 +105,6 @@ pub mod camera_client;
 pub mod camera_wire;
 pub mod firmware;
 pub mod server;
+pub mod tap_probe;
 mod tcp;
 pub use tcp::{KEEPALIVE_IDLE, KEEPALIVE_INTERVAL, KEEPALIVE_PROBES, USER_TIMEOUT};

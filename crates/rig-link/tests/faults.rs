@@ -17,6 +17,7 @@ fn fast(silence: Option<Duration>) -> LinkOptions {
         backoff_min: Duration::from_millis(10),
         backoff_max: Duration::from_millis(50),
         silence_timeout: silence,
+        probe_after: None,
     }
 }
 

@@ -26,6 +26,7 @@ fn fast() -> LinkOptions {
         backoff_min: Duration::from_millis(10),
         backoff_max: Duration::from_millis(50),
         silence_timeout: None,
+        probe_after: None,
     }
 }
 

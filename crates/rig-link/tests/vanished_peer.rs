@@ -81,6 +81,7 @@ fn a_tap_whose_peer_vanishes_is_declared_lost_by_the_keepalive_probes() {
         backoff_min: Duration::from_millis(50),
         backoff_max: Duration::from_millis(200),
         silence_timeout: None,
+        probe_after: None,
     };
     let tap = TapClient::spawn_with("10.213.7.2:5997".to_string(), opts);
     let wait = |what: &str, limit: Duration, pred: &dyn Fn(&RigEvent) -> bool| {

@@ -322,6 +322,14 @@ pub struct EmulateArgs {
     /// Override a scenario value: key.path=value (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Serve the emulated rig's own view (read-only: its camera, its noise-free truth,
+    /// the commands it applied, its faults) at ADDR (default 127.0.0.1:8080; another
+    /// address is said on stderr).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::dashboard::DEFAULT_ADDR)]
+    pub dashboard: Option<String>,
+    /// Keep the page up this many wall seconds after the emulation ends (Ctrl-C ends it sooner).
+    #[arg(long, value_name = "SECONDS", requires = "dashboard", default_value_t = 0.0)]
+    pub dashboard_linger_s: f64,
 }
 
 /// `twin live`: one source of the three (replay, passive, active).
@@ -333,6 +341,10 @@ pub struct LiveArgs {
     /// Replay speed: camera seconds per wall second, or `max`.
     #[arg(long, default_value = "max", value_name = "X|max", requires = "replay")]
     pub speed: String,
+    /// Keep the parameters' constant ambient even when the recording has a
+    /// measured air (`/ambient`); by default the twin follows the measured air.
+    #[arg(long, requires = "replay")]
+    pub ignore_air: bool,
     /// Camera stream address (passive and active modes).
     #[arg(long, value_name = "ADDR", required_unless_present = "replay")]
     pub camera: Option<String>,
@@ -375,7 +387,13 @@ pub struct LiveArgs {
     /// Stop after this much camera time, s.
     #[arg(long, value_name = "SECONDS")]
     pub duration_s: Option<f64>,
-    /// Active mode: no frame for this long (wall) stops the rig.
+    /// End the session (with STOP in active mode) when neither the camera nor the
+    /// tap/actuator link has delivered a frame or a line for this many wall seconds:
+    /// the rig's session is over. Needs no assumption about the camera clock.
+    #[arg(long, value_name = "SECONDS", conflicts_with = "replay")]
+    pub until_rig_gone: Option<f64>,
+    /// Active mode: no live camera image for this long (wall: no frame, or frames with the
+    /// shutter closed or repeating the last image) stops the rig until a live one comes.
     #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
     pub camera_timeout_s: f64,
     /// Active mode: any point above this stops the rig and ends the session, deg C.

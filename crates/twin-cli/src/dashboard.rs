@@ -49,7 +49,12 @@ pub fn start(
         .map_err(|e| log::warn!("dashboard: no twin frame: {e}"))
         .ok();
     let (dash, sink) = Dashboard::start(addr, session, predictor).context("--dashboard")?;
-    let local = dash.local_addr();
+    announce(dash.local_addr());
+    Ok((dash, sink))
+}
+
+/// Says on stderr where the page is, and when it is reachable from other machines.
+pub fn announce(local: std::net::SocketAddr) {
     if local.ip().is_loopback() {
         eprintln!("dashboard: http://{local}/ (read-only)");
     } else {
@@ -59,11 +64,10 @@ pub fn start(
             local.ip()
         );
     }
-    Ok((dash, sink))
 }
 
 /// The controller's setpoints at each of its breakpoints, deg C (NaN: uncontrolled).
-fn setpoints(s: &Scenario) -> Option<Vec<(f64, [f64; N_PATCHES])>> {
+pub fn setpoints(s: &Scenario) -> Option<Vec<(f64, [f64; N_PATCHES])>> {
     let pi = plate_model::PiController::new(s.controller.clone()?);
     let amb = s.losses.ambient_c;
     let mut times: Vec<f64> = s.controller.as_ref()?.setpoints.iter().map(|p| p.t_s).collect();

@@ -4,9 +4,9 @@
 
 use crate::cli::EmulateArgs;
 use crate::progress;
-use crate::recorder::H5Recorder;
 use anyhow::Context;
 use plate_io::recording::WriterOptions;
+use plate_sim::file_recorder::FileRecorder;
 use plate_sim::{NullRecorder, Recorder, Simulation};
 use rig_emulator::{Emulator, EmulatorEvent, EmulatorOptions};
 
@@ -24,7 +24,7 @@ pub fn emulate(args: EmulateArgs) -> anyhow::Result<()> {
                 std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             }
             // Faults can arrive over the link: /labels is written at the end.
-            Some(H5Recorder::create_labels_last(path, &sim, &WriterOptions::default(), stop.clone())?)
+            Some(FileRecorder::create(path, &sim, &WriterOptions::default(), stop.clone(), false)?)
         }
         None => None,
     };
@@ -48,10 +48,39 @@ pub fn emulate(args: EmulateArgs) -> anyhow::Result<()> {
     eprintln!("  camera stream  {}", emu.camera_addr());
     eprintln!("  actuator link  {}", emu.actuator_addr());
     eprintln!("  tap            {}", emu.tap_addr());
-    let mut print = |e: &EmulatorEvent| eprintln!("{e}");
-    let result = match rec.as_mut() {
-        Some(r) => emu.run(r as &mut dyn Recorder, &stop, &mut print),
-        None => emu.run(&mut NullRecorder, &stop, &mut print),
+    let page = match &args.dashboard {
+        Some(addr) => {
+            let sim = emu.simulation();
+            Some(crate::emulate_view::start(
+                addr,
+                &s,
+                &args.scenario,
+                sim,
+                args.speed,
+                args.internal_control,
+            )?)
+        }
+        None => None,
+    };
+    // Faults injected over the link reach the page through this channel.
+    let (injected_tx, injected_rx) = std::sync::mpsc::channel();
+    let mut print = |e: &EmulatorEvent| {
+        if let EmulatorEvent::FaultInjected { fault } = e {
+            let _ = injected_tx.send(*fault);
+        }
+        eprintln!("{e}");
+    };
+    let mut null = NullRecorder;
+    let inner: &mut dyn Recorder = match rec.as_mut() {
+        Some(r) => r,
+        None => &mut null,
+    };
+    let (result, server) = match page {
+        Some((server, sink)) => {
+            let mut view = crate::emulate_view::EmulatorView::new(inner, sink, &s, injected_rx);
+            (emu.run(&mut view, &stop, &mut print), Some(server))
+        }
+        None => (emu.run(inner, &stop, &mut print), None),
     };
     let closed = rec.map(|r| r.finish_with_labels(&emu.labels())).transpose();
     let summary = result?;
@@ -69,5 +98,11 @@ pub fn emulate(args: EmulateArgs) -> anyhow::Result<()> {
             None => String::new(),
         }
     );
+    if let Some(server) = server {
+        if !server.wait_ended(std::time::Duration::from_secs(5)) {
+            eprintln!("dashboard: the page had not caught up with the emulation's end after 5 s");
+        }
+        crate::dashboard::linger(args.dashboard_linger_s, &stop);
+    }
     Ok(())
 }

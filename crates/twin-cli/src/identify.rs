@@ -2,11 +2,11 @@
 //! recording or from the twin itself (`--from-twin`).
 
 use crate::cli::IdentifyArgs;
-use crate::recorder::H5Recorder;
 use anyhow::{Context, bail};
 use plate_calib::{ChannelSelection, IdentifyOptions, InputUnit, ModelKind, WattGains};
 use plate_io::recording::WriterOptions;
 use plate_model::Scenario;
+use plate_sim::file_recorder::FileRecorder;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -73,7 +73,7 @@ fn run_protocol(params: &Path, grid: &str, out: &Path) -> anyhow::Result<()> {
     }
     let mut sim = plate_sim::Simulation::new(&s, None)?;
     let mut rec =
-        H5Recorder::create(out, &sim, &WriterOptions::default(), None, Arc::new(AtomicBool::new(false)))?;
+        FileRecorder::create(out, &sim, &WriterOptions::default(), Arc::new(AtomicBool::new(false)), true)?;
     let res = sim.run(&mut rec);
     rec.finish()?;
     res?;

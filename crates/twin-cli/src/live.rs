@@ -93,7 +93,14 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
         };
         // The page shows whole frames: read them, as a recorded session does.
         let whole = recorder.is_some() || dash.is_some();
-        let mut src = ReplaySource::new(rec, pixels, whole, dropout_s)?;
+        let mut src = ReplaySource::new(rec, pixels, whole, dropout_s)?.with_air(!args.ignore_air);
+        if src.air_samples() > 0 {
+            eprintln!(
+                "the twin follows the recording's measured air (/ambient, {} samples; --ignore-air keeps the parameters' {} deg C)",
+                src.air_samples(),
+                rig.losses.ambient_c
+            );
+        }
         let mut pipe = Pipeline::new(det, alarms_out, recorder);
         if let Some((d, sink)) = dash.take() {
             server = Some(d);
@@ -126,6 +133,10 @@ pub fn live(args: LiveArgs) -> anyhow::Result<()> {
             point_pixels: det.shadow().point_pixels(),
             camera_timeout: seconds(args.camera_timeout_s, "--camera-timeout-s")?,
             max_temp_c: args.max_temp_c,
+            rig_gone_after: match args.until_rig_gone {
+                Some(s) => Some(seconds(s, "--until-rig-gone")?),
+                None => None,
+            },
         };
         let mode = if args.tap.is_some() { "passive" } else { "active" };
         let recorder = match &args.record {
@@ -247,6 +258,9 @@ fn describe(o: &Outcome) -> String {
         Outcome::Finished => "finished".into(),
         Outcome::DurationReached => "duration reached".into(),
         Outcome::Stopped => "stopped".into(),
+        Outcome::RigGone { silent_s } => {
+            format!("ended: no camera frame and no rig line for {silent_s:.1} s (the rig is gone)")
+        }
         Outcome::OverTemperature { t_s, channel, temp_c } => {
             format!("over-temperature at t = {t_s:.2} s: point {channel} read {temp_c:.2} deg C; rig stopped")
         }

@@ -3,10 +3,10 @@
 
 use crate::cli::RunArgs;
 use crate::progress;
-use crate::recorder::H5Recorder;
 use anyhow::{Context, bail};
 use plate_io::recording::WriterOptions;
 use plate_model::Scenario;
+use plate_sim::file_recorder::FileRecorder;
 use plate_sim::{RunSummary, Simulation};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -110,9 +110,15 @@ pub fn run_one(
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let mut sim = Simulation::new(s, None).with_context(|| format!("scenario `{}`", s.name))?;
-    let mut rec = H5Recorder::create(out, &sim, options, bar, stop)?;
+    let mut rec = FileRecorder::create(out, &sim, options, stop, true)?;
+    if let Some(bar) = bar.clone() {
+        rec = rec.on_progress(Box::new(move |t_s| bar.set_position(t_s as u64)));
+    }
     let result = sim.run(&mut rec);
     let closed = rec.finish();
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
     let summary = result.with_context(|| format!("scenario `{}` ({} kept)", s.name, out.display()))?;
     closed?;
     Ok(RunReport { name: s.name.clone(), path: out.to_owned(), summary, wall_s: t0.elapsed().as_secs_f64() })

@@ -74,11 +74,44 @@ fn element<'a>(dom: &'a str, id: &str, tag: &str) -> &'a str {
     &dom[start..end]
 }
 
+/// The page once its status line counts frames (a loaded machine may need
+/// more than one budget): the frame count shown.
+fn frames_shown(chrome: &Path, url: &str, dir: &Path, name: &str) -> u64 {
+    let mut dom = String::new();
+    for (attempt, budget_ms) in [2000, 4000, 8000, 16000].into_iter().enumerate() {
+        dom = dump_dom(chrome, url, budget_ms, &dir.join(format!("{name}-{attempt}")));
+        if element(&dom, "status", "div").contains("frames ") {
+            break;
+        }
+    }
+    frames_in_status(&dom)
+}
+
+/// Frames the server has counted, and whether the session ended (`/api/status`).
+fn frames_counted(addr: &str) -> (u64, bool) {
+    let (_, body) = get(addr, "/api/status").unwrap();
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    (v["frames"].as_u64().unwrap_or(0), v["ended"] == true)
+}
+
 fn frames_in_status(dom: &str) -> u64 {
     let s = element(dom, "status", "div");
     let i = s.find("frames ").unwrap_or_else(|| panic!("no frame count in #status: {s}"));
     s[i + 7..].chars().take_while(char::is_ascii_digit).collect::<String>().parse().unwrap()
 }
+
+/// Whether canvas `id` has been drawn (the page sets `data-colours` on it).
+fn drawn(dom: &str, id: &str) -> bool {
+    let start = dom.find(&format!("id=\"{id}\"")).unwrap_or(0);
+    let tag_start = dom[..start].rfind('<').unwrap_or(0);
+    let tag_end = dom[start..].find('>').map_or(dom.len(), |e| start + e);
+    dom[tag_start..tag_end].contains("data-colours=")
+}
+
+/// Budgets, ms, of the successive loads of an ended page: a loaded machine
+/// may deliver the history, or draw the canvases, after chromium's
+/// virtual-time budget.
+const FINAL_BUDGETS_MS: [u32; 4] = [3000, 6000, 12000, 24000];
 
 /// `data-colours` of canvas `id`: distinct colours the page read back from it.
 fn canvas_colours(dom: &str, id: &str) -> u32 {
@@ -88,6 +121,10 @@ fn canvas_colours(dom: &str, id: &str) -> u32 {
     let v = tag.split("data-colours=\"").nth(1).unwrap_or_else(|| panic!("#{id} never drawn: {tag}"));
     v[..v.find('"').unwrap()].parse().unwrap()
 }
+
+/// One browser test at a time: two headless chromiums at once on a loaded
+/// 2-core machine missed their virtual-time budgets (no frame count yet).
+static BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 struct Kill(Child);
 impl Drop for Kill {
@@ -99,6 +136,7 @@ impl Drop for Kill {
 
 #[test]
 fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
+    let _one = BROWSER.lock().unwrap_or_else(|e| e.into_inner());
     let Some(chrome) = chromium() else {
         let required = std::env::var_os("CI").is_some() || std::env::var_os("TWIN_REQUIRE_BROWSER").is_some();
         assert!(
@@ -148,11 +186,14 @@ fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
     .unwrap();
 
     let url = format!("http://{addr}/");
-    let first = dump_dom(&chrome, &url, 2000, &dir.path().join("p1"));
-    let n1 = frames_in_status(&first);
-    let second = dump_dom(&chrome, &url, 2000, &dir.path().join("p2"));
-    let n2 = frames_in_status(&second);
-    assert!(n2 > n1, "the frame count did not grow: {n1} then {n2}");
+    // The count grows while the replay runs (read through the API: browser
+    // loads can take longer than the replay on a loaded machine), and the
+    // page shows it.
+    let (n1, ended) = frames_counted(&addr);
+    std::thread::sleep(Duration::from_millis(500));
+    let (n2, _) = frames_counted(&addr);
+    assert!(ended || n2 > n1, "the frame count did not grow while the replay ran: {n1} then {n2}");
+    assert!(frames_shown(&chrome, &url, dir.path(), "p1") > 0, "the page shows no frame");
 
     // Wait for the end of the replay (the page stays up after it).
     while !stderr().contains("the page stays up") {
@@ -185,10 +226,13 @@ fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
     // deliver the history after chromium's virtual-time budget: load again,
     // with a longer budget, before judging.
     let mut last = String::new();
-    for (attempt, budget_ms) in [3000, 6000, 12000].into_iter().enumerate() {
+    for (attempt, budget_ms) in FINAL_BUDGETS_MS.into_iter().enumerate() {
         last = dump_dom(&chrome, &url, budget_ms, &dir.path().join(format!("p3-{attempt}")));
         let listed = element(&last, "alarms", "ol").matches("<li").count();
-        if listed == alarms.len() && frames_in_status(&last) == n_frames {
+        if listed == alarms.len()
+            && frames_in_status(&last) == n_frames
+            && ["camera", "twin", "residual"].into_iter().all(|id| drawn(&last, id))
+        {
             break;
         }
     }
@@ -218,4 +262,118 @@ fn the_page_shows_the_replay_alarms_maps_and_frames_in_chromium() {
         assert!(n > 20, "#{id} shows {n} colours: blank");
     }
     let _ = stalled.flush();
+}
+
+/// `twin emulate --internal-control --dashboard`: the emulated rig's own
+/// view. Its page lists the rig's faults as they start and end (a
+/// scheduled `peltier_open`, a `camera_ffc` seen in the frames' flags, and
+/// a `peltier_degraded` injected over the actuator link during the run),
+/// draws the camera, its noise-free truth and their difference, counts the
+/// frames, and says it is the emulator's view (no detector).
+#[test]
+fn the_emulated_rigs_page_shows_its_truth_and_its_faults_in_chromium() {
+    use std::io::BufRead;
+    let _one = BROWSER.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(chrome) = chromium() else {
+        let required = std::env::var_os("CI").is_some() || std::env::var_os("TWIN_REQUIRE_BROWSER").is_some();
+        assert!(!required, "chromium is not installed (scripts/setup-browser.sh installs it)");
+        eprintln!("skipped: no chromium (set CHROMIUM or install Debian's chromium)");
+        return;
+    };
+    use plate_test_kit::{PI_AT_8K, fault_toml, small_plate_toml};
+    let dir = tempfile::tempdir().unwrap();
+    let sc = dir.path().join("s.toml");
+    let faults = fault_toml("peltier_open", 10, 30.0, 60.0) + &fault_toml("camera_ffc", -1, 45.0, 46.0);
+    std::fs::write(&sc, small_plate_toml("emulate-page", 12, 120.0, &format!("{PI_AT_8K}{faults}"))).unwrap();
+    let addr = format!("127.0.0.1:{}", free_port());
+    // 120 s at 10x: 12 s of wall time for the page to be read while the rig runs.
+    let args = ["--speed", "10", "--internal-control", "--dashboard-linger-s", "120", "--dashboard", &addr];
+    let emu = common::emulate(&sc, &args);
+    let _guard = Kill(emu.child);
+    let started = Instant::now();
+    while get(&addr, "/api/status").is_err() {
+        assert!(started.elapsed() < Duration::from_secs(20), "the emulator's page never answered");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // A fault injected over the link while the rig runs.
+    let link = TcpStream::connect(&emu.actuator).unwrap();
+    link.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut reader = std::io::BufReader::new(link.try_clone().unwrap());
+    let mut hello = String::new();
+    reader.read_line(&mut hello).unwrap();
+    assert!(hello.starts_with("HELLO"), "{hello:?}");
+    (&link).write_all(b"FAULT 1 peltier_degraded 3 0.5 10\n").unwrap();
+    let mut reply = String::new();
+    reader.read_line(&mut reply).unwrap();
+    assert_eq!(reply.trim(), "OK 1");
+
+    // The count grows while the rig runs: read twice through the API (two
+    // browser dumps took longer than the whole run under a loaded CI).
+    let (n1, ended) = frames_counted(&addr);
+    std::thread::sleep(Duration::from_millis(500));
+    let (n2, _) = frames_counted(&addr);
+    assert!(ended || n2 > n1, "the frame count did not grow while the rig ran: {n1} then {n2}");
+    let url = format!("http://{addr}/");
+    assert!(frames_shown(&chrome, &url, dir.path(), "p1") > 0, "the page shows no frame");
+
+    // 120 s at 10x: 12 s of wall time, then the page stays up.
+    let status = loop {
+        let (code, body) = get(&addr, "/api/status").unwrap();
+        assert_eq!(code, 200);
+        let status: serde_json::Value = serde_json::from_str(&body).unwrap();
+        if status["ended"] == true {
+            break status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "the emulation did not end: {status}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(status["mode"], "emulate");
+    assert_eq!(status["phase"], "emulating");
+    assert_eq!(status["active_alarms"].as_array().unwrap().len(), 0, "every fault ended: {status}");
+    let n_frames = status["frames"].as_u64().unwrap();
+    // 8.7 Hz for 120 s; the FFC's frozen frames are frames too.
+    assert!((1040..=1046).contains(&n_frames), "{n_frames} frames: {status}");
+
+    let (code, body) = get(&addr, "/api/alarms").unwrap();
+    assert_eq!(code, 200);
+    let alarms: Vec<Alarm> = serde_json::from_str(&body).unwrap();
+    let has = |kind: &str, ch: i32, event: &str| {
+        alarms.iter().any(|a| {
+            a.kind.as_str() == kind && a.channel == ch && format!("{:?}", a.event).to_lowercase() == event
+        })
+    };
+    for (kind, ch) in [("peltier_open", 10), ("camera_ffc", -1), ("peltier_degraded", 3)] {
+        assert!(
+            has(kind, ch, "raise") && has(kind, ch, "clear"),
+            "{kind}/{ch} not raised and cleared: {alarms:?}"
+        );
+    }
+    let open = alarms.iter().find(|a| a.kind.as_str() == "peltier_open").unwrap();
+    assert_eq!(open.t, 30.0, "a scheduled fault is shown at its own start: {open:?}");
+    assert_eq!(alarms.len(), 6, "{alarms:?}");
+
+    let mut last = String::new();
+    for (attempt, budget_ms) in FINAL_BUDGETS_MS.into_iter().enumerate() {
+        last = dump_dom(&chrome, &url, budget_ms, &dir.path().join(format!("p3-{attempt}")));
+        if element(&last, "alarms", "ol").matches("<li").count() == alarms.len()
+            && frames_in_status(&last) == n_frames
+            && ["camera", "twin", "residual"].into_iter().all(|id| drawn(&last, id))
+        {
+            break;
+        }
+    }
+    let log = element(&last, "alarms", "ol");
+    let entries: Vec<&str> = log.split("<li").skip(1).collect();
+    assert_eq!(entries.len(), alarms.len(), "{log}");
+    for (entry, a) in entries.iter().zip(alarms.iter().rev()) {
+        for part in [a.kind.as_str().to_string(), format!("channel {}", a.channel)] {
+            assert!(entry.contains(&part), "entry {entry:?} lacks {part:?}");
+        }
+    }
+    assert_eq!(frames_in_status(&last), n_frames);
+    assert!(last.contains("truth (noise-free)"), "the twin's canvas is not labelled as the truth");
+    for id in ["camera", "twin", "residual"] {
+        let n = canvas_colours(&last, id);
+        assert!(n > 20, "#{id} shows {n} colours: blank");
+    }
 }

@@ -168,28 +168,17 @@ fn option_errors_name_the_problem() {
         );
 }
 
-/// 180 s fault-free under the PI at ambient + 8 K with three FFCs whose
+/// 180 s fault-free under the PI at ambient + 8 K (the test kit's small
+/// plate on a 12 x 12 grid) with the three FFCs of [`FFC_SET`], whose
 /// offset steps are drawn with a 0.5 K standard deviation (seed 3: steps
 /// of 0.57, -0.64 and 0.41 K, as the recording's camera_ffc labels say).
-const FFC_SCENARIO: &str = r#"
-name = "ffc-bound-test"
-[grid]
-nx = 12
-ny = 12
-[solver]
-method = "crank_nicolson"
-dt_s = 0.25
-[camera]
-noise_std_k = 0.05
-ffc_interval_s = 0.0
-ffc_times_s = [80.0, 115.0, 150.0]
-ffc_offset_step_std_k = 0.5
-[run]
-duration_s = 180.0
-seed = 3
-[controller]
-setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
-"#;
+fn ffc_scenario() -> String {
+    plate_test_kit::small_plate_toml("ffc-bound-test", 12, 180.0, plate_test_kit::PI_AT_8K)
+}
+
+/// `twin run --set` overrides of [`ffc_scenario`]: three FFCs and their step spread.
+const FFC_SET: [&str; 3] =
+    ["camera.ffc_times_s=[80.0, 115.0, 150.0]", "camera.ffc_offset_step_std_k=0.5", "run.seed=3"];
 
 /// The FFC bound is the user's setting: the same fault-free replay raises
 /// no alarm with the default 1 K bound, and camera_bias alarms at the FFC
@@ -199,9 +188,10 @@ setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
 fn the_ffc_step_bound_is_a_setting() {
     let dir = tempfile::tempdir().unwrap();
     let sc = dir.path().join("ffc.toml");
-    std::fs::write(&sc, FFC_SCENARIO).unwrap();
+    std::fs::write(&sc, ffc_scenario()).unwrap();
     let rec = dir.path().join("ffc.h5");
-    twin().args(["run", "-q"]).arg(&sc).arg("-o").arg(&rec).assert().success();
+    let sets = FFC_SET.iter().flat_map(|s| ["--set", s]);
+    twin().args(["run", "-q"]).arg(&sc).args(sets).arg("-o").arg(&rec).assert().success();
     let alarms = |bound: &str| {
         let out = dir.path().join(format!("alarms-{bound}.jsonl"));
         twin()

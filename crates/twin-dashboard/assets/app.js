@@ -186,7 +186,7 @@ function drawStrips() {
 }
 
 function drawCusum() {
-  const f = st.last; if (!f) return;
+  const f = st.last; if (!f || !Number.isFinite(f.h)) return;
   const c = $("cusum"), ctx = c.getContext("2d"), W = c.width - 30, H = c.height - 16;
   ctx.clearRect(0, 0, c.width, c.height);
   const top = Math.max(f.h * 1.5, ...f.cusum.map((v) => (Number.isFinite(v) ? v : 0)));
@@ -240,7 +240,19 @@ function renderText() {
     ["events not delivered to the page", String(f.events_dropped)],
   ]);
   const s = st.session;
-  if (s) dl($("session"), [["mode", s.mode], ["source", s.source], ["parameters", s.params || "nominal"], ["speed", s.speed || "live"], ["shadow grid", s.grid]]);
+  if (s) dl($("session"), [["mode", s.mode], ["source", s.source], ["parameters", s.params || "nominal"], ["speed", s.speed || "live"], [s.mode === "emulate" ? "grid" : "shadow grid", s.grid]]);
+}
+
+// The emulated rig's own view: its truth in the twin's place, its faults in
+// the alarm log, no detector.
+function emulateLabels() {
+  $("twin").previousElementSibling.textContent = "truth (noise-free)";
+  $("residual").previousElementSibling.textContent = "camera − truth (the camera's error)";
+  $("cusum").previousElementSibling.textContent = "no detector: the emulated rig's own view";
+  $("cusum").style.display = "none";
+  document.querySelector("#alarms").previousElementSibling.textContent = "faults of the rig";
+  document.querySelector(".k-meas").nextSibling.textContent = "camera ";
+  document.querySelector(".k-pred").nextSibling.textContent = "true ";
 }
 
 // --- the socket ----------------------------------------------------------------
@@ -249,6 +261,7 @@ function onText(msg) {
     st.session = msg.session; st.alarms = msg.alarms; st.rows = msg.history; st.cmds = msg.commands;
     st.last = msg.last; st.ended = msg.ended;
     $("mode").textContent = `${st.session.mode} · ${st.session.source}`;
+    if (st.session.mode === "emulate") emulateLabels();
     renderAlarms();
     renderText();
   } else if (msg.type === "frame") {

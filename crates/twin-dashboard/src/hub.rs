@@ -38,6 +38,25 @@ pub const IMAGE_CAMERA: u8 = 1;
 /// The twin's predicted frame.
 pub const IMAGE_TWIN: u8 = 2;
 
+/// What the sink's channel carries.
+#[derive(Debug)]
+pub enum Feed {
+    /// An event of the live runner.
+    Observed(Observed),
+    /// The noise-free image of the frame at `t_s` (emulate), centikelvin.
+    Truth {
+        /// Camera time, s.
+        t_s: f64,
+        /// Row-major pixels, centikelvin.
+        image_ck: Vec<u16>,
+    },
+}
+
+/// deg C to the frames' u16 centikelvin (clamped).
+pub fn centikelvin(c: f64) -> u16 {
+    ((c + plate_model::KELVIN_OFFSET) * 100.0).round().clamp(0.0, 65535.0) as u16
+}
+
 /// One frame's row of the history.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
@@ -90,6 +109,8 @@ pub struct Hub {
     /// (wall, camera time) of recent frames, for the frame rates.
     recent: VecDeque<(Instant, f64)>,
     twin_buf: Vec<f64>,
+    /// The latest noise-free image (emulate), shown as the twin's.
+    truth: Option<(f64, Vec<u16>)>,
 }
 
 impl Hub {
@@ -100,10 +121,10 @@ impl Hub {
         sink_dropped: Arc<AtomicU64>,
         predictor: Option<FramePredictor>,
     ) -> Self {
-        let plate_mask = predictor
-            .as_ref()
-            .map(|p| p.background().iter().map(|b| *b < 1e-9).collect())
-            .unwrap_or_default();
+        let plate_mask = match &predictor {
+            Some(p) => p.background().iter().map(|b| *b < 1e-9).collect(),
+            None => inside_plate(&facts.geometry),
+        };
         Self {
             shared,
             facts,
@@ -113,14 +134,16 @@ impl Hub {
             last_image: None,
             recent: VecDeque::new(),
             twin_buf: Vec::new(),
+            truth: None,
         }
     }
 
     /// Runs until the sink is dropped.
-    pub fn run(mut self, rx: Receiver<Observed>) {
+    pub fn run(mut self, rx: Receiver<Feed>) {
         loop {
             match rx.try_recv() {
-                Ok(ev) => self.handle(ev),
+                Ok(Feed::Observed(ev)) => self.handle(ev),
+                Ok(Feed::Truth { t_s, image_ck }) => self.truth = Some((t_s, image_ck)),
                 Err(TryRecvError::Empty) => std::thread::sleep(POLL),
                 Err(TryRecvError::Disconnected) => break,
             }
@@ -239,7 +262,8 @@ impl Hub {
             "h": f.cusum_threshold,
             "sd": sd,
             "rg": rg,
-            "phase": f.phase.as_str(),
+            // The emulated rig has no detector: its page says what it is.
+            "phase": if self.facts.mode == "emulate" { "emulating" } else { f.phase.as_str() },
             "noise_k": f.noise_k,
             "frames": c.frames,
             "dropped": c.frames_dropped,
@@ -269,14 +293,17 @@ impl Hub {
             (Some(p), Some(z)) if p.size() == (usize::from(w), usize::from(h)) => {
                 self.twin_buf.resize(px.len(), 0.0);
                 p.predict(z, &f.predicted_c, &mut self.twin_buf).then(|| {
-                    let ck = self
-                        .twin_buf
-                        .iter()
-                        .map(|c| ((c + 273.15) * 100.0).round().clamp(0.0, 65535.0) as u16);
+                    let ck = self.twin_buf.iter().map(|&c| centikelvin(c));
                     image_message(IMAGE_TWIN, w, h, f.t_s, ck)
                 })
             }
-            _ => None,
+            // No twin of its own (emulate): the truth of this frame.
+            _ => match &self.truth {
+                Some((t, ck)) if *t == f.t_s && ck.len() == px.len() => {
+                    Some(image_message(IMAGE_TWIN, w, h, f.t_s, ck.iter().copied()))
+                }
+                _ => None,
+            },
         };
         Some((cam, twin))
     }
@@ -315,6 +342,20 @@ pub fn uniformity(px: &[u16], plate: &[bool]) -> (f64, f64) {
     }
     let mean = sum / n;
     ((sum2 / n - mean * mean).max(0.0).sqrt(), f64::from(hi - lo) * 0.01)
+}
+
+/// The pixels wholly inside the plate's outline (as the page draws it),
+/// for the uniformity when no predictor knows the pixels' footprints.
+fn inside_plate(g: &crate::Geometry) -> Vec<bool> {
+    let [[c0, r0], [c1, r1]] = g.plate_corners_px;
+    let (cl, ch, rl, rh) = (c0.min(c1), c0.max(c1), r0.min(r1), r0.max(r1));
+    let (w, h) = (g.width as usize, g.height as usize);
+    (0..w * h)
+        .map(|p| {
+            let (c, r) = ((p % w) as f64, (p / w) as f64);
+            c >= cl && c + 1.0 <= ch && r >= rl && r + 1.0 <= rh
+        })
+        .collect()
 }
 
 /// Keeps the commands after `t0_s` and the one in force at `t0_s`.

@@ -14,11 +14,17 @@
 //! JSON lines), `/ws` (the live stream: JSON text messages and binary
 //! images, see [`hub::image_message`]). The page is read-only: nothing a
 //! client sends changes the session.
+//!
+//! `twin emulate --dashboard` feeds the same page with the emulated rig's
+//! own view (mode `emulate`): frames whose "prediction" is the noise-free
+//! truth, the truth's image ([`DashboardSink::truth_image`]) in place of
+//! the twin's, and the rig's faults as alarm entries when they start and end.
 
 pub mod hub;
 mod server;
 pub mod viewer;
 
+use hub::Feed;
 use plate_fdi::FramePredictor;
 use plate_live::{Observed, Observer};
 use serde::Serialize;
@@ -86,7 +92,7 @@ pub struct Dashboard {
 
 /// The runner's side: an [`Observer`] that never blocks.
 pub struct DashboardSink {
-    tx: SyncSender<Observed>,
+    tx: SyncSender<Feed>,
     dropped: Arc<AtomicU64>,
 }
 
@@ -94,6 +100,23 @@ impl DashboardSink {
     /// Events dropped because the hub's channel was full.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
+    }
+
+    fn send(&mut self, feed: Feed) {
+        match self.tx.try_send(feed) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// The noise-free image (deg C per pixel, row-major) of the frame at
+    /// `t_s` that follows: shown in the twin's place when the session has
+    /// no twin of its own (`twin emulate`). Never blocks.
+    pub fn truth_image(&mut self, t_s: f64, image_c: &[f64]) {
+        let image_ck = image_c.iter().map(|&c| hub::centikelvin(c)).collect();
+        self.send(Feed::Truth { t_s, image_ck });
     }
 }
 
@@ -103,12 +126,7 @@ impl Observer for DashboardSink {
     }
 
     fn observe(&mut self, ev: Observed) {
-        match self.tx.try_send(ev) {
-            Ok(()) => {}
-            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                self.dropped.fetch_add(1, Ordering::Relaxed);
-            }
-        }
+        self.send(Feed::Observed(ev));
     }
 }
 

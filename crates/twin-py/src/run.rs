@@ -1,58 +1,18 @@
 //! `plate_twin.run`: a scenario run into a recording, as `twin run` does
-//! (same metadata and preamble: `plate_io::recording::run_meta`,
-//! `write_run_preamble`), with Ctrl-C stopping it cleanly.
+//! (the same recorder: `plate_sim::file_recorder`), with Ctrl-C stopping
+//! it cleanly.
 
 use crate::recording::Recording;
 use crate::{errors, interrupt, scenario};
-use plate_io::recording::{RecordingWriter, WriterOptions, run_meta, write_run_preamble};
-use plate_model::{N_PATCHES, Scenario};
-use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError, Simulation};
+use plate_io::recording::WriterOptions;
+use plate_model::Scenario;
+use plate_sim::Simulation;
+use plate_sim::file_recorder::FileRecorder;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
-
-/// How often the file is flushed, wall time (as `twin run`).
-const FLUSH_EVERY: Duration = Duration::from_secs(1);
-
-/// Streams a run into a recording; stops when the flag is raised.
-struct FileRecorder {
-    writer: RecordingWriter,
-    last_flush: Instant,
-    stop: Arc<AtomicBool>,
-}
-
-impl Recorder for FileRecorder {
-    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-        Ok(self.writer.push_frame(f.time_s, f.frame_id, f.flags, &f.pixels)?)
-    }
-
-    fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-        Ok(self.writer.push_command(t_s, counts)?)
-    }
-
-    fn field(&mut self, t_s: f64, field_c: &[f64]) -> Result<(), RecorderError> {
-        let buf: Vec<f32> = field_c.iter().map(|&v| v as f32).collect();
-        Ok(self.writer.push_field(t_s, &buf)?)
-    }
-
-    fn ambient(&mut self, t_s: f64, temp_c: f64) -> Result<(), RecorderError> {
-        Ok(self.writer.push_ambient(t_s, temp_c)?)
-    }
-
-    fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
-        if self.last_flush.elapsed() >= FLUSH_EVERY {
-            self.last_flush = Instant::now();
-            // A failed flush surfaces at the next push or at finish().
-            let _ = self.writer.flush();
-        }
-        if self.stop.load(Ordering::Relaxed) { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
-    }
-}
+use std::sync::atomic::AtomicBool;
 
 /// Runs `s` into `out`; the file is closed whatever happens.
 fn run_to_file(s: &Scenario, out: &Path, stop: Arc<AtomicBool>) -> PyResult<()> {
@@ -61,13 +21,10 @@ fn run_to_file(s: &Scenario, out: &Path, stop: Arc<AtomicBool>) -> PyResult<()> 
             .map_err(|e| errors::os_error(Some(e.kind()), format!("creating {}: {e}", dir.display())))?;
     }
     let mut sim = Simulation::new(s, None).map_err(errors::sim)?;
-    let mut writer = RecordingWriter::create_with(out, &run_meta(s), &WriterOptions::default())
-        .map_err(errors::recording)?;
-    let grid = *sim.grid();
-    write_run_preamble(&mut writer, s, (grid.nx, grid.ny), Some(&sim.labels())).map_err(errors::recording)?;
-    let mut rec = FileRecorder { writer, last_flush: Instant::now(), stop };
+    let mut rec =
+        FileRecorder::create(out, &sim, &WriterOptions::default(), stop, true).map_err(errors::recording)?;
     let result = sim.run(&mut rec);
-    let closed = rec.writer.finish();
+    let closed = rec.finish();
     result.map_err(errors::sim)?;
     closed.map_err(errors::recording)
 }

@@ -75,7 +75,6 @@ impl Recorder for LastFrame {
 pub struct Twin {
     sim: Simulation,
     last: LastFrame,
-    point_pixels: [(usize, usize); N_PATCHES],
     width: usize,
     height: usize,
     u: [i16; N_PATCHES],
@@ -119,10 +118,8 @@ impl Twin {
     }
 
     fn measured(&mut self) -> [f64; N_PATCHES] {
-        match &self.last.frame {
-            Some(f) => {
-                std::array::from_fn(|p| f.pixel_c(self.width, self.point_pixels[p].0, self.point_pixels[p].1))
-            }
+        match self.sim.last_frame_points_c() {
+            Some(p) => p,
             None => self.sim.points_c(),
         }
     }
@@ -172,14 +169,13 @@ impl Twin {
     ) -> PyResult<Self> {
         let s = build_scenario(params, scenario, grid, model)?;
         let mut sim = Simulation::new(&s, seed).map_err(errors::sim)?;
-        let rig = sim.rig().clone();
         let mapping = s.camera.mapping();
-        let point_pixels = mapping.point_pixels(&rig.plate, &rig.patches.centres(&rig.plate));
         sim.set_external_commands(Some([0; N_PATCHES]));
+        // Points every frame, the image only when `.frame` is read.
+        sim.set_lazy_frames();
         let mut twin = Self {
             sim,
             last: LastFrame::default(),
-            point_pixels,
             width: mapping.width as usize,
             height: mapping.height as usize,
             u: [0; N_PATCHES],
@@ -251,11 +247,13 @@ impl Twin {
     }
 
     /// The last camera frame, (H, W) float32 deg C (None without a camera).
+    /// Built when read (the twin draws every frame's noise, so it is the
+    /// frame a run would have taken); its points are ``points``.
     #[getter]
     fn frame<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        let Some(f) = &self.last.frame else { return Ok(None) };
+        let Some(pixels) = self.sim.last_frame_pixels() else { return Ok(None) };
         let data: Vec<f32> =
-            f.pixels.iter().map(|&c| plate_io::recording::counts_to_celsius(f64::from(c)) as f32).collect();
+            pixels.iter().map(|&c| plate_io::recording::counts_to_celsius(f64::from(c)) as f32).collect();
         Ok(Some(PyArray1::from_vec(py, data).reshape([self.height, self.width])?.into_any()))
     }
 

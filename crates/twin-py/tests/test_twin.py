@@ -110,3 +110,22 @@ def test_python_pi_reaches_the_scenarios_temperatures():
     assert np.all(np.abs(ref - 38.0) < 0.3), ref  # the step reached ambient + 13 K
     noise = 0.05  # camera.noise_std_k of the scenario
     np.testing.assert_allclose(mine, ref, atol=noise)
+
+
+@pytest.mark.parametrize("model", ["full", "reduced"])
+def test_reading_frames_or_not_gives_the_same_points(model):
+    # The twin synthesizes only the points each frame and builds the image
+    # when .frame is read; the noise of every pixel is drawn either way.
+    sc = {"camera": {"ffc_interval_s": 5.0, "ffc_first_s": 2.0}, "grid": {"nx": 12, "ny": 12}}
+    reader, skipper = (plate_twin.Twin(scenario=sc, seed=7, model=model) for _ in range(2))
+    for rig in (reader, skipper):
+        rig.command([3000] * 16)
+    for k in range(120):
+        a = reader.advance(1 / 8.7)
+        frame = reader.frame
+        b = skipper.advance(1 / 8.7)
+        assert np.array_equal(a, b), f"frame {k}: {a} != {b}"
+        assert frame.shape == (60, 80) and np.isfinite(frame).all()
+        assert all((frame == np.float32(v)).any() for v in a), f"frame {k}: the points are not in the image"
+    # The image built after 120 unread frames is the one read every frame.
+    assert np.array_equal(reader.frame, skipper.frame)

@@ -55,25 +55,31 @@
 //!   as nothing in the data tells the two apart. No usable frame for
 //!   `dropout_after_s` raises `camera_dropout`, cleared by the next frame;
 //!   the twin runs open loop meanwhile.
+//! - **Unknown commands.** Told the commands are unknown (an outage of the
+//!   actuator link, during which the rig's watchdog may zero them), the
+//!   detector tests no frame until the next command, then re-joins the
+//!   plate as a new session does and warms up again (`unknown`).
 //!
 //! # Parts
 //!
 //! [`DetectorConfig`] (`config`) holds every tuning constant; the
 //! `whiten` module the online noise and allowances, `cusum` the 32
 //! statistics, `ffc` the frozen-frame rules and the offset step across an
-//! FFC, `adopted` the faults the twin has taken in. This module runs them
+//! FFC, `adopted` the faults the twin has taken in, `unknown` the stretches
+//! without known commands. This module runs them
 //! frame by frame.
 
 mod adopted;
 mod config;
 mod cusum;
 mod ffc;
+mod unknown;
 mod whiten;
 
 use std::collections::VecDeque;
 use std::fmt;
 
-use plate_model::{FaultKind, N_PATCHES};
+use plate_model::{FaultKind, INPUT_AMBIENT, N_PATCHES};
 use plate_solver::{N_INPUTS, ReducedState};
 
 pub use config::{DetectorConfig, InvalidConfig, siegmund_arl0};
@@ -84,6 +90,7 @@ use crate::shadow::ShadowModel;
 use adopted::AdoptedFaults;
 use cusum::CusumBank;
 use ffc::{FfcStep, FfcTracker, FfcVerdict};
+use unknown::Inputs;
 use whiten::Whitener;
 
 /// What the detector does with the next usable frame.
@@ -171,6 +178,8 @@ pub struct Detector {
     last_predicted: [f64; N_PATCHES],
     last_residual: [f64; N_PATCHES],
     last_model_c: [f64; N_PATCHES],
+    /// Whether the commands in force are known (`unknown`).
+    inputs: Inputs,
 }
 
 impl Detector {
@@ -199,6 +208,7 @@ impl Detector {
             last_predicted: [f64::NAN; N_PATCHES],
             last_residual: [f64::NAN; N_PATCHES],
             last_model_c: [f64::NAN; N_PATCHES],
+            inputs: Inputs::Known,
         }
     }
 
@@ -263,6 +273,20 @@ impl Detector {
         self.advance_model(t_s);
         self.w = self.shadow.inputs(counts);
         self.powers_w = self.shadow.powers_w(counts);
+        self.commands_known_again();
+    }
+
+    /// The air near the rig measured `air_c` at `t_s` (a recording's
+    /// `/ambient`; held until the next sample): from then on the twin's
+    /// plate loses heat to that air and its measurement pixels see it, so a
+    /// lab's air swing is not left in the residual. Not finite: ignored.
+    pub fn air(&mut self, t_s: f64, air_c: f64) {
+        if !air_c.is_finite() {
+            return;
+        }
+        self.advance_model(t_s);
+        self.shadow.set_air_c(air_c);
+        self.w[INPUT_AMBIENT] = air_c;
     }
 
     /// Time passes without a frame (live mode's timer): raises a camera
@@ -304,6 +328,16 @@ impl Detector {
         }
         if points_c.iter().any(|v| !v.is_finite()) {
             return out;
+        }
+        match self.inputs {
+            Inputs::Unknown => {
+                // Not tested: the twin does not know what the modules do.
+                self.t_last_frame_s = Some(t_s);
+                self.last_residual = [f64::NAN; N_PATCHES];
+                return out;
+            }
+            Inputs::Rejoin => self.rejoin(t_s, points_c),
+            Inputs::Known => {}
         }
         if self.z.is_none() {
             self.join(t_s, points_c);

@@ -11,6 +11,7 @@ struct Feed {
     det: Detector,
     pixels: [(usize, usize); N_PATCHES],
     width: usize,
+    follow_air: bool,
     alarms: Vec<Alarm>,
 }
 
@@ -24,11 +25,24 @@ impl Recorder for Feed {
         self.det.command(t_s, counts);
         Ok(())
     }
+    fn ambient(&mut self, t_s: f64, temp_c: f64) -> Result<(), RecorderError> {
+        if self.follow_air {
+            self.det.air(t_s, temp_c);
+        }
+        Ok(())
+    }
 }
 
 /// Runs `sc` with a default detector on an `n x n` shadow model of the
 /// scenario's own rig watching it; returns its alarms and the run's labels.
+/// The detector keeps the rig's constant ambient (no air sensor).
 pub fn watch(sc: &Scenario, n: usize) -> (Vec<Alarm>, Vec<Fault>) {
+    watch_air(sc, n, false)
+}
+
+/// As [`watch`]; with `follow_air` the detector is also handed the run's
+/// air samples (`/ambient`), as a replay of its recording does.
+pub fn watch_air(sc: &Scenario, n: usize, follow_air: bool) -> (Vec<Alarm>, Vec<Fault>) {
     let mut sim = Simulation::new(sc, None).expect("valid scenario");
     let mapping = sc.camera.mapping();
     let shadow = ShadowModel::new(&sc.rig(), &mapping, n, n).expect("shadow model");
@@ -37,6 +51,7 @@ pub fn watch(sc: &Scenario, n: usize) -> (Vec<Alarm>, Vec<Fault>) {
         det: Detector::new(shadow, DetectorConfig::default()),
         pixels,
         width: mapping.width as usize,
+        follow_air,
         alarms: vec![],
     };
     sim.run(&mut feed).expect("runs");

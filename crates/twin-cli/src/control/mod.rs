@@ -75,6 +75,9 @@ pub struct DesignArgs {
     /// MPC: frames per block after the first (move blocking).
     #[arg(long, default_value_t = MpcOptions::default().block_frames)]
     pub block_frames: usize,
+    /// MPC: independent moves over the horizon (the QP has 16 x this many variables).
+    #[arg(long, default_value_t = MpcOptions::default().move_blocks)]
+    pub move_blocks: usize,
     /// MPC: largest command change, counts per s (0: none).
     #[arg(long, default_value_t = MpcOptions::default().rate_limit_counts_per_s.unwrap_or(0.0))]
     pub rate_limit: f64,
@@ -87,6 +90,12 @@ pub struct DesignArgs {
     /// MPC: the band is hard (a frame that cannot meet it falls back to the LQR and is counted).
     #[arg(long)]
     pub band_hard: bool,
+    /// MPC: band cells per side (a regular sub-grid, edges included).
+    #[arg(long, default_value_t = MpcOptions::default().band_cells_per_side)]
+    pub band_cells: usize,
+    /// MPC: the band is imposed every this many prediction steps (and at the last).
+    #[arg(long, default_value_t = MpcOptions::default().band_every_blocks)]
+    pub band_every: usize,
     /// Output controller file (TOML).
     #[arg(short, long, default_value = "controller.toml")]
     pub output: PathBuf,
@@ -129,10 +138,13 @@ fn design(a: DesignArgs) -> Result<()> {
     let file = if kind == ControllerKind::Mpc {
         let mpc = MpcOptions {
             block_frames: a.block_frames,
+            move_blocks: a.move_blocks,
             rate_limit_counts_per_s: (a.rate_limit != 0.0).then_some(a.rate_limit),
             r_rate_per_w2: a.r_rate,
             band_k: a.band,
             band_hard: a.band_hard,
+            band_cells_per_side: a.band_cells,
+            band_every_blocks: a.band_every,
             ..MpcOptions::default()
         };
         plate_control::design_mpc(&scenario, &opts, &mpc)?

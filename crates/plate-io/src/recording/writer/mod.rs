@@ -1,4 +1,6 @@
-//! The streaming recording writer.
+//! The streaming recording writer: pushing rows, flushing, the full-disk
+//! guard and closing; the file's creation is in `create.rs`, the
+//! producer's own groups in `extra.rs`.
 
 use std::path::{Path, PathBuf};
 
@@ -6,6 +8,9 @@ use hdf5::types::VarLenUnicode;
 use hdf5::{Group, Location};
 use ndarray::{ArrayViewD, IxDyn};
 use plate_model::{Fault, N_PATCHES};
+
+mod create;
+mod extra;
 
 use super::error::RecordingError;
 use super::meta::{ParamValue, RecordingMeta, check_label, check_meta};
@@ -93,21 +98,6 @@ impl std::fmt::Debug for RecordingWriter {
     }
 }
 
-fn str_attr(loc: &Location, name: &str, value: &str) -> hdf5::Result<()> {
-    let v: VarLenUnicode = value.parse().map_err(|e| hdf5::Error::from(format!("{e}")))?;
-    loc.new_attr::<VarLenUnicode>().create(name)?.write_scalar(&v)
-}
-
-fn f64_attr(loc: &Location, name: &str, value: &[f64], shape: &[usize]) -> hdf5::Result<()> {
-    let view = ArrayViewD::from_shape(IxDyn(shape), value)?;
-    loc.new_attr_builder().with_data(&view).create(name)?;
-    Ok(())
-}
-
-fn flat2<const N: usize>(v: &[[f64; 2]; N]) -> Vec<f64> {
-    v.iter().flatten().copied().collect()
-}
-
 /// How a [`RecordingWriter`] stores its data.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct WriterOptions {
@@ -163,69 +153,6 @@ impl RecordingWriter {
         let mut w = RecordingWriter { path, inner: Some(inner), failed: None };
         w.check_room(0, "creating the file")?;
         Ok(w)
-    }
-
-    fn create_inner(path: &Path, meta: &RecordingMeta, options: &WriterOptions) -> hdf5::Result<Inner> {
-        let file = hdf5::File::create(path)?;
-        str_attr(&file, "format", FORMAT_NAME)?;
-        file.new_attr::<i64>().create("format_version")?.write_scalar(&FORMAT_VERSION)?;
-        str_attr(&file, "source", &meta.source)?;
-        str_attr(&file, "created", &meta.created)?;
-        f64_attr(&file, "plate_size_m", &meta.plate_size_m, &[3])?;
-        f64_attr(&file, "patch_centres_m", &flat2(&meta.patch_centres_m), &[N_PATCHES, 2])?;
-        f64_attr(&file, "patch_size_m", &meta.patch_size_m, &[2])?;
-
-        let cam = &meta.camera;
-        let (w, h) = (cam.width as usize, cam.height as usize);
-        let camera = file.create_group("camera")?;
-        camera.new_attr::<i64>().create("width")?.write_scalar(&i64::from(cam.width))?;
-        camera.new_attr::<i64>().create("height")?.write_scalar(&i64::from(cam.height))?;
-        f64_attr(&camera, "plate_corners_px", &flat2(&cam.plate_corners_px), &[2, 2])?;
-        f64_attr(&camera, "points_px", &flat2(&cam.points_px), &[N_PATCHES, 2])?;
-        if let Some(s) = cam.noise_std_k {
-            camera.new_attr::<f64>().create("noise_std_k")?.write_scalar(&s)?;
-        }
-        let frames = FrameTable {
-            pixels: Column::create(&camera, "frames", &[h, w], 1, options.frame_deflate_level)?,
-            time: Column::create(&camera, "time", &[], CHUNK_ROWS_1D, None)?,
-            id: Column::create(&camera, "frame_id", &[], CHUNK_ROWS_1D, None)?,
-            flags: Column::create(&camera, "flags", &[], CHUNK_ROWS_1D, None)?,
-            rows: Rows::new((FRAME_BATCH_BYTES / (2 * w * h).max(1)).clamp(1, FRAME_BATCH_ROWS)),
-        };
-
-        let act = file.create_group("actuators")?;
-        let commands = CommandTable {
-            command: Column::create(&act, "command", &[N_PATCHES], CHUNK_ROWS_COMMAND, None)?,
-            time: Column::create(&act, "time", &[], CHUNK_ROWS_1D, None)?,
-            rows: Rows::new(SMALL_BATCH_ROWS),
-            last_t: f64::NEG_INFINITY,
-        };
-
-        if !meta.params.is_empty() {
-            let params = file.create_group("params")?;
-            for (name, value) in &meta.params {
-                match value {
-                    ParamValue::F64(x) => params.new_attr::<f64>().create(name.as_str())?.write_scalar(x)?,
-                    ParamValue::I64(x) => params.new_attr::<i64>().create(name.as_str())?.write_scalar(x)?,
-                    ParamValue::Str(s) => str_attr(&params, name, s)?,
-                    ParamValue::F64s(v) => f64_attr(&params, name, v, &[v.len()])?,
-                }
-            }
-        }
-        file.flush()?;
-        Ok(Inner {
-            file,
-            width: w,
-            height: h,
-            frames,
-            commands,
-            ambient: None,
-            field: None,
-            extras: Vec::new(),
-            labels_written: false,
-            flushed_rows: (0, 0),
-            file_id: space::file_id(path).ok(),
-        })
     }
 
     fn usage(&self, what: impl Into<String>) -> RecordingError {
@@ -505,127 +432,6 @@ impl RecordingWriter {
             g.new_dataset_builder().with_data(&col(|f| f.t_end_s)).create("t_end")?;
             g.new_dataset_builder().with_data(&col(|f| f.magnitude)).create("magnitude")?;
             inner.labels_written = true;
-            Ok(())
-        })
-    }
-
-    /// Creates a streamed table of a producer's own in `group_path` (not a
-    /// group of the spec): a `time` dataset and one `[N, width]` f64
-    /// dataset per `(name, width)` column, grown by
-    /// [`RecordingWriter::push_extra_row`] and flushed with the rest, so a
-    /// crash keeps it up to the last flush. Returns the table's handle.
-    pub fn create_extra_table(
-        &mut self,
-        group_path: &str,
-        columns: &[(&str, usize)],
-    ) -> Result<usize, RecordingError> {
-        let parts = self.extra_group_parts(group_path)?;
-        for (name, width) in columns {
-            if name.is_empty() || name.contains('/') || *name == "time" || *width == 0 {
-                return Err(self.usage(format!(
-                    "column {name:?} of width {width}; allowed: a non-empty name without '/', not `time`, width >= 1"
-                )));
-            }
-        }
-        let context = format!("creating {group_path}");
-        let table = self.create_objects(0, &context, |inner| {
-            let mut g: Group = inner.file.group("/")?;
-            for p in &parts {
-                g = if g.link_exists(p) { g.group(p)? } else { g.create_group(p)? };
-            }
-            let mut cols = Vec::with_capacity(columns.len());
-            for (name, width) in columns {
-                cols.push(Column::create(&g, name, &[*width], CHUNK_ROWS_COMMAND, None)?);
-            }
-            Ok(ExtraTable {
-                time: Column::create(&g, "time", &[], CHUNK_ROWS_1D, None)?,
-                columns: cols,
-                rows: Rows::new(CHUNK_ROWS_COMMAND),
-            })
-        })?;
-        let inner = self.inner()?;
-        inner.extras.push(table);
-        Ok(inner.extras.len() - 1)
-    }
-
-    /// Appends one row at `time_s` to the table `handle` of
-    /// [`RecordingWriter::create_extra_table`]: one slice per column, of
-    /// the column's width.
-    pub fn push_extra_row(
-        &mut self,
-        handle: usize,
-        time_s: f64,
-        values: &[&[f64]],
-    ) -> Result<(), RecordingError> {
-        let Some(t) = self.inner()?.extras.get(handle) else {
-            return Err(self.usage(format!("extra table {handle} does not exist")));
-        };
-        let widths: Vec<usize> = t.columns.iter().map(|c| c.row_len).collect();
-        if values.len() != widths.len() || values.iter().zip(&widths).any(|(v, w)| v.len() != *w) {
-            let found: Vec<usize> = values.iter().map(|v| v.len()).collect();
-            return Err(
-                self.usage(format!("extra row of widths {found:?}; the table's columns are {widths:?}"))
-            );
-        }
-        let t = &mut self.inner()?.extras[handle];
-        for (c, v) in t.columns.iter_mut().zip(values) {
-            c.push(v);
-        }
-        t.time.push(&[time_s]);
-        if t.rows.pushed(time_s) {
-            self.write_batch(Which::Extra(handle), "writing an extra table".into())?;
-        }
-        Ok(())
-    }
-
-    fn extra_group_parts(&self, group_path: &str) -> Result<Vec<String>, RecordingError> {
-        let parts: Vec<String> =
-            group_path.split('/').filter(|p| !p.is_empty()).map(str::to_string).collect();
-        match parts.first() {
-            None => Err(self.usage("extra data needs a group, not the root")),
-            Some(first) if SPEC_GROUPS.contains(&first.as_str()) => Err(self.usage(format!(
-                "group {group_path} belongs to the recording format; extra data goes into a group of its own"
-            ))),
-            _ => Ok(parts),
-        }
-    }
-
-    /// Writes an f64 dataset `name` of the given shape (C order) into
-    /// `group_path` (e.g. `/twin`, created with its parents as needed), for
-    /// data of other producers that readers of the spec ignore. The groups
-    /// of the spec (`camera`, `actuators`, `ambient`, `labels`, `field`,
-    /// `params`) and the root are refused.
-    pub fn write_extra_f64(
-        &mut self,
-        group_path: &str,
-        name: &str,
-        data: &[f64],
-        shape: &[usize],
-    ) -> Result<(), RecordingError> {
-        let parts: Vec<&str> = group_path.split('/').filter(|p| !p.is_empty()).collect();
-        match parts.first() {
-            None => return Err(self.usage("write_extra_f64 needs a group, not the root")),
-            Some(first) if SPEC_GROUPS.contains(first) => {
-                return Err(self.usage(format!(
-                    "group {group_path} belongs to the recording format; extra data goes into a group of its own"
-                )));
-            }
-            _ => {}
-        }
-        if name.is_empty() || name.contains('/') {
-            return Err(self.usage(format!("dataset name {name:?}; allowed: a non-empty name without '/'")));
-        }
-        if shape.iter().product::<usize>() != data.len() {
-            return Err(self.usage(format!("{} values do not fill shape {shape:?}", data.len())));
-        }
-        let context = format!("writing {group_path}/{name}");
-        self.create_objects(8 * data.len() as u64, &context, |inner| {
-            let mut g: Group = inner.file.group("/")?;
-            for p in &parts {
-                g = if g.link_exists(p) { g.group(p)? } else { g.create_group(p)? };
-            }
-            let view = ArrayViewD::from_shape(IxDyn(shape), data)?;
-            g.new_dataset_builder().with_data(&view).create(name)?;
             Ok(())
         })
     }
