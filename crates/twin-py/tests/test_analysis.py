@@ -106,13 +106,16 @@ except KeyboardInterrupt:
     sys.exit(3)
 """
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    assert proc.stdout.readline().strip() == "calibrating"
-    time.sleep(1.5)
-    t_sig = time.perf_counter()
-    proc.send_signal(signal.SIGINT)
-    line = proc.stdout.readline()
-    waited_s = time.perf_counter() - t_sig
-    proc.wait(timeout=30)
+    try:
+        assert proc.stdout.readline().strip() == "calibrating"
+        time.sleep(1.5)
+        t_sig = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        line = proc.stdout.readline()
+        waited_s = time.perf_counter() - t_sig
+        proc.wait(timeout=30)
+    finally:
+        proc.kill()  # a child that ignored the signal must not outlive the test
     assert proc.returncode == 3 and line.startswith("interrupted"), (proc.returncode, line)
     # The line comes 1 s after the interrupt (the child's CPU measurement).
     assert waited_s < 1.0 + 2.0, waited_s

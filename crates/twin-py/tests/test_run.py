@@ -106,7 +106,7 @@ def test_ctrl_c_stops_a_run_and_keeps_the_recording(tmp_path):
     out = tmp_path / "long.h5"
     code = f"""
 import sys, time, plate_twin
-t0 = time.perf_counter()
+print("running", flush=True)
 try:
     plate_twin.run({str(SCENARIOS / 'paper-step.toml')!r}, set={{"run.duration_s": 1e6}}, output={str(out)!r})
 except KeyboardInterrupt:
@@ -114,11 +114,16 @@ except KeyboardInterrupt:
     sys.exit(3)
 """
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    time.sleep(3.0)
-    t_sig = time.perf_counter()
-    proc.send_signal(signal.SIGINT)
-    stdout, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 3 and "interrupted" in stdout
+    try:
+        # Signal once the run is under way (imports can take seconds on a busy machine).
+        assert proc.stdout.readline().strip() == "running"
+        time.sleep(1.5)
+        t_sig = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        stdout, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 3 and "interrupted" in stdout, (proc.returncode, stdout)
     assert time.perf_counter() - t_sig < 5.0
     rec = plate_twin.open(out)
     assert len(rec.time) > 10 and rec.time[-1] < 1e6
