@@ -12,8 +12,16 @@
    way: false alarms.
 
 Usage: python3 validation/shadow/study.py [--datasets 20] [--hours 10] [--twin target/release/twin]
-Writes validation/shadow/results.md and results.json; recordings go to a
+       [--truth-grid 32] [--truth-method crank_nicolson] [--truth-dt 0.25]
+       [--ffc-step-std 0] [--name results]
+Writes validation/shadow/<name>.md and <name>.json; recordings go to a
 scratch directory (deleted unless --keep).
+
+The truth's grid and time scheme are options so that the truth can share
+neither with the detector's 24 x 24 shadow model (issue 10: a grid at least
+3x finer, another scheme, e.g. `--truth-grid 72 --truth-method bdf2
+--truth-dt 0.05`), and the camera's FFC offset steps can be drawn as a
+Lepton's are (`--ffc-step-std 0.4`: steps up to about +-0.8 K).
 """
 import argparse, json, math, os, random, shutil, subprocess, sys, tempfile, time
 from pathlib import Path
@@ -40,22 +48,16 @@ def rig_toml(rng):
             f"[patches]\ngain_w = {gains}\nsink_conductance_w_per_m2_k = {gp}\n\n")
 
 
-COMMON = """[grid]
-nx = 32
-ny = 32
-
-[solver]
-method = "crank_nicolson"
-dt_s = 0.25
-
-[camera]
-noise_std_k = 0.05
-ffc_interval_s = 180.0
-"""
+def common(a):
+    """The truth's grid, time scheme and camera (every recording's)."""
+    return (f"[grid]\nnx = {a.truth_grid}\nny = {a.truth_grid}\n\n"
+            f'[solver]\nmethod = "{a.truth_method}"\ndt_s = {a.truth_dt}\n\n'
+            f"[camera]\nnoise_std_k = 0.05\nffc_interval_s = 180.0\n"
+            f"ffc_offset_step_std_k = {a.ffc_step_std}\n")
 
 
-def calibration_scenario(rig):
-    return (f'name = "shadow-cal"\n{rig}{COMMON}\n[run]\nduration_s = 1200.0\n\n'
+def calibration_scenario(rig, a):
+    return (f'name = "shadow-cal"\n{rig}{common(a)}\n[run]\nduration_s = 1200.0\n\n'
             '[[inputs]]\nkind = "prbs"\namplitude_counts = 3000.0\nbit_period_s = 2.0\nseed = 11\n')
 
 
@@ -75,9 +77,9 @@ def fault(kind, rng, t0, dur):
     return s
 
 
-def fault_scenario(rig, rng, i):
+def fault_scenario(rig, rng, i, a):
     offset = round(rng.uniform(5, 12), 1)
-    body = (f'name = "shadow-faults-{i}"\n{rig}{COMMON}\n[run]\nduration_s = 1500.0\nseed = {1000 + i}\n\n'
+    body = (f'name = "shadow-faults-{i}"\n{rig}{common(a)}\n[run]\nduration_s = 1500.0\nseed = {1000 + i}\n\n'
             f"[controller]\nsetpoints = [{{ t_s = 0.0, offset_k = {offset} }}]\n\n")
     t = 300.0
     for j in range(3):
@@ -88,9 +90,9 @@ def fault_scenario(rig, rng, i):
     return body
 
 
-def clean_scenario(rig, rng, h):
+def clean_scenario(rig, rng, h, a):
     sp = ", ".join(f"{{ t_s = {t:.0f}, offset_k = {rng.uniform(3, 12):.1f} }}" for t in range(0, 3600, 900))
-    return (f'name = "shadow-clean-{h}"\n{rig}{COMMON}\n[run]\nduration_s = 3600.0\nseed = {5000 + h}\n\n'
+    return (f'name = "shadow-clean-{h}"\n{rig}{common(a)}\n[run]\nduration_s = 3600.0\nseed = {5000 + h}\n\n'
             f"[controller]\nsetpoints = [{sp}]\n")
 
 
@@ -101,7 +103,13 @@ def main():
     ap.add_argument("--twin", default=str(ROOT / "target/release/twin"))
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--keep", action="store_true")
-    ap.add_argument("--out", default=str(HERE), help="where results.md/json go")
+    ap.add_argument("--out", default=str(HERE), help="the directory results go to")
+    ap.add_argument("--name", default="results", help="file name of the results (.md, .json)")
+    ap.add_argument("--truth-grid", type=int, default=32)
+    ap.add_argument("--truth-method", default="crank_nicolson")
+    ap.add_argument("--truth-dt", type=float, default=0.25, help="the truth's time step, s")
+    ap.add_argument("--ffc-step-std", type=float, default=0.0,
+                    help="std of the camera's offset step at each FFC, K")
     a = ap.parse_args()
     rng = random.Random(a.seed)
     twin = a.twin
@@ -111,7 +119,7 @@ def main():
     (work / "truth-rig.toml").write_text(rig)
 
     # 2. calibration on a separate fault-free recording
-    (work / "cal.toml").write_text(calibration_scenario(rig))
+    (work / "cal.toml").write_text(calibration_scenario(rig, a))
     run([twin, "run", work / "cal.toml", "-o", work / "cal.h5", "--quiet"])
     out, cal_s = run([twin, "calibrate", work / "cal.h5", "-o", work / "fitted.toml", "--report", work / "cal.json"])
     cal = json.loads((work / "cal.json").read_text())
@@ -120,7 +128,7 @@ def main():
     rows, replay_s, fa_in_faults = [], [], []
     for i in range(a.datasets):
         sc = work / f"faults-{i}.toml"
-        sc.write_text(fault_scenario(rig, rng, i))
+        sc.write_text(fault_scenario(rig, rng, i, a))
         rec = work / f"faults-{i}.h5"
         run([twin, "run", sc, "-o", rec, "--quiet"])
         alarms = work / f"alarms-{i}.jsonl"
@@ -150,7 +158,7 @@ def main():
     false_alarms, fa_msgs = 0, []
     for h in range(a.hours):
         sc = work / f"clean-{h}.toml"
-        sc.write_text(clean_scenario(rig, rng, h))
+        sc.write_text(clean_scenario(rig, rng, h, a))
         rec = work / f"clean-{h}.h5"
         run([twin, "run", sc, "-o", rec, "--quiet"])
         alarms = work / f"clean-alarms-{h}.jsonl"
@@ -179,7 +187,7 @@ def main():
         "calibrated": {k: cal["parameters"][k]["value"] if isinstance(cal["parameters"][k], dict) else None
                        for k in ("conductivity_w_per_m_k", "loss_w_per_m2_k")},
     }
-    (Path(a.out) / "results.json").write_text(json.dumps({"summary": summary, "faults": rows,
+    (Path(a.out) / f"{a.name}.json").write_text(json.dumps({"summary": summary, "faults": rows,
                                                     "false_alarms": fa_msgs,
                                                     "false_alarms_in_fault_datasets": fa_in_faults}, indent=1))
     by_kind = {}
@@ -187,7 +195,11 @@ def main():
         k = by_kind.setdefault(r["kind"], [0, 0, 0])
         k[0] += 1; k[1] += r["detected"]; k[2] += r["isolated"]
     lines = ["# Shadow-mode study: results", "",
-             f"Command: `python3 validation/shadow/study.py --datasets {a.datasets} --hours {a.hours}` (seed {a.seed}).", "",
+             f"Command: `python3 validation/shadow/study.py --datasets {a.datasets} --hours {a.hours}"
+             f" --truth-grid {a.truth_grid} --truth-method {a.truth_method} --truth-dt {a.truth_dt}"
+             f" --ffc-step-std {a.ffc_step_std} --name {a.name}` (seed {a.seed}).", "",
+             f"Truth: {a.truth_grid} x {a.truth_grid} cells, {a.truth_method} at dt {a.truth_dt} s; FFC offset steps of std "
+             f"{a.ffc_step_std} K; the detector's shadow model: 24 x 24, reduced.", "",
              "| measure | value | target |", "|---|---|---|",
              f"| faults detected | {len(det)} / {len(rows)} | all |",
              f"| kind and channel right | {summary['isolated']} / {len(rows)} ({100 * summary['isolated_fraction']:.0f} %) | >= 90 % |",
@@ -204,7 +216,7 @@ def main():
               f"{r['matched_kind']} ch {r['matched_channel']} (delay {r['delay_s']})" for r in rows if not r["isolated"]] or ["- none"]
     lines += ["", "False alarms in the fault datasets:", ""] + ([f"- {m}" for m in fa_in_faults] or ["- none"])
     lines += ["", "False alarms in the fault-free hours:", ""] + ([f"- {m}" for m in fa_msgs] or ["- none"])
-    (Path(a.out) / "results.md").write_text("\n".join(lines) + "\n")
+    (Path(a.out) / f"{a.name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     if not a.keep:
         shutil.rmtree(work)
