@@ -24,6 +24,7 @@ mod solver_timing;
 mod stencil;
 mod timing;
 mod twin;
+mod twin_step;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -52,6 +53,8 @@ usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
        plate-benches --solver-timing [--quick]
        plate-benches --dashboard [--quick]
        plate-benches --mpc [--quick]
+       plate-benches --calib [--quick]
+       plate-benches --twin-step [--quick]
 
   --quick      fewer repetitions (2 in process, 1 per subprocess instead of 5 and 3)
   --cases      run only these cases (default all; the file then holds only them)
@@ -68,6 +71,8 @@ usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
                next to the LQI's in the same run, printed (--quick: 5 minutes)
   --calib      only `twin calibrate`'s time on a 20-minute recording (defaults, and --pixels
                points) next to `twin run` of it (needs target/release/twin), printed
+  --twin-step  only the work of one Python `Twin.advance(1/8.7)` (reduced model), in process:
+               points every frame with the image when read, next to every frame rendered, printed
 
 The twin binary is taken from $CARGO_TARGET_DIR/release (default target/release).
 
@@ -83,6 +88,7 @@ struct Args {
     dashboard: bool,
     mpc: bool,
     calib: bool,
+    twin_step: bool,
 }
 
 fn parse_args() -> Res<Args> {
@@ -96,6 +102,7 @@ fn parse_args() -> Res<Args> {
         dashboard: false,
         mpc: false,
         calib: false,
+        twin_step: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
@@ -107,6 +114,7 @@ fn parse_args() -> Res<Args> {
             "--dashboard" => a.dashboard = true,
             "--mpc" => a.mpc = true,
             "--calib" => a.calib = true,
+            "--twin-step" => a.twin_step = true,
             "--cases" => {
                 let v = it.next().ok_or("--cases needs a list, e.g. 1,3")?;
                 a.cases = v
@@ -182,6 +190,9 @@ fn run() -> Res<()> {
     }
     if args.mpc {
         return mpc_step::run(&root, args.quick);
+    }
+    if args.twin_step {
+        return twin_step::run(args.quick);
     }
     if args.calib {
         let target_dir =
