@@ -2,12 +2,16 @@
 //! corrections (FFC), bias and dropout faults. Every random draw comes from
 //! the run's seed, so the same seed gives the same frames.
 
+mod ffc;
+mod noise;
+
 use plate_model::frame_flags as flags;
 use plate_model::{CameraParams, Fault, FaultKind, Grid, KELVIN_OFFSET, PixelFootprints, PlateGeometry};
-use rand::{Rng, SeedableRng};
+use ffc::FfcSchedule;
+use noise::{FrameNoise, PixelNoise};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
-use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// `x.round()` (half away from zero), bit for bit, in a few SSE2 float
 /// operations: `f64::round` is a libm call on baseline x86-64 (no SSE4.1),
@@ -82,21 +86,23 @@ pub struct CameraSim {
     next_index: u64,
     next_time_s: f64,
     frame_id: u32,
+    /// Every FFC, in the order drawn (the labels' order).
     ffc: Vec<FfcEvent>,
+    /// The same, for the frames' questions.
+    ffc_schedule: FfcSchedule,
     /// Draws the offset steps of FFCs (stream 1), also those added at run time.
     ffc_rng: ChaCha8Rng,
     ffc_step: Normal<f64>,
     faults: Vec<Fault>,
-    /// Pixel noise: 4800 draws a frame, so a fast generator (xoshiro256++,
-    /// seeded from the run's ChaCha stream 2).
-    noise_rng: Xoshiro256PlusPlus,
+    /// Pixel noise by (frame, pixel), keyed from the run's ChaCha stream 2.
+    noise: PixelNoise,
     jitter_rng: ChaCha8Rng,
     clean: Vec<f64>,
     last_image: Vec<u16>,
     was_frozen: bool,
-    /// [`CameraSim::capture_points`]: the noise generator before the last
-    /// rendered frame's draws, and that frame's offset, K.
-    lazy: Option<(Xoshiro256PlusPlus, f64)>,
+    /// [`CameraSim::capture_points`]: the last rendered frame's noise and
+    /// offset, K.
+    lazy: Option<(FrameNoise, f64)>,
     point_counts: Vec<u16>,
 }
 
@@ -119,7 +125,7 @@ impl CameraSim {
         ffc_rng.set_stream(1);
         let mut noise_seed = ChaCha8Rng::seed_from_u64(seed);
         noise_seed.set_stream(2);
-        let noise_rng = Xoshiro256PlusPlus::from_rng(&mut noise_seed);
+        let noise = PixelNoise::new(noise_seed.next_u64());
         let mut jitter_rng = ChaCha8Rng::seed_from_u64(seed);
         jitter_rng.set_stream(3);
         let step = Normal::new(0.0, params.ffc_offset_step_std_k.max(0.0))
@@ -138,7 +144,7 @@ impl CameraSim {
             starts.push((f.t_start_s, f.magnitude.is_finite().then_some(f.magnitude), dur));
         }
         starts.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let ffc = starts
+        let ffc: Vec<FfcEvent> = starts
             .into_iter()
             .map(|(t, m, dur)| FfcEvent {
                 t_start_s: t,
@@ -156,6 +162,7 @@ impl CameraSim {
             next_index: 0,
             next_time_s: 0.0,
             frame_id: 0,
+            ffc_schedule: FfcSchedule::new(&ffc),
             ffc,
             ffc_rng,
             ffc_step: step,
@@ -164,7 +171,7 @@ impl CameraSim {
                 .filter(|f| matches!(f.kind, FaultKind::CameraBias | FaultKind::CameraDropout))
                 .copied()
                 .collect(),
-            noise_rng,
+            noise,
             jitter_rng,
             clean: vec![0.0; (params.width * params.height) as usize],
             last_image: vec![0; (params.width * params.height) as usize],
@@ -215,6 +222,7 @@ impl CameraSim {
                     t_end_s: fault.t_start_s + dur,
                     offset_step_k,
                 });
+                self.ffc_schedule = FfcSchedule::new(&self.ffc);
                 true
             }
             _ => false,
@@ -236,11 +244,6 @@ impl CameraSim {
         (self.footprints.width, self.footprints.height)
     }
 
-    /// Offset accumulated from the FFCs finished by `t_s`, K.
-    fn ffc_offset_k(&self, t_s: f64) -> f64 {
-        self.ffc.iter().filter(|e| e.t_end_s <= t_s).map(|e| e.offset_step_k).sum()
-    }
-
     /// Takes the frame due now from the plate field (deg C, cells first);
     /// None when a dropout fault hides it. Advances to the next frame time.
     pub fn capture(&mut self, grid: &Grid, field_c: &[f64]) -> Option<Frame> {
@@ -251,12 +254,17 @@ impl CameraSim {
         self.footprints.render(grid, field_c, self.background_c, &mut self.clean);
         let bias = self.bias_k(t);
         let (sigma, q) = (self.params.noise_std_k, self.params.quantization_k);
-        for (px, &clean) in self.last_image.iter_mut().zip(&self.clean) {
-            let noise: f64 =
-                if sigma > 0.0 { sigma * self.noise_rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
-            *px = pixel_counts(clean, bias, noise, q);
+        let noise = self.frame_noise();
+        for (i, (px, &clean)) in self.last_image.iter_mut().zip(&self.clean).enumerate() {
+            let z = if sigma > 0.0 { sigma * noise.normal(i) } else { 0.0 };
+            *px = pixel_counts(clean, bias, z, q);
         }
         Some(Frame { time_s: t, frame_id, flags: fl, pixels: self.last_image.clone() })
+    }
+
+    /// The noise of the frame [`Self::begin_frame`] began last.
+    fn frame_noise(&self) -> FrameNoise {
+        self.noise.frame(self.next_index - 1)
     }
 
     /// The frame's time, id and flags, or None in a dropout; advances to
@@ -272,11 +280,11 @@ impl CameraSim {
             return None;
         }
         let mut fl = if self.params.telemetry { flags::TELEMETRY_VALID } else { 0 };
-        let frozen = self.ffc.iter().any(|e| t >= e.t_start_s && t < e.t_end_s);
-        if self.ffc.iter().any(|e| t >= e.t_start_s - self.params.ffc_imminent_s && t < e.t_start_s) {
+        let ffc = self.ffc_schedule.state(t, self.params.ffc_imminent_s);
+        if ffc.imminent {
             fl |= flags::FFC_IMMINENT;
         }
-        if frozen {
+        if ffc.frozen {
             fl |= flags::FFC_IN_PROGRESS;
             self.was_frozen = true;
         } else if self.was_frozen {
@@ -287,9 +295,9 @@ impl CameraSim {
     }
 
     /// The offset of every pixel at `t_s` (bias, FFC offsets, bias faults), K.
-    fn bias_k(&self, t_s: f64) -> f64 {
+    fn bias_k(&mut self, t_s: f64) -> f64 {
         self.params.bias_k
-            + self.ffc_offset_k(t_s)
+            + self.ffc_schedule.offset_k(t_s)
             + self
                 .faults
                 .iter()
@@ -299,10 +307,9 @@ impl CameraSim {
     }
 
     /// [`Self::capture`] without the image: only the counts at `pixels`
-    /// (row-major indices) from their noise-free values `clean_c`, deg C.
-    /// Every pixel's noise is still drawn, so the noise stream stays where
-    /// a whole frame would leave it, and the counts are those a whole frame
-    /// of the same noise-free values has there. The frame's `pixels` are
+    /// (row-major indices) from their noise-free values `clean_c`, deg C:
+    /// the counts a whole frame of the same noise-free values has there
+    /// (pixel noise is drawn by position, `noise.rs`). The frame's `pixels` are
     /// empty; [`Self::point_counts`] has the points and
     /// [`Self::lazy_image`] builds the image of the last rendered frame. A
     /// frozen frame (FFC) repeats the last counts.
@@ -310,24 +317,14 @@ impl CameraSim {
         let (t, frame_id, fl) = self.begin_frame()?;
         if fl & flags::FFC_IN_PROGRESS == 0 {
             let bias = self.bias_k(t);
-            self.lazy = Some((self.noise_rng.clone(), bias));
+            let noise = self.frame_noise();
+            self.lazy = Some((noise, bias));
             let (sigma, q) = (self.params.noise_std_k, self.params.quantization_k);
-            let mut noise = vec![0.0; pixels.len()];
-            if sigma > 0.0 {
-                let n = self.last_image.len();
-                let mut order: Vec<usize> = (0..pixels.len()).collect();
-                order.sort_by_key(|&k| pixels[k]);
-                let mut next = order.iter().peekable();
-                for i in 0..n {
-                    let z: f64 = self.noise_rng.sample(StandardNormal);
-                    while let Some(&&k) = next.peek().filter(|&&&k| pixels[k] == i) {
-                        noise[k] = sigma * z;
-                        next.next();
-                    }
-                }
-            }
             self.point_counts.clear();
-            self.point_counts.extend(clean_c.iter().zip(&noise).map(|(&c, &z)| pixel_counts(c, bias, z, q)));
+            self.point_counts.extend(clean_c.iter().zip(pixels).map(|(&c, &i)| {
+                let z = if sigma > 0.0 { sigma * noise.normal(i) } else { 0.0 };
+                pixel_counts(c, bias, z, q)
+            }));
         }
         Some(Frame { time_s: t, frame_id, flags: fl, pixels: Vec::new() })
     }
@@ -339,19 +336,18 @@ impl CameraSim {
 
     /// The whole image of the last frame [`Self::capture_points`] rendered
     /// (the one a frozen frame repeats), from the noise-free image `clean_c`
-    /// of its time: its noise drawn again from where the generator stood
-    /// then. The points' pixels get [`Self::point_counts`] (the same counts
+    /// of its time, with that frame's noise. The points' pixels get [`Self::point_counts`] (the same counts
     /// but for a last-bit difference between the two ways of summing a
     /// pixel). None before such a frame.
     pub fn lazy_image(&self, clean_c: &[f64], pixels: &[usize]) -> Option<Vec<u16>> {
-        let (rng, bias) = self.lazy.as_ref()?;
-        let mut rng = rng.clone();
+        let (noise, bias) = self.lazy.as_ref()?;
         let (sigma, q) = (self.params.noise_std_k, self.params.quantization_k);
         let mut out: Vec<u16> = clean_c
             .iter()
-            .map(|&c| {
-                let noise: f64 = if sigma > 0.0 { sigma * rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
-                pixel_counts(c, *bias, noise, q)
+            .enumerate()
+            .map(|(i, &c)| {
+                let z = if sigma > 0.0 { sigma * noise.normal(i) } else { 0.0 };
+                pixel_counts(c, *bias, z, q)
             })
             .collect();
         for (&i, &c) in pixels.iter().zip(&self.point_counts) {
