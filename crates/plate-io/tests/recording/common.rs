@@ -16,7 +16,9 @@ pub fn sample_meta() -> RecordingMeta {
     let points = std::array::from_fn(|p| [20.5 + 13.0 * (p % 4) as f64, 51.5 - 13.0 * (p / 4) as f64]);
     RecordingMeta {
         source: "twin".into(),
-        created: rfc3339_utc(std::time::SystemTime::now()),
+        // A fixed instant: two calls (the writer's and the test's expectation)
+        // must agree even when a second boundary passes between them.
+        created: rfc3339_utc(std::time::UNIX_EPOCH + std::time::Duration::from_secs(1_797_500_000)),
         plate_size_m: [0.1, 0.1, 0.003],
         patch_centres_m: centres,
         patch_size_m: [0.015, 0.015],
