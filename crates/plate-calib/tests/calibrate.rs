@@ -272,7 +272,11 @@ fn intervals_are_calibrated_when_the_model_is_exact() {
     for (name, e, tr) in &rows {
         let z = (e.value.unwrap() - tr) / e.std.unwrap();
         assert!(z.abs() < 4.0, "{name}: {} is {z:.1} standard errors from the truth {tr}", e.value.unwrap());
-        if name.starts_with('g') {
+        // With the 16 points alone h and the g_p trade off (see `Derived`): a
+        // g_p's 95 % interval is often +-25 % or more, and the z test above
+        // is its check (a fixed 10 % held or failed with the noise drawn).
+        // Where the fit claims +-10 % it must deliver it.
+        if name.starts_with('g') && 1.96 * e.std.unwrap() < 0.10 * tr {
             assert!(err_pct(e, *tr).abs() < 10.0, "{name}: {:?} vs {tr}", e.value);
         }
         if name.starts_with('G') || name == "k" {
