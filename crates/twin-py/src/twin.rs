@@ -247,7 +247,7 @@ impl Twin {
     }
 
     /// The last camera frame, (H, W) float32 deg C (None without a camera).
-    /// Built when read (the twin draws every frame's noise, so it is the
+    /// Built when read (pixel noise is drawn by position, so it is the
     /// frame a run would have taken); its points are ``points``.
     #[getter]
     fn frame<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
