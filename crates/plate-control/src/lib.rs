@@ -5,7 +5,7 @@
 //! non-uniformity and anti-windup ([`lqi`]), the Riccati solver they
 //! share ([`dare`]), and the controller file of `twin control design`
 //! ([`file`], [`design`]), and the constrained MPC ([`mpc`], its QP
-//! [`mpc_qp`], solver [`mpc_solve`] and file section [`mpc_file`]). [`build_controller`] turns a scenario's
+//! [`mpc_qp`], solver [`mpc_solve`], band cells [`mpc_cells`] and file section [`mpc_file`]). [`build_controller`] turns a scenario's
 //! `[controller]` into the [`plate_model::Controller`] the simulator, the
 //! emulator and the live runner run.
 //!
@@ -18,6 +18,7 @@ pub mod kalman;
 pub mod lqi;
 pub mod metrics;
 pub mod mpc;
+pub mod mpc_cells;
 pub mod mpc_file;
 pub mod mpc_qp;
 pub mod mpc_solve;
@@ -27,7 +28,7 @@ pub use design::{DesignOptions, design};
 pub use file::ControllerFile;
 pub use kalman::{Estimator, KalmanNoise};
 pub use lqi::{LqiController, LqiGains, LqiWeights};
-pub use mpc::{MpcController, MpcOptions, MpcStats};
+pub use mpc::{BandCellSet, MpcController, MpcOptions, MpcStats};
 pub use mpc_file::{design_mpc, mpc_from_file};
 pub use mpc_solve::MpcError;
 pub use plant::{DiscretePlant, PlantOptions};

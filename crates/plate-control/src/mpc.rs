@@ -49,8 +49,30 @@ pub struct MpcOptions {
     pub band_penalty_per_k2: f64,
     /// The band is imposed every this many blocks (and at the last).
     pub band_every_blocks: usize,
-    /// Band cells: a regular sub-grid of this many cells per side, edges included.
+    /// Band cells: a regular sub-grid of this many cells per side, edges included
+    /// (with `band_cell_set = "sub_grid"`).
     pub band_cells_per_side: usize,
+    /// Which cells the band watches.
+    #[serde(default)]
+    pub band_cell_set: BandCellSet,
+    /// The band only on the prediction steps 1..=this (every
+    /// `band_every_blocks`, not the last): where the spread peaks, early in
+    /// a rise, at few rows. None: the whole horizon and its last step.
+    #[serde(default)]
+    pub band_until_step: Option<usize>,
+}
+
+/// The cells a band on max - min watches.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BandCellSet {
+    /// A regular sub-grid, `band_cells_per_side` per side, edges included.
+    #[default]
+    SubGrid,
+    /// The cells the plant's own responses make extreme: the local maxima
+    /// and minima of the field under every module at full power and each
+    /// module alone ([`crate::mpc_cells`]).
+    Extremes,
 }
 
 fn default_move_blocks() -> usize {
@@ -70,6 +92,8 @@ impl Default for MpcOptions {
             band_penalty_per_k2: 1e4,
             band_every_blocks: 3,
             band_cells_per_side: 8,
+            band_cell_set: BandCellSet::SubGrid,
+            band_until_step: None,
         }
     }
 }
@@ -124,6 +148,15 @@ impl MpcOptions {
         }
         if !(2..=64).contains(&self.band_cells_per_side) {
             return Err(bad("band_cells_per_side", self.band_cells_per_side.to_string(), "2..=64"));
+        }
+        if let Some(k) = self.band_until_step
+            && !(1..=horizon).contains(&k)
+        {
+            return Err(bad(
+                "band_until_step",
+                k.to_string(),
+                &format!("a prediction step 1..={horizon} (design.horizon), or none"),
+            ));
         }
         Ok(())
     }
@@ -229,6 +262,7 @@ impl MpcController {
                     penalty_per_k: opts.band_penalty_per_k,
                     penalty_per_k2: opts.band_penalty_per_k2,
                     every_blocks: opts.band_every_blocks,
+                    until_step: opts.band_until_step,
                     rows,
                     rest_c,
                 })

@@ -9,8 +9,11 @@ use crate::ControlError;
 use crate::design::{DesignOptions, design};
 use crate::file::{ControllerFile, matrix, rows};
 use crate::kalman::Estimator;
-use crate::mpc::{MpcController, MpcOptions, MpcWeights};
-use crate::plant::{DiscretePlant, PlantOptions};
+use crate::mpc::{BandCellSet, MpcController, MpcOptions, MpcWeights};
+use crate::mpc_cells::extreme_cells;
+use crate::mpc_qp::{band_steps, step_end_frame};
+use crate::plant::{CellRows, DiscretePlant, PlantOptions};
+use faer::Mat;
 
 /// `[mpc]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,9 +37,28 @@ pub fn design_mpc(
 ) -> Result<ControllerFile, ControlError> {
     mpc.validate(opts.horizon)?;
     let mut file = design(scenario, ControllerKind::Lqi, opts)?;
-    let cells = mpc.band_cells(scenario.grid.nx, scenario.grid.ny);
-    let (_, cr) =
-        DiscretePlant::from_scenario_with_cells(scenario, &PlantOptions { n_modes: opts.n_modes }, &cells)?;
+    let (nx, ny) = (scenario.grid.nx, scenario.grid.ny);
+    let plant_opts = PlantOptions { n_modes: opts.n_modes };
+    let (cells, cr) = match mpc.band_cell_set {
+        BandCellSet::SubGrid => {
+            let cells = mpc.band_cells(nx, ny);
+            let (_, cr) = DiscretePlant::from_scenario_with_cells(scenario, &plant_opts, &cells)?;
+            (cells, cr)
+        }
+        BandCellSet::Extremes => {
+            let all: Vec<usize> = (0..nx * ny).collect();
+            let (plant, all_rows) = DiscretePlant::from_scenario_with_cells(scenario, &plant_opts, &all)?;
+            let frames: Vec<usize> =
+                band_steps(opts.horizon, mpc.band_every_blocks, mpc.band_until_step)
+                    .into_iter()
+                    .map(|k| step_end_frame(k, mpc.block_frames))
+                    .collect();
+            let cells = extreme_cells(&plant, &all_rows.rows, nx, ny, &frames);
+            let rows = Mat::from_fn(cells.len(), plant.n_states(), |k, j| all_rows.rows[(cells[k], j)]);
+            let rest_c = cells.iter().map(|&c| all_rows.rest_c[c]).collect();
+            (cells, CellRows { rows, rest_c })
+        }
+    };
     file.kind = ControllerKind::Mpc;
     file.mpc =
         Some(MpcSection { cells, cell_rows: rows(&cr.rows), cell_rest_c: cr.rest_c, options: mpc.clone() });

@@ -72,6 +72,8 @@ pub struct BandSpec {
     pub penalty_per_k2: f64,
     /// Constrain every this many steps (and the last).
     pub every_blocks: usize,
+    /// Constrain only steps 1..=this (not the last); None: the whole horizon.
+    pub until_step: Option<usize>,
     /// Cell temperatures per mode, cells x r.
     pub rows: Mat<f64>,
     /// The cells at rest, deg C.
@@ -144,14 +146,7 @@ impl MpcQp {
         });
         let w_step: Vec<f64> = step_frames.iter().map(|&l| l as f64 / spec.block_frames as f64).collect();
         let band_steps: Vec<usize> = match &spec.band {
-            Some(bs) => {
-                let every = bs.every_blocks.max(1);
-                let mut v: Vec<usize> = (1..=n_steps).filter(|k| (k - 1) % every == 0).collect();
-                if v.last() != Some(&n_steps) {
-                    v.push(n_steps);
-                }
-                v
-            }
+            Some(bs) => band_steps(n_steps, bs.every_blocks, bs.until_step),
             None => Vec::new(),
         };
         // Walk the prediction: x_{k+1} = a_k x_k + b_k (u_{m(k)} + d);
@@ -416,6 +411,25 @@ impl MpcQp {
     pub fn spec(&self) -> &QpSpec {
         &self.spec
     }
+}
+
+/// The prediction steps (1..=n_steps: x_k after step k-1) a band
+/// constrains: every `every` steps from step 1 up to `until` (not the
+/// last), or over the whole horizon and its last step when `until` is None.
+pub fn band_steps(n_steps: usize, every: usize, until: Option<usize>) -> Vec<usize> {
+    let n_steps = n_steps.max(1);
+    let last = until.unwrap_or(n_steps).clamp(1, n_steps);
+    let mut v: Vec<usize> = (1..=last).filter(|k| (k - 1) % every.max(1) == 0).collect();
+    if until.is_none() && v.last() != Some(&n_steps) {
+        v.push(n_steps);
+    }
+    v
+}
+
+/// The frame at which prediction step k (1..) ends: step 0 is one frame,
+/// the others `block_frames` each.
+pub fn step_end_frame(k: usize, block_frames: usize) -> usize {
+    if k == 0 { 0 } else { 1 + (k - 1) * block_frames }
 }
 
 /// The sum of a (r x 16 M) map's move blocks: the response to one input

@@ -113,6 +113,7 @@ fn the_condensed_cost_and_band_rows_equal_a_direct_simulation_of_the_blocked_pre
             penalty_per_k: 0.0,
             penalty_per_k2: 0.0,
             every_blocks: 1,
+            until_step: None,
             rows: cr.rows.clone(),
             rest_c: cr.rest_c.clone(),
         }),

@@ -49,6 +49,10 @@ impl Truth {
                 self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
         }
     }
+    /// The modal state (the cells' deviations are rows times it).
+    pub fn modes(&self) -> &[f64] {
+        &self.x
+    }
     pub fn points(&self) -> [f64; N_PATCHES] {
         std::array::from_fn(|o| {
             self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>()

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use plate_control::{DesignOptions, MpcOptions};
+use plate_control::{BandCellSet, DesignOptions, MpcOptions};
 use plate_model::{ControllerKind, Scenario};
 
 /// `twin control`.
@@ -37,6 +37,15 @@ pub enum KindArg {
     Lqi,
     /// Constrained model predictive control (a QP per frame) on the Kalman filter's estimate.
     Mpc,
+}
+
+/// The band's cells (`mpc.options.band_cell_set`).
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum BandCellArg {
+    /// A regular sub-grid, edges included.
+    SubGrid,
+    /// The local extremes of the plant's responses to its modules.
+    Extremes,
 }
 
 /// `twin control design`.
@@ -96,6 +105,19 @@ pub struct DesignArgs {
     /// MPC: the band is imposed every this many prediction steps (and at the last).
     #[arg(long, default_value_t = MpcOptions::default().band_every_blocks)]
     pub band_every: usize,
+    /// MPC: which cells the band watches: a sub-grid (--band-cells per side)
+    /// or the cells the plant's own responses make hottest and coldest.
+    #[arg(long, value_enum, default_value = "sub-grid")]
+    pub band_cell_set: BandCellArg,
+    /// MPC: the band only on prediction steps 1..=this (not the last); default the whole horizon.
+    #[arg(long)]
+    pub band_until_step: Option<usize>,
+    /// MPC: linear penalty on the soft band's slack, per K.
+    #[arg(long, default_value_t = MpcOptions::default().band_penalty_per_k)]
+    pub band_penalty: f64,
+    /// MPC: quadratic penalty on the soft band's slack, per K^2.
+    #[arg(long, default_value_t = MpcOptions::default().band_penalty_per_k2)]
+    pub band_penalty2: f64,
     /// Output controller file (TOML).
     #[arg(short, long, default_value = "controller.toml")]
     pub output: PathBuf,
@@ -145,7 +167,13 @@ fn design(a: DesignArgs) -> Result<()> {
             band_hard: a.band_hard,
             band_cells_per_side: a.band_cells,
             band_every_blocks: a.band_every,
-            ..MpcOptions::default()
+            band_cell_set: match a.band_cell_set {
+                BandCellArg::SubGrid => BandCellSet::SubGrid,
+                BandCellArg::Extremes => BandCellSet::Extremes,
+            },
+            band_until_step: a.band_until_step,
+            band_penalty_per_k: a.band_penalty,
+            band_penalty_per_k2: a.band_penalty2,
         };
         plate_control::design_mpc(&scenario, &opts, &mpc)?
     } else {
