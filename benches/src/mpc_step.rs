@@ -6,7 +6,8 @@
 //! time of every `Controller::update` (filter + QP or law) gives p50 and
 //! p99. The MPC runs its default design (condensed QP: horizon 30 steps of
 //! 9 frames, 6 independent moves, 96 variables), and once more with the
-//! soft band on max - min (64 cells every 3 steps).
+//! study's soft band on max - min (0.15 K on prediction steps 1..6 over
+//! the plant's extreme cells, `mpc-band-early.toml`).
 
 use crate::Res;
 use plate_control::{ControllerFile, MpcOptions, design_mpc, lqi_from_file, mpc_from_file};
@@ -101,7 +102,18 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
     let t0 = Instant::now();
     let lqi_file = plate_control::design(&scenario, ControllerKind::Lqi, &opts)?;
     let mpc_file = design_mpc(&scenario, &opts, &MpcOptions::default())?;
-    let band_file = design_mpc(&scenario, &opts, &MpcOptions { band_k: Some(0.1), ..MpcOptions::default() })?;
+    // The study's banded design (validation/control/mpc-band-early.toml):
+    // a soft 0.15 K band on the first 6 prediction steps over the plant's
+    // extreme cells.
+    let early_band = MpcOptions {
+        band_k: Some(0.15),
+        band_cell_set: plate_control::BandCellSet::Extremes,
+        band_until_step: Some(6),
+        band_every_blocks: 1,
+        band_penalty_per_k: 1e5,
+        ..MpcOptions::default()
+    };
+    let band_file = design_mpc(&scenario, &opts, &early_band)?;
     println!("designs (LQI, MPC, MPC with band): {:.2} s; {frames} frames each", t0.elapsed().as_secs_f64());
     let mut lqi = lqi_from_file(&lqi_file, setpoints.clone(), 100.0)?;
     let mut mpc = mpc_from_file(&mpc_file, setpoints.clone(), 100.0)?;
@@ -111,7 +123,7 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
     let t_band = run_loop(&mut band, &band_file, frames, dt)?;
     let (l50, l99) = summary("LQI (filter + law)", t_lqi);
     let (m50, m99) = summary("MPC N=30 x 9 frames, 6 moves", t_mpc);
-    let (b50, b99) = summary("MPC N=30 x 9, soft band 0.1 K", t_band);
+    let (b50, b99) = summary("MPC N=30 x 9, early band 0.15 K", t_band);
     println!(
         "ratio MPC / LQI: p50 {:.0}x, p99 {:.0}x; with band p50 {:.0}x, p99 {:.0}x",
         m50 / l50,

@@ -23,7 +23,13 @@ use crate::plant::DiscretePlant;
 /// the plant's responses at the given frames after a step from rest.
 /// `rows` are the cells' temperatures per unit of each kept mode
 /// (nx ny x r).
-pub fn extreme_cells(plant: &DiscretePlant, rows: &Mat<f64>, nx: usize, ny: usize, frames: &[usize]) -> Vec<usize> {
+pub fn extreme_cells(
+    plant: &DiscretePlant,
+    rows: &Mat<f64>,
+    nx: usize,
+    ny: usize,
+    frames: &[usize],
+) -> Vec<usize> {
     let r = plant.n_states();
     let n_cells = nx * ny;
     if rows.nrows() != n_cells || rows.ncols() != r || frames.is_empty() {

@@ -48,11 +48,10 @@ pub fn design_mpc(
         BandCellSet::Extremes => {
             let all: Vec<usize> = (0..nx * ny).collect();
             let (plant, all_rows) = DiscretePlant::from_scenario_with_cells(scenario, &plant_opts, &all)?;
-            let frames: Vec<usize> =
-                band_steps(opts.horizon, mpc.band_every_blocks, mpc.band_until_step)
-                    .into_iter()
-                    .map(|k| step_end_frame(k, mpc.block_frames))
-                    .collect();
+            let frames: Vec<usize> = band_steps(opts.horizon, mpc.band_every_blocks, mpc.band_until_step)
+                .into_iter()
+                .map(|k| step_end_frame(k, mpc.block_frames))
+                .collect();
             let cells = extreme_cells(&plant, &all_rows.rows, nx, ny, &frames);
             let rows = Mat::from_fn(cells.len(), plant.n_states(), |k, j| all_rows.rows[(cells[k], j)]);
             let rest_c = cells.iter().map(|&c| all_rows.rest_c[c]).collect();

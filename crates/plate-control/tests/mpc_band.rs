@@ -10,7 +10,9 @@
 mod common;
 
 use common::{Truth, scenario, step_to};
-use plate_control::{BandCellSet, DesignOptions, DiscretePlant, MpcOptions, PlantOptions, design_mpc, mpc_from_file};
+use plate_control::{
+    BandCellSet, DesignOptions, DiscretePlant, MpcOptions, PlantOptions, design_mpc, mpc_from_file,
+};
 use plate_model::Controller;
 
 const DT_S: f64 = 1.0 / 8.7;
@@ -22,8 +24,9 @@ fn closed_loop(mpc: &MpcOptions) -> (f64, f64, (usize, usize)) {
     let opts = DesignOptions { horizon: 6, ..DesignOptions::default() };
     let file = design_mpc(&s, &opts, mpc).expect("designs");
     let all: Vec<usize> = (0..s.grid.nx * s.grid.ny).collect();
-    let (_, cells) = DiscretePlant::from_scenario_with_cells(&s, &PlantOptions { n_modes: opts.n_modes }, &all)
-        .expect("cell rows");
+    let (_, cells) =
+        DiscretePlant::from_scenario_with_cells(&s, &PlantOptions { n_modes: opts.n_modes }, &all)
+            .expect("cell rows");
     let mut ctl = mpc_from_file(&file, step_to(6.0), 100.0).expect("controller");
     let mut truth = Truth::new(&file, 1.0);
     assert_eq!(cells.rows.ncols(), truth.modes().len(), "the same kept modes");
