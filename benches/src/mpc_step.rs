@@ -6,8 +6,8 @@
 //! time of every `Controller::update` (filter + QP or law) gives p50 and
 //! p99. The MPC runs its default design (condensed QP: horizon 30 steps of
 //! 9 frames, 6 independent moves, 96 variables), and once more with the
-//! study's soft band on max - min (0.15 K on prediction steps 1..6 over
-//! the plant's extreme cells, `mpc-band-early.toml`).
+//! study's soft band on max - min (0.15 K on prediction steps 1 and 2
+//! over the plant's extreme cells, `mpc-band-early2.toml`).
 
 use crate::Res;
 use plate_control::{ControllerFile, MpcOptions, design_mpc, lqi_from_file, mpc_from_file};
@@ -102,13 +102,13 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
     let t0 = Instant::now();
     let lqi_file = plate_control::design(&scenario, ControllerKind::Lqi, &opts)?;
     let mpc_file = design_mpc(&scenario, &opts, &MpcOptions::default())?;
-    // The study's banded design (validation/control/mpc-band-early.toml):
-    // a soft 0.15 K band on the first 6 prediction steps over the plant's
-    // extreme cells.
+    // The study's banded design with the fewer rows
+    // (validation/control/mpc-band-early2.toml): a soft 0.15 K band on
+    // prediction steps 1 and 2 over the plant's extreme cells.
     let early_band = MpcOptions {
         band_k: Some(0.15),
         band_cell_set: plate_control::BandCellSet::Extremes,
-        band_until_step: Some(6),
+        band_until_step: Some(2),
         band_every_blocks: 1,
         band_penalty_per_k: 1e5,
         ..MpcOptions::default()
