@@ -235,6 +235,12 @@ impl Pipeline {
             Event::Command { t_s, counts } => {
                 let t = t_s.max(self.last_t_s);
                 self.last_t_s = t;
+                if let Some(since) = self.det.commands_unknown_since_s() {
+                    log::info!(
+                        "commands known again at t = {t:.2} s, after {:.2} s unknown: the next frame re-joins the plate",
+                        t - since
+                    );
+                }
                 self.det.command(t, &counts);
                 self.counters.commands += 1;
                 if let Some(r) = &mut self.recorder {

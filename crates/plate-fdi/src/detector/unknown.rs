@@ -21,12 +21,15 @@ use super::{Detector, Phase};
 use plate_model::N_PATCHES;
 
 /// Whether the detector knows the commands in force.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) enum Inputs {
     /// Every command is known.
     Known,
-    /// Since the given time they are not: frames are not tested.
-    Unknown,
+    /// Since `since_s` (the detector's clock) they are not: frames are not tested.
+    Unknown {
+        /// When the stretch began, s.
+        since_s: f64,
+    },
     /// A command came after an unknown stretch: the next frame re-joins.
     Rejoin,
 }
@@ -34,10 +37,13 @@ pub(super) enum Inputs {
 impl Detector {
     /// The applied commands are unknown from `t_s` on (an outage of the
     /// actuator link, during which the rig's watchdog may have zeroed them),
-    /// until the next [`Detector::command`]. See the module docs.
+    /// until the next [`Detector::command`]. See the module docs. Called
+    /// again within the same stretch, the stretch keeps its first start
+    /// ([`Detector::commands_unknown_since_s`]).
     pub fn commands_unknown(&mut self, t_s: f64) {
-        let _ = t_s; // the stretch starts now on the detector's clock; kept for the callers' clarity
-        self.inputs = Inputs::Unknown;
+        if !self.commands_are_unknown() {
+            self.inputs = Inputs::Unknown { since_s: t_s };
+        }
         if matches!(self.phase, Phase::Confirm { .. }) {
             // The change may be the outage's own: not explained, not raised.
             self.phase = Phase::Monitor;
@@ -47,12 +53,21 @@ impl Detector {
 
     /// Whether the detector is waiting for a command after [`Detector::commands_unknown`].
     pub fn commands_are_unknown(&self) -> bool {
-        self.inputs == Inputs::Unknown
+        self.commands_unknown_since_s().is_some()
+    }
+
+    /// While the commands are unknown: since when (the `t_s` the stretch
+    /// began with, on the detector's clock), s; None otherwise.
+    pub fn commands_unknown_since_s(&self) -> Option<f64> {
+        match self.inputs {
+            Inputs::Unknown { since_s } => Some(since_s),
+            Inputs::Known | Inputs::Rejoin => None,
+        }
     }
 
     /// A command came: an unknown stretch ends at the next frame.
     pub(super) fn commands_known_again(&mut self) {
-        if self.inputs == Inputs::Unknown {
+        if self.commands_are_unknown() {
             self.inputs = Inputs::Rejoin;
         }
     }
@@ -77,5 +92,36 @@ impl Detector {
         self.history.clear();
         self.whitener.break_differences();
         self.whitener.running_mean = [0.0; N_PATCHES];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::DetectorConfig;
+    use super::*;
+    use crate::shadow::ShadowModel;
+    use plate_model::{CameraMapping, RigParams};
+
+    fn detector() -> Detector {
+        let shadow =
+            ShadowModel::new(&RigParams::default(), &CameraMapping::default(), 12, 12).expect("shadow model");
+        Detector::new(shadow, DetectorConfig::default())
+    }
+
+    #[test]
+    fn a_stretch_keeps_its_first_start_and_ends_with_the_next_command() {
+        let mut det = detector();
+        assert_eq!(det.commands_unknown_since_s(), None);
+        det.commands_unknown(5.0);
+        // Reopened and lost again before the rig spoke: the same stretch.
+        det.commands_unknown(7.5);
+        assert_eq!(det.commands_unknown_since_s(), Some(5.0));
+        assert!(det.commands_are_unknown());
+        det.command(9.0, &[100; N_PATCHES]);
+        assert_eq!(det.commands_unknown_since_s(), None);
+        assert!(!det.commands_are_unknown());
+        // A new outage starts a new stretch.
+        det.commands_unknown(12.0);
+        assert_eq!(det.commands_unknown_since_s(), Some(12.0));
     }
 }
