@@ -9,56 +9,16 @@
 //! soft band on max - min (64 cells every 3 steps).
 
 use crate::Res;
-use plate_control::{ControllerFile, MpcOptions, design_mpc, lqi_from_file, mpc_from_file};
+use plate_control::{ControllerFile, MpcOptions, TruePlant, design_mpc, lqi_from_file, mpc_from_file};
 use plate_model::{Controller, ControllerKind, N_PATCHES, Setpoint};
 use std::path::Path;
 use std::time::Instant;
 
-/// The file's own modal plant, module gains scaled.
-struct Truth {
-    decay: Vec<f64>,
-    b: Vec<[f64; N_PATCHES]>,
-    c: Vec<Vec<f64>>,
-    y_rest: [f64; N_PATCHES],
-    x: Vec<f64>,
-}
-
-impl Truth {
-    fn new(file: &ControllerFile, gain_scale: f64) -> Res<Self> {
-        let p = file.plant()?;
-        let r = p.n_states();
-        Ok(Self {
-            decay: p.decay.clone(),
-            b: (0..r).map(|i| std::array::from_fn(|k| p.b_u[(i, k)] * gain_scale)).collect(),
-            c: (0..N_PATCHES).map(|o| (0..r).map(|j| p.c_points[(o, j)]).collect()).collect(),
-            y_rest: p.y_rest_c,
-            x: vec![0.0; r],
-        })
-    }
-    fn points(&self) -> [f64; N_PATCHES] {
-        std::array::from_fn(|o| {
-            self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>()
-        })
-    }
-    fn step(&mut self, u_w: &[f64; N_PATCHES]) {
-        for i in 0..self.x.len() {
-            self.x[i] =
-                self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
-        }
-    }
-}
-
-/// Powers from counts with the file's gains (what the plant receives).
-fn powers(file: &ControllerFile, counts: &[f64; N_PATCHES]) -> [f64; N_PATCHES] {
-    std::array::from_fn(|p| {
-        let g = if counts[p] >= 0.0 { file.plant.gain_heat_w[p] } else { file.plant.gain_cool_w[p] };
-        counts[p] / plate_model::PWM_FULL_COUNTS as f64 * g
-    })
-}
-
 /// Per-update wall times (s) of `ctl` over the closed loop.
 fn run_loop(ctl: &mut dyn Controller, file: &ControllerFile, frames: usize, dt: f64) -> Res<Vec<f64>> {
-    let mut truth = Truth::new(file, 0.9)?;
+    // The file's own modal plant, module gains x0.9.
+    let plant = file.plant()?;
+    let mut truth = TruePlant::new(&plant, 0.9);
     let mut seed: u64 = 7;
     let mut noise = || {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -66,12 +26,13 @@ fn run_loop(ctl: &mut dyn Controller, file: &ControllerFile, frames: usize, dt: 
     };
     let mut times = Vec::with_capacity(frames);
     for k in 0..frames {
-        let y = truth.points();
+        let y = truth.points_c();
         let meas: [Option<f64>; N_PATCHES] = std::array::from_fn(|p| Some(y[p] + noise()));
         let t0 = Instant::now();
         let counts = ctl.update(k as f64 * dt, &meas, 0, 25.0);
         times.push(t0.elapsed().as_secs_f64());
-        truth.step(&powers(file, &counts));
+        // Powers from counts with the file's gains (what the plant receives).
+        truth.step(&plant.powers_w(&counts));
     }
     Ok(times)
 }

@@ -5,7 +5,9 @@
 //! non-uniformity and anti-windup ([`lqi`]), the Riccati solver they
 //! share ([`dare`]), and the controller file of `twin control design`
 //! ([`file`], [`design`]), and the constrained MPC ([`mpc`], its QP
-//! [`mpc_qp`], solver [`mpc_solve`] and file section [`mpc_file`]). [`build_controller`] turns a scenario's
+//! [`mpc_qp`], solver [`mpc_solve`] and file section [`mpc_file`]), and a
+//! noise-free plant to close them around in tests and benchmarks
+//! ([`true_plant`]). [`build_controller`] turns a scenario's
 //! `[controller]` into the [`plate_model::Controller`] the simulator, the
 //! emulator and the live runner run.
 //!
@@ -22,6 +24,7 @@ pub mod mpc_file;
 pub mod mpc_qp;
 pub mod mpc_solve;
 pub mod plant;
+pub mod true_plant;
 
 pub use design::{DesignOptions, design};
 pub use file::ControllerFile;
@@ -31,6 +34,7 @@ pub use mpc::{MpcController, MpcOptions, MpcStats};
 pub use mpc_file::{design_mpc, mpc_from_file};
 pub use mpc_solve::MpcError;
 pub use plant::{DiscretePlant, PlantOptions};
+pub use true_plant::TruePlant;
 
 use plate_model::{Controller, ControllerKind, N_PATCHES, PiController, Scenario};
 

@@ -13,7 +13,7 @@
 
 use faer::Mat;
 use faer::linalg::solvers::DenseSolveCore;
-use plate_model::{Controller, N_PATCHES, PWM_FULL_COUNTS, Setpoint, setpoints_at};
+use plate_model::{Controller, N_PATCHES, Setpoint, setpoints_at};
 
 use crate::ControlError;
 use crate::dare::solve_dare;
@@ -131,14 +131,6 @@ impl LqiController {
         let pl = self.est.plant();
         (-pl.gain_cool_w[p] * self.limit_fraction, pl.gain_heat_w[p] * self.limit_fraction)
     }
-
-    fn counts(&self, u_w: &[f64; N_PATCHES]) -> [f64; N_PATCHES] {
-        let pl = self.est.plant();
-        std::array::from_fn(|p| {
-            let g = if u_w[p] >= 0.0 { pl.gain_heat_w[p] } else { pl.gain_cool_w[p] };
-            if g > 0.0 { u_w[p] / g * PWM_FULL_COUNTS as f64 } else { 0.0 }
-        })
-    }
 }
 
 impl Controller for LqiController {
@@ -195,7 +187,7 @@ impl Controller for LqiController {
             }
         }
         self.applied_w = u;
-        self.counts(&u)
+        self.est.plant().counts_for_w(&u)
     }
 
     fn setpoints_c(&self, t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES] {

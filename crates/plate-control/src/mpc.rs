@@ -371,7 +371,7 @@ impl MpcController {
         self.observe(t_s, measured_c, flags);
         let u = self.plan(t_s, ambient_c)?;
         self.applied_w = u;
-        Ok(self.counts(&u))
+        Ok(self.est.plant().counts_for_w(&u))
     }
 
     /// The LQR state feedback of a frame without a plan, W.
@@ -384,14 +384,6 @@ impl MpcController {
             u_ss[p] - (0..x.len()).map(|j| self.fallback_k_x[(p, j)] * (x[j] - x_ss[j])).sum::<f64>()
         });
         self.clamp(u)
-    }
-
-    fn counts(&self, u_w: &[f64; N_PATCHES]) -> [f64; N_PATCHES] {
-        let pl = self.est.plant();
-        std::array::from_fn(|p| {
-            let g = if u_w[p] >= 0.0 { pl.gain_heat_w[p] } else { pl.gain_cool_w[p] };
-            if g > 0.0 { u_w[p] / g * PWM_FULL_COUNTS as f64 } else { 0.0 }
-        })
     }
 }
 
@@ -434,7 +426,7 @@ impl Controller for MpcController {
             }
         };
         self.applied_w = u;
-        self.counts(&u)
+        self.est.plant().counts_for_w(&u)
     }
 
     fn setpoints_c(&self, t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES] {

@@ -14,7 +14,7 @@
 //! points and to the non-uniformity, |b_i| (|c_i| + |d_i|) / lambda_i.
 
 use faer::Mat;
-use plate_model::{ActuatorModel, Grid, N_PATCHES, PixelFootprints, Scenario, Sink};
+use plate_model::{ActuatorModel, Grid, N_PATCHES, PWM_FULL_COUNTS, PixelFootprints, Scenario, Sink};
 use plate_solver::{Functional, INPUT_AMBIENT, INPUT_SINK, N_INPUTS, Operator, ReducedModel, ReducedParams};
 
 use crate::ControlError;
@@ -185,6 +185,25 @@ impl DiscretePlant {
         let r = self.n_states();
         Mat::from_fn(r, r, |i, j| if i == j { self.decay[i] } else { 0.0 })
     }
+
+    /// The PWM counts (unrounded) that make the patch powers `u_w`, W:
+    /// heating and cooling each at its module's full-duty gain; 0 for a
+    /// module without that gain.
+    pub fn counts_for_w(&self, u_w: &[f64; N_PATCHES]) -> [f64; N_PATCHES] {
+        std::array::from_fn(|p| {
+            let g = if u_w[p] >= 0.0 { self.gain_heat_w[p] } else { self.gain_cool_w[p] };
+            if g > 0.0 { u_w[p] / g * PWM_FULL_COUNTS as f64 } else { 0.0 }
+        })
+    }
+
+    /// The patch powers, W, that PWM `counts` make (what the plant receives;
+    /// the inverse of [`Self::counts_for_w`]).
+    pub fn powers_w(&self, counts: &[f64; N_PATCHES]) -> [f64; N_PATCHES] {
+        std::array::from_fn(|p| {
+            let g = if counts[p] >= 0.0 { self.gain_heat_w[p] } else { self.gain_cool_w[p] };
+            counts[p] / PWM_FULL_COUNTS as f64 * g
+        })
+    }
 }
 
 /// The 16 measurement points as the simulator sees them: the camera pixel
@@ -210,5 +229,39 @@ fn point_functionals(scenario: &Scenario, grid: &Grid) -> (Vec<Functional>, [f64
         (f, bg)
     } else {
         (centres.iter().map(|c| grid.interpolation_weights(c[0], c[1])).collect(), [0.0; N_PATCHES])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_and_powers_use_the_heating_and_cooling_gains_and_invert_each_other() {
+        let plant = DiscretePlant {
+            dt_s: 0.1,
+            rates_per_s: vec![1.0],
+            decay: vec![(-0.1f64).exp()],
+            b_u: Mat::zeros(1, N_PATCHES),
+            c_points: Mat::zeros(N_PATCHES, 1),
+            y_rest_c: [25.0; N_PATCHES],
+            q_uniformity: Mat::zeros(1, 1),
+            gain_heat_w: std::array::from_fn(|p| 1.0 + 0.1 * p as f64),
+            gain_cool_w: std::array::from_fn(|p| if p == 3 { 0.0 } else { 0.5 }),
+        };
+        let counts: [f64; N_PATCHES] = std::array::from_fn(|p| if p % 2 == 0 { 2000.0 } else { -1000.0 });
+        let w = plant.powers_w(&counts);
+        // Full duty (4000 counts) gives the module's gain.
+        assert!((w[0] - 0.5).abs() < 1e-12, "{}", w[0]);
+        assert!((w[2] - 0.6).abs() < 1e-12, "{}", w[2]);
+        assert!((w[1] + 0.125).abs() < 1e-12, "{}", w[1]);
+        // A module that cannot cool gives no power for a negative command.
+        assert_eq!(w[3], 0.0);
+        let back = plant.counts_for_w(&w);
+        for p in (0..N_PATCHES).filter(|&p| p != 3) {
+            assert!((back[p] - counts[p]).abs() < 1e-9, "patch {p}: {} vs {}", back[p], counts[p]);
+        }
+        // No gain in that direction: no counts either (not a division by 0).
+        assert_eq!(plant.counts_for_w(&[-0.2; N_PATCHES])[3], 0.0);
     }
 }

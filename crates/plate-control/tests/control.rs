@@ -5,9 +5,9 @@
 
 mod common;
 
-use common::{Truth, scenario, step_to};
+use common::{scenario, step_to, true_plant};
 use plate_control::{
-    ControlError, ControllerFile, DesignOptions, Estimator, LqiController, design, lqi_from_file,
+    ControlError, ControllerFile, DesignOptions, Estimator, LqiController, TruePlant, design, lqi_from_file,
 };
 use plate_model::{Controller, ControllerKind, N_PATCHES, PerPatch, Scenario, Setpoint, frame_flags};
 
@@ -42,7 +42,7 @@ fn max_err(a: &[f64; N_PATCHES], b: &[f64; N_PATCHES]) -> f64 {
 #[test]
 fn the_estimator_converges_to_the_true_points_and_finds_an_input_disturbance() {
     let file = lqi_file(&scenario());
-    let mut truth = Truth::new(&file, 1.0);
+    let mut truth = true_plant(&file, 1.0);
     let mut est = estimator(&file);
     let mut noise = Noise(7);
     // Known inputs (a slow square wave on every patch) plus a hidden 0.2 W
@@ -51,7 +51,7 @@ fn the_estimator_converges_to_the_true_points_and_finds_an_input_disturbance() {
     dist[5] = 0.2;
     for k in 0..20_000 {
         let u: [f64; N_PATCHES] = std::array::from_fn(|p| if (k / 800 + p) % 2 == 0 { 0.5 } else { -0.3 });
-        let y = truth.points();
+        let y = truth.points_c();
         let meas = y.map(|v| Some(v + 0.05 * noise.next()));
         est.correct(&meas, 0);
         if k > 15_000 {
@@ -68,14 +68,14 @@ fn the_estimator_converges_to_the_true_points_and_finds_an_input_disturbance() {
 #[test]
 fn an_ffc_offset_step_and_a_dropout_do_not_reach_the_field_estimate() {
     let file = lqi_file(&scenario());
-    let mut truth = Truth::new(&file, 1.0);
+    let mut truth = true_plant(&file, 1.0);
     let mut est = estimator(&file);
     let mut noise = Noise(11);
     let u = [0.6; N_PATCHES];
     let (mut offset, mut frozen) = (0.0, None);
     let mut worst_after = 0.0f64;
     for k in 0..12_000 {
-        let y = truth.points();
+        let y = truth.points_c();
         let (meas, flags) = match k {
             // FFC: five frozen frames repeating the last image, then a 0.4 K step.
             6000..=6004 => {
@@ -107,7 +107,7 @@ fn an_ffc_offset_step_and_a_dropout_do_not_reach_the_field_estimate() {
 /// the largest |command| seen, counts.
 fn closed_loop(
     ctl: &mut LqiController,
-    truth: &mut Truth,
+    truth: &mut TruePlant,
     n: usize,
     noise_k: f64,
 ) -> ([f64; N_PATCHES], f64) {
@@ -115,13 +115,13 @@ fn closed_loop(
     let dt = 1.0 / 8.7;
     let mut peak = 0.0f64;
     for k in 0..n {
-        let y = truth.points();
+        let y = truth.points_c();
         let meas = y.map(|v| Some(v + noise_k * noise.next()));
         let counts = ctl.update(k as f64 * dt, &meas, 0, 25.0);
         peak = counts.iter().fold(peak, |m, c| m.max(c.abs()));
         truth.step(&ctl.applied_w());
     }
-    (truth.points(), peak)
+    (truth.points_c(), peak)
 }
 
 #[test]
@@ -130,7 +130,7 @@ fn lqi_tracks_a_step_within_the_limits_on_the_nominal_and_on_a_perturbed_plant()
     let file = lqi_file(&s);
     for gain_scale in [1.0, 0.8, 1.2] {
         let mut ctl = lqi_from_file(&file, step_to(8.0), 100.0).expect("controller");
-        let mut truth = Truth::new(&file, gain_scale);
+        let mut truth = true_plant(&file, gain_scale);
         let (y, peak) = closed_loop(&mut ctl, &mut truth, 8.7 as usize * 1200, 0.05);
         assert!(peak <= 4000.0 + 1e-9, "gain x{gain_scale}: a command of {peak} counts");
         let target = ctl.setpoints_c(1e9, 25.0)[0].expect("setpoint");
@@ -148,12 +148,12 @@ fn lqi_respects_a_lower_limit_and_its_integrators_do_not_wind_up() {
         Setpoint { t_s: 600.0, value_c: Some(25.5), offset_k: None, channels: None },
     ];
     let mut ctl = lqi_from_file(&file, sp, 30.0).expect("controller");
-    let mut truth = Truth::new(&file, 1.0);
+    let mut truth = true_plant(&file, 1.0);
     let dt = 1.0 / 8.7;
     let (mut peak, mut at_limit_before, mut first_below) = (0.0f64, 0usize, None);
     for k in 0..(8.7 * 900.0) as usize {
         let t = k as f64 * dt;
-        let counts = ctl.update(t, &truth.points().map(Some), 0, 25.0);
+        let counts = ctl.update(t, &truth.points_c().map(Some), 0, 25.0);
         peak = counts.iter().fold(peak, |m, c| m.max(c.abs()));
         if (300.0..600.0).contains(&t) && counts.iter().all(|c| (c - 1200.0).abs() < 1e-6) {
             at_limit_before += 1;
@@ -169,7 +169,7 @@ fn lqi_respects_a_lower_limit_and_its_integrators_do_not_wind_up() {
     // after the target drops; conditional integration lets go at once.
     let released = first_below.expect("the commands leave the limit");
     assert!(released < 1.0, "left the limit {released} s after the setpoint change");
-    let y = truth.points();
+    let y = truth.points_c();
     assert!(max_err(&y, &[25.5; N_PATCHES]) < 0.05, "{y:?}");
 }
 

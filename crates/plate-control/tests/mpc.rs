@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{Truth, scenario, step_to};
+use common::{scenario, step_to, true_plant};
 use plate_control::{
     ControlError, ControllerFile, DesignOptions, MpcError, MpcOptions, design, design_mpc, mpc_from_file,
 };
@@ -32,10 +32,10 @@ fn mpc_tracks_a_step_within_the_limits_and_rate_on_the_nominal_and_perturbed_pla
     let frames = (200.0 / DT_S) as usize;
     for gain_scale in [1.0, 0.8, 1.2] {
         let mut ctl = mpc_from_file(&file, step_to(6.0), 100.0).expect("controller");
-        let mut truth = Truth::new(&file, gain_scale);
+        let mut truth = true_plant(&file, gain_scale);
         let (mut peak, mut worst_rate, mut prev) = (0.0f64, 0.0f64, [0.0; N_PATCHES]);
         for k in 0..frames {
-            let counts = ctl.update(k as f64 * DT_S, &truth.points().map(Some), 0, 25.0);
+            let counts = ctl.update(k as f64 * DT_S, &truth.points_c().map(Some), 0, 25.0);
             peak = counts.iter().fold(peak, |m, c| m.max(c.abs()));
             worst_rate = (0..N_PATCHES).fold(worst_rate, |m, p| m.max((counts[p] - prev[p]).abs()));
             prev = counts;
@@ -47,7 +47,7 @@ fn mpc_tracks_a_step_within_the_limits_and_rate_on_the_nominal_and_perturbed_pla
         // 2000 counts/s at 8.7 Hz: at most 230 counts per frame.
         assert!(worst_rate <= 2000.0 * DT_S + 1e-6, "gain x{gain_scale}: a move of {worst_rate} counts");
         assert!(peak > 3000.0, "gain x{gain_scale}: the rise never used the power ({peak} counts)");
-        let y = truth.points();
+        let y = truth.points_c();
         let err = y.iter().map(|v| (v - 31.0).abs()).fold(0.0, f64::max);
         assert!(err < 0.05, "gain x{gain_scale}: points {y:?}, target 31");
     }

@@ -3,8 +3,8 @@
 
 #![allow(dead_code)] // each test file uses its own part
 
-use plate_control::ControllerFile;
-use plate_model::{N_PATCHES, PerPatch, Scenario, Setpoint};
+use plate_control::{ControllerFile, TruePlant};
+use plate_model::{PerPatch, Scenario, Setpoint};
 
 /// A plate16-like rig (1 W modules, 200 W/(m^2 K) to a 25 deg C sink) on a
 /// coarse grid, so that a design takes well under a second.
@@ -24,34 +24,6 @@ pub fn step_to(offset_k: f64) -> Vec<Setpoint> {
 
 /// The true plant: the file's own model (or one with scaled input gains)
 /// driven by powers (a test adds its hidden input disturbance to them).
-pub struct Truth {
-    decay: Vec<f64>,
-    b: Vec<[f64; N_PATCHES]>,
-    c: Vec<Vec<f64>>,
-    y_rest: [f64; N_PATCHES],
-    x: Vec<f64>,
-}
-impl Truth {
-    pub fn new(file: &ControllerFile, gain_scale: f64) -> Self {
-        let p = file.plant().expect("plant");
-        let r = p.n_states();
-        Self {
-            decay: p.decay.clone(),
-            b: (0..r).map(|i| std::array::from_fn(|k| p.b_u[(i, k)] * gain_scale)).collect(),
-            c: (0..N_PATCHES).map(|o| (0..r).map(|j| p.c_points[(o, j)]).collect()).collect(),
-            y_rest: p.y_rest_c,
-            x: vec![0.0; r],
-        }
-    }
-    pub fn step(&mut self, u_w: &[f64; N_PATCHES]) {
-        for i in 0..self.x.len() {
-            self.x[i] =
-                self.decay[i] * self.x[i] + (0..N_PATCHES).map(|k| self.b[i][k] * u_w[k]).sum::<f64>();
-        }
-    }
-    pub fn points(&self) -> [f64; N_PATCHES] {
-        std::array::from_fn(|o| {
-            self.y_rest[o] + self.c[o].iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>()
-        })
-    }
+pub fn true_plant(file: &ControllerFile, gain_scale: f64) -> TruePlant {
+    TruePlant::new(&file.plant().expect("plant"), gain_scale)
 }
