@@ -9,7 +9,7 @@
 
 mod common;
 
-use common::{Truth, scenario, step_to};
+use common::{scenario, step_to, true_plant};
 use plate_control::{
     BandCellSet, DesignOptions, DiscretePlant, MpcOptions, PlantOptions, design_mpc, mpc_from_file,
 };
@@ -28,11 +28,11 @@ fn closed_loop(mpc: &MpcOptions) -> (f64, f64, (usize, usize)) {
         DiscretePlant::from_scenario_with_cells(&s, &PlantOptions { n_modes: opts.n_modes }, &all)
             .expect("cell rows");
     let mut ctl = mpc_from_file(&file, step_to(6.0), 100.0).expect("controller");
-    let mut truth = Truth::new(&file, 1.0);
+    let mut truth = true_plant(&file, 1.0);
     assert_eq!(cells.rows.ncols(), truth.modes().len(), "the same kept modes");
     let mut peak = 0.0f64;
     for k in 0..(120.0 / DT_S) as usize {
-        ctl.update(k as f64 * DT_S, &truth.points().map(Some), 0, 25.0);
+        ctl.update(k as f64 * DT_S, &truth.points_c().map(Some), 0, 25.0);
         truth.step(&ctl.applied_w());
         let x = truth.modes();
         let (lo, hi) = (0..all.len()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
@@ -41,7 +41,7 @@ fn closed_loop(mpc: &MpcOptions) -> (f64, f64, (usize, usize)) {
         });
         peak = peak.max(hi - lo);
     }
-    let err = truth.points().iter().map(|v| (v - 31.0).abs()).fold(0.0, f64::max);
+    let err = truth.points_c().iter().map(|v| (v - 31.0).abs()).fold(0.0, f64::max);
     let st = ctl.stats();
     (peak, err, (st.solves, st.failures))
 }
