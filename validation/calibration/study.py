@@ -42,7 +42,7 @@ def run(cmd):
     return p.stdout + p.stderr, time.time() - t
 
 
-def draw_truth(rng, dynamic):
+def draw_truth(rng, dynamic, joule=False):
     t = {
         "conductivity_w_per_m_k": round(rng.uniform(120, 200), 2),
         "loss_w_per_m2_k": round(rng.uniform(5, 20), 3),
@@ -56,6 +56,10 @@ def draw_truth(rng, dynamic):
         g_s = round(rng.uniform(1.0, 3.0), 3)
         t["sink"] = {"capacity_j_per_k": round(g_s * rng.uniform(100, 300), 1),
                      "conductance_to_ambient_w_per_k": g_s}
+    if joule:
+        # The modules' Joule heat into the sink at full duty (design.md):
+        # a few tenths of a watt to a watt per module.
+        t["joule_w_at_full_duty"] = round(rng.uniform(0.3, 1.0), 3)
     return t
 
 
@@ -66,6 +70,8 @@ def rig_toml(t):
          f"sink_conductance_w_per_m2_k = {t['sink_conductance_w_per_m2_k']}\n")
     if "gain_cooling_w" in t:
         s += f"gain_cooling_w = {t['gain_cooling_w']}\n"
+    if "joule_w_at_full_duty" in t:
+        s += f"joule_w_at_full_duty = {t['joule_w_at_full_duty']}\n"
     if "sink" in t:
         s += (f"\n[sink]\nkind = \"lumped\"\ncapacity_j_per_k = {t['sink']['capacity_j_per_k']}\n"
               f"conductance_to_ambient_w_per_k = {t['sink']['conductance_to_ambient_w_per_k']}\n")
@@ -99,6 +105,8 @@ def families(t):
         out.append(("sink_capacity", "sink_capacity_j_per_k", None, t["sink"]["capacity_j_per_k"]))
         out.append(("sink_to_ambient", "sink_conductance_to_ambient_w_per_k", None,
                     t["sink"]["conductance_to_ambient_w_per_k"]))
+    if "joule_w_at_full_duty" in t:
+        out.append(("joule", "joule_w_at_full_duty", None, t["joule_w_at_full_duty"]))
     return out
 
 
@@ -110,6 +118,8 @@ def main():
     ap.add_argument("--excitation", default=None, choices=["heat", "zero"],
                     help="default: heat, zero with --dynamic")
     ap.add_argument("--dynamic", action="store_true")
+    ap.add_argument("--joule", action="store_true",
+                    help="with --dynamic: the modules' Joule heat into the sink in the truth, and fitted")
     ap.add_argument("--truth-grid", type=int, default=80)
     ap.add_argument("--truth-method", default="reduced",
                     help="the truth's time scheme (reduced, bdf2, crank_nicolson, ...)")
@@ -130,12 +140,14 @@ def main():
     fit = "conductivity,gain,sink_conductance,loss"
     if a.dynamic:
         fit += ",gain_cooling,sink_dynamics"
+        if a.joule:
+            fit += ",joule"
     work = Path(tempfile.mkdtemp(prefix="calibration-study-"))
     print(f"scratch: {work}", file=sys.stderr)
     rows, datasets = [], []
     for i in range(a.first, a.first + a.datasets):
         rng = random.Random(a.seed * 1000 + i)
-        t = draw_truth(rng, a.dynamic)
+        t = draw_truth(rng, a.dynamic, a.dynamic and a.joule)
         sc, rec = work / f"cal-{i}.toml", work / f"cal-{i}.h5"
         sc.write_text(scenario(t, i, excitation, a.truth_grid, a.duration,
                                a.truth_method, a.truth_dt, a.ffc_step_std, a.jitter))
@@ -258,7 +270,8 @@ def write_results(a, excitation, fit, datasets):
              f"{a.ffc_step_std} K), {1000 * a.jitter:.0f} ms jitter, "
              f"PRBS {'0..4000' if excitation == 'heat' else '+/-4000'} counts (3 s bits) on all channels; "
              f"parameters drawn per dataset (k 120..200, gains 0.5..1.5 W, g_p 100..400, h 5..20"
-             + (", cooling gains 0.7..0.9 of heating, lumped sink" if a.dynamic else "") + "). "
+             + (", cooling gains 0.7..0.9 of heating, lumped sink" if a.dynamic else "")
+             + (", Joule heat 0.3..1.0 W at full duty" if a.dynamic and a.joule else "") + "). "
              f"Fit `--fit {fit} --pixels {a.pixels} --grid {a.grid} --window {FIT_WINDOW} "
              f"--validate {VALIDATE}`.", "",
              "| parameter | values | worst error | target | 95 % CI coverage |", "|---|---|---|---|---|"]

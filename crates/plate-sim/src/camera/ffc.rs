@@ -99,7 +99,8 @@ mod tests {
     /// at every time.
     #[test]
     fn cursors_agree_with_a_full_scan() {
-        let mut events: Vec<FfcEvent> = (1..40).map(|k| ev(k as f64 * 10.0, k as f64 * 10.0 + 0.4, 0.1 * k as f64)).collect();
+        let mut events: Vec<FfcEvent> =
+            (1..40).map(|k| ev(k as f64 * 10.0, k as f64 * 10.0 + 0.4, 0.1 * k as f64)).collect();
         events.push(ev(55.2, 70.0, -0.7)); // a long one over several others
         events.push(ev(3.0, 3.1, 0.25));
         events.reverse();

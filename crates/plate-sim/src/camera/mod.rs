@@ -5,10 +5,10 @@
 mod ffc;
 mod noise;
 
-use plate_model::frame_flags as flags;
-use plate_model::{CameraParams, Fault, FaultKind, Grid, KELVIN_OFFSET, PixelFootprints, PlateGeometry};
 use ffc::FfcSchedule;
 use noise::{FrameNoise, PixelNoise};
+use plate_model::frame_flags as flags;
+use plate_model::{CameraParams, Fault, FaultKind, Grid, KELVIN_OFFSET, PixelFootprints, PlateGeometry};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};

@@ -133,7 +133,9 @@ mod tests {
                 other_run.push((a[k][i], b[k][i]));
             }
         }
-        for (what, pairs) in [("row", row), ("column", col), ("next frame", next_frame), ("other run", other_run)] {
+        for (what, pairs) in
+            [("row", row), ("column", col), ("next frame", next_frame), ("other run", other_run)]
+        {
             let r = corr(&pairs);
             assert!(r.abs() < 5.0 / (pairs.len() as f64).sqrt(), "{what} neighbours correlate: r = {r}");
         }
