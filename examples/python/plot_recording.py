@@ -40,7 +40,8 @@ def main():
     ax_u.set_ylabel("command, % duty")
     ax_u.set_xlabel("time, s")
     for lab in rec.labels:
-        ax_t.axvspan(lab["t_start"], min(lab["t_end"], rec.time[-1]), color="0.9")
+        if lab["t_start"] < rec.time[-1]:  # a label past the last frame is not drawn
+            ax_t.axvspan(lab["t_start"], min(lab["t_end"], rec.time[-1]), color="0.9")
     fig.tight_layout()
     fig.savefig(out / "points.png", dpi=110)
 
