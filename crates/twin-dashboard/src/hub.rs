@@ -297,9 +297,13 @@ impl Hub {
                     image_message(IMAGE_TWIN, w, h, f.t_s, ck)
                 })
             }
-            // No twin of its own (emulate): the truth of this frame.
+            // No twin of its own (emulate): the truth of this frame, or the
+            // latest one before it when this frame's was dropped (the sink
+            // drops what a full channel cannot take, and the truth comes as
+            // its own event: an ended page would otherwise keep an empty
+            // canvas for want of the last frame's truth).
             _ => match &self.truth {
-                Some((t, ck)) if *t == f.t_s && ck.len() == px.len() => {
+                Some((t, ck)) if *t <= f.t_s && ck.len() == px.len() => {
                     Some(image_message(IMAGE_TWIN, w, h, f.t_s, ck.iter().copied()))
                 }
                 _ => None,
