@@ -2,6 +2,9 @@
 
 import os
 import pathlib
+import signal
+import subprocess
+import sys
 
 import pytest
 
@@ -13,6 +16,19 @@ SCENARIOS = ROOT / "scenarios"
 # Coarse grid, short runs: the physics is the crates' (tested in Rust);
 # here the wiring is under test, and the CI cost stays small.
 SMALL = {"grid.nx": 12, "grid.ny": 12}
+
+
+def python_child(code: str) -> subprocess.Popen:
+    """`python -c code` with stdout piped and Ctrl-C at its default: a
+    process started in the background of a non-interactive shell (a CI
+    runner's `cmd &`) ignores SIGINT, its children inherit that, and
+    Python then installs no KeyboardInterrupt handler at all."""
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def twin_cli() -> pathlib.Path:

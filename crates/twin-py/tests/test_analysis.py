@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import plate_twin
-from conftest import ROOT, SCENARIOS, SMALL
+from conftest import ROOT, SCENARIOS, SMALL, python_child
 
 
 @pytest.fixture(scope="session")
@@ -105,7 +105,7 @@ except KeyboardInterrupt:
     print(f"interrupted cpu_after_s={{time.process_time() - t:.3f}}", flush=True)
     sys.exit(3)
 """
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    proc = python_child(code)
     try:
         assert proc.stdout.readline().strip() == "calibrating"
         time.sleep(1.5)

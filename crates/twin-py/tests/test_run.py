@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import plate_twin
-from conftest import SCENARIOS, SMALL, twin_cli
+from conftest import SCENARIOS, SMALL, python_child, twin_cli
 
 
 def test_run_writes_output_and_returns_it(tmp_path):
@@ -113,7 +113,7 @@ except KeyboardInterrupt:
     print("interrupted", flush=True)
     sys.exit(3)
 """
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    proc = python_child(code)
     try:
         # Signal once the run is under way (imports can take seconds on a busy machine).
         assert proc.stdout.readline().strip() == "running"
