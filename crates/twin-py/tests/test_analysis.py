@@ -1,7 +1,6 @@
 """calibrate, identify, replay, score: reports as dicts, bad input as exceptions."""
 
 import signal
-import subprocess
 import sys
 import time
 import tomllib
