@@ -90,6 +90,30 @@ fn ffc_freezes_frames_flags_them_and_shifts_the_offset() {
     assert_eq!((labels[0].kind, labels[0].magnitude), (FaultKind::CameraFfc, 0.2));
 }
 
+/// A scenario shortened below its listed FFC and a fault (paper-step's FFC
+/// at 1061 s in a 300-s run) labels neither: they never happen in it.
+#[test]
+fn labels_hold_only_what_starts_before_the_runs_end() {
+    let mut s = Scenario::default();
+    s.grid.nx = 10;
+    s.grid.ny = 10;
+    s.run.duration_s = 12.0;
+    s.camera.ffc_interval_s = 0.0;
+    s.camera.ffc_times_s = vec![5.0, 1061.0];
+    for t_start_s in [2.0, 300.0] {
+        s.faults.push(Fault {
+            kind: FaultKind::PeltierOpen,
+            channel: 3,
+            t_start_s,
+            t_end_s: t_start_s + 5.0,
+            magnitude: f64::NAN,
+        });
+    }
+    let sim = Simulation::new(&s, None).expect("valid");
+    let got: Vec<(FaultKind, f64)> = sim.labels().iter().map(|f| (f.kind, f.t_start_s)).collect();
+    assert_eq!(got, vec![(FaultKind::PeltierOpen, 2.0), (FaultKind::CameraFfc, 5.0)]);
+}
+
 #[test]
 fn an_open_module_stops_heating_its_patch_while_commands_stay_as_sent() {
     let mut s = Scenario::default();

@@ -102,7 +102,9 @@ impl Simulation {
     }
 
     /// The labels a recording of this run carries: the fault schedule
-    /// (with the faults injected so far) and every flat-field correction.
+    /// (with the faults injected so far) and every flat-field correction,
+    /// those starting before the run's end (a scenario shortened with
+    /// `--set run.duration_s` keeps listed FFCs and faults that never come).
     pub fn labels(&self) -> Vec<Fault> {
         let mut labels: Vec<Fault> =
             self.faults.iter().filter(|f| f.kind != FaultKind::CameraFfc).copied().collect();
@@ -115,6 +117,7 @@ impl Simulation {
                 magnitude: e.offset_step_k,
             }));
         }
+        labels.retain(|f| f.t_start_s < self.scenario.run.duration_s);
         labels.sort_by(|a, b| a.t_start_s.total_cmp(&b.t_start_s));
         labels
     }
