@@ -9,10 +9,9 @@
 
 mod common;
 
-use common::{emulate, root};
+use common::active_session;
 use plate_io::RecordingReader;
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
 
 /// The plant the emulator serves: the default rig on a 12 x 12 grid, 0.05 K
 /// camera noise, no FFC, `duration_s` long (the emulator's: long enough never to end).
@@ -48,36 +47,9 @@ fn active_mode_with_the_mpc_drives_the_emulator_to_the_setpoint_within_limits() 
     let text = plant_toml(120.0) + SESSION;
     std::fs::write(&session, text).unwrap();
 
-    let mut emu = emulate(&plant, &["--speed", "10"]);
+    // 120 s of camera time at 10x is 12 s of wall time.
     let rec = dir.path().join("session.h5");
-    let mut live = Command::new(env!("CARGO_BIN_EXE_twin"))
-        .current_dir(root())
-        .args(["live", "--grid", "8x8", "--alarms", "/dev/null", "--camera", &emu.camera])
-        .args(["--actuators", &emu.actuator, "--scenario"])
-        .arg(&session)
-        .arg("--record")
-        .arg(&rec)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    // 120 s of camera time at 10x is 12 s of wall time; allow for a loaded machine.
-    let deadline = Instant::now() + Duration::from_secs(120);
-    let status = loop {
-        if let Some(st) = live.try_wait().unwrap() {
-            break st;
-        }
-        if Instant::now() > deadline {
-            let _ = live.kill();
-            let _ = emu.child.kill();
-            panic!("twin live did not end its 120 s session in 120 s of wall time");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let mut log = String::new();
-    std::io::Read::read_to_string(&mut live.stderr.take().unwrap(), &mut log).unwrap();
-    let _ = emu.child.kill();
-    let _ = emu.child.wait();
-    assert!(status.success(), "twin live: {status}\n{log}");
+    let log = active_session(&plant, &session, &rec);
 
     let r = RecordingReader::open(&rec).unwrap_or_else(|e| panic!("{e}\n{log}"));
     let (times, rows) = r.commands();

@@ -62,3 +62,40 @@ pub fn emulate(scenario: &Path, args: &[&str]) -> Emu {
         (camera.unwrap_or_default(), actuator.unwrap_or_default(), tap.unwrap_or_default());
     Emu { child, camera, actuator, tap }
 }
+
+/// `twin live` in active mode: `session` (a scenario with its controller)
+/// drives `twin emulate PLANT --speed 10` over loopback, recording into
+/// `rec`, until the session's own end (at most 120 s of wall time: a
+/// loaded machine). Asserts it exited successfully; returns its stderr.
+pub fn active_session(plant: &Path, session: &Path, rec: &Path) -> String {
+    use std::time::{Duration, Instant};
+    let mut emu = emulate(plant, &["--speed", "10"]);
+    let mut live = Command::new(env!("CARGO_BIN_EXE_twin"))
+        .current_dir(root())
+        .args(["live", "--grid", "8x8", "--alarms", "/dev/null", "--camera", &emu.camera])
+        .args(["--actuators", &emu.actuator, "--scenario"])
+        .arg(session)
+        .arg("--record")
+        .arg(rec)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let status = loop {
+        if let Some(st) = live.try_wait().unwrap() {
+            break st;
+        }
+        if Instant::now() > deadline {
+            let _ = live.kill();
+            let _ = emu.child.kill();
+            panic!("twin live did not end its session in 120 s of wall time");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut log = String::new();
+    std::io::Read::read_to_string(&mut live.stderr.take().unwrap(), &mut log).unwrap();
+    let _ = emu.child.kill();
+    let _ = emu.child.wait();
+    assert!(status.success(), "twin live: {status}\n{log}");
+    log
+}
