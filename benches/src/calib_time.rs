@@ -48,7 +48,11 @@ fn timed(twin: &Path, args: &[&str]) -> Res<(f64, ())> {
 /// Runs the bench and prints its table.
 pub fn run(twin: &Path, quick: bool) -> Res<()> {
     if !twin.exists() {
-        return Err(format!("{} is missing: cargo build --release -p twin-cli", twin.display()).into());
+        return Err(format!(
+            "{} is missing: cargo build --release -p twin-cli (or set CARGO_TARGET_DIR to where it is)",
+            twin.display()
+        )
+        .into());
     }
     let dir = std::env::temp_dir().join(format!("plate-bench-calib-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;

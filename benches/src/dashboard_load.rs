@@ -146,6 +146,13 @@ fn round(rec_path: &Path, viewers: Option<usize>, stalled: bool, speed: f64) -> 
 
 /// Runs the comparison and prints a markdown table.
 pub fn run(twin: &Path, quick: bool) -> Res<()> {
+    if !twin.exists() {
+        return Err(format!(
+            "{} is missing: cargo build --release -p twin-cli (or set CARGO_TARGET_DIR to where it is)",
+            twin.display()
+        )
+        .into());
+    }
     let dir = std::env::temp_dir().join(format!("plate-bench-dashboard-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let sc = dir.join("s.toml");

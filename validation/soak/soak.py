@@ -21,6 +21,14 @@ Invariants checked at the end, each printed with its figure:
 - no frame lost without being counted: the frame ids missing from the
   recording equal the runner's own counts (dropped + superseded).
 
+The alarms are also scored against the emulator's labels (`twin score
+--session`), and each false alarm is put with the link event (a cut, a
+stall) that came before it: reported, not an invariant.
+
+Needs numpy and h5py in the Python that runs it (`bash
+scripts/python-venv.sh && .venv/bin/pip install h5py`, then
+`.venv/bin/python validation/soak/soak.py ...`).
+
 Usage: python3 validation/soak/soak.py [--hours 24] [--speed 40] [--seed 1]
        [--twin target/release/twin] [--out results]
 Writes validation/soak/<out>.json and <out>.md.
@@ -68,6 +76,9 @@ class Proxy:
         self.cuts = self.stalls = self.connections = 0
         self.live = set()
         self.stalled_until = 0.0
+        # (wall time, "cut" | "stall", stall length s): for telling the
+        # alarms they cause (a camera dropout is real) from false ones.
+        self.events = []
 
     async def handle(self, cr, cw):
         self.connections += 1
@@ -105,9 +116,12 @@ class Proxy:
             if self.rng.random() < self.cut_every_s / (self.cut_every_s + self.stall_every_s):
                 # A stall (the camera host paused, Wi-Fi): 0.3..2.5 s, then a burst.
                 self.stalls += 1
-                self.stalled_until = time.monotonic() + self.rng.uniform(0.3, 2.5)
+                length = self.rng.uniform(0.3, 2.5)
+                self.stalled_until = time.monotonic() + length
+                self.events.append((time.monotonic(), "stall", length))
             elif self.live:
                 self.cuts += 1
+                self.events.append((time.monotonic(), "cut", 0.0))
                 for pair in list(self.live):
                     for x in pair:
                         x.close()
@@ -132,6 +146,11 @@ def rss_kib(pid):
 
 
 async def soak(a):
+    try:
+        import h5py, numpy  # noqa: F401 (read at the end: fail before the hours, not after)
+    except ImportError as e:
+        sys.exit(f"soak.py needs numpy and h5py ({e}): bash scripts/python-venv.sh && .venv/bin/pip install h5py, "
+                 "then run it with .venv/bin/python")
     rng = random.Random(a.seed)
     work = Path(tempfile.mkdtemp(prefix="soak-"))
     sc_text, n_faults = scenario(a.hours, rng)
@@ -141,7 +160,9 @@ async def soak(a):
     emu = subprocess.Popen([a.twin, "emulate", sc, "--speed", str(a.speed),
                             "--camera-listen", f"127.0.0.1:{ports['cam']}",
                             "--actuator-listen", f"127.0.0.1:{ports['act']}",
-                            "--tap-listen", f"127.0.0.1:{ports['tap']}"],
+                            "--tap-listen", f"127.0.0.1:{ports['tap']}",
+                            # The truth (labels, frame ids) the session's alarms are scored against.
+                            "--record", work / "truth.h5"],
                            stdout=subprocess.DEVNULL, stderr=open(work / "emulate.log", "w"))
     await asyncio.sleep(1.0)
     if emu.poll() is not None:
@@ -225,6 +246,10 @@ async def soak(a):
     m = re.search(r"frames (\d+).*dropped (\d+)\s+superseded (\d+)\s+reconnects (\d+)", last)
     counters = dict(zip(["frames", "dropped", "superseded", "reconnects"], map(int, m.groups()))) if m else {}
     half = [r for t, r in rss if t >= wall_s / 2]
+    score = score_alarms(a.twin, alarms, work / "truth.h5", rec, work / "score.json")
+    if "summary" in score:
+        score["false_by_cause"] = false_alarms_by_cause(score["summary"], work / "truth.h5", rec, t0, a.speed,
+                                                        {"camera": cam.events, "actuators": act.events})
     out = {"setup": {"hours": a.hours, "speed": a.speed, "seed": a.seed, "faults": n_faults},
            "wall_s": round(wall_s, 1), "checks": checks,
            "frames_recorded": frames, "frame_id_gaps": gaps, "counters": counters,
@@ -232,7 +257,7 @@ async def soak(a):
            "camera_cuts": cam.cuts, "camera_stalls": cam.stalls, "actuator_cuts": act.cuts,
            "rss_max_mib": round(max(r for _, r in rss) / 1024, 1) if rss else None,
            "rss_growth_second_half_mib": round((half[-1] - half[0]) / 1024, 1) if len(half) > 1 else None,
-           "last_status": last, "stderr_tail": stderr_lines[-15:]}
+           "score": score, "last_status": last, "stderr_tail": stderr_lines[-15:]}
     ok = (checks["exit_code"] == 0 and not interrupted and not checks["panicked"] and checks["recording_opens"]
           and checks["ended_by_rig_gone"] and checks["exit_stop_recorded"]
           and counters.get("dropped", -1) + counters.get("superseded", -1) == gaps)
@@ -253,13 +278,103 @@ async def soak(a):
           f"| reconnects counted by the runner | {counters.get('reconnects')} |",
           f"| frames recorded, frame-id gaps, counted dropped, superseded | {frames}, {gaps}, {counters.get('dropped')}, {counters.get('superseded')} |",
           f"| RSS max, growth over the second half | {out['rss_max_mib']} MiB, {out['rss_growth_second_half_mib']} MiB |",
-          "", f"All invariants hold: {'yes' if ok else 'NO'}.", ""]
+          "", f"All invariants hold: {'yes' if ok else 'NO'}.", "",
+          *score_lines(score)]
     (HERE / f"{a.out}.md").write_text("\n".join(md))
     print("\n".join(md))
     if not a.keep:
         import shutil
         shutil.rmtree(work)
     return 0 if ok else 1
+
+
+def score_alarms(twin, alarms, truth, session, json_path):
+    """The session's alarms against the emulator's labels (`twin score
+    --session`: each alarm moved onto the emulator's clock through the
+    session's last frame before it, found by frame_id, since the session's
+    clock re-bases at cuts). Not an invariant: reported beside them."""
+    if not (Path(alarms).exists() and Path(truth).exists()):
+        return {"error": "no alarms file or no truth recording"}
+    r = subprocess.run([twin, "score", alarms, truth, "--session", session, "--json", json_path],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        return {"error": r.stderr.strip()[-500:]}
+    report = json.loads(Path(json_path).read_text())
+    kinds = {}
+    for line in Path(alarms).read_text().splitlines():
+        x = json.loads(line)
+        if x.get("event") == "raise":
+            kinds[x["kind"]] = kinds.get(x["kind"], 0) + 1
+    return {"summary": report["summary"], "raises_by_kind": kinds, "moved": r.stdout.splitlines()[0]}
+
+
+def false_alarms_by_cause(summary, truth, session, t0, speed, events):
+    """Each false alarm (on the truth's clock) put with the link event that
+    came at most AFTER_S before it (or during it): a proxy's cut or stall
+    of the camera, a cut of the actuator link (the rig's watchdog then
+    zeroes the modules: real, but not labelled). The events' wall times are
+    moved onto the session's clock through its frames' receive times (the
+    runner's clock starts within a few wall ms of t0) and onto the truth's
+    through frame_id, as `twin score --session` moves the alarms."""
+    import h5py
+    import numpy as np
+    after_s = 120.0
+    with h5py.File(session, "r") as f:
+        recv, t_twin = f["twin/receive_time_s"][:].ravel(), f["twin/time"][:]
+        s_ids, s_t = f["camera/frame_id"][:], f["camera/time"][:]
+    with h5py.File(truth, "r") as f:
+        truth_t = dict(zip(f["camera/frame_id"][:].tolist(), f["camera/time"][:].tolist()))
+    shift = [(t, truth_t[i] - t) for i, t in zip(s_ids.tolist(), s_t.tolist()) if i in truth_t]
+    shift_t = np.array([x[0] for x in shift])
+    shift_d = np.array([x[1] for x in shift])
+
+    def on_truth(wall):
+        ts = float(np.interp(wall - t0, recv, t_twin))
+        k = max(0, int(np.searchsorted(shift_t, ts, side="right")) - 1)
+        return ts + float(shift_d[k])
+
+    spans = [(link, kind, on_truth(w), on_truth(w) + length * speed)
+             for link, evs in events.items() for w, kind, length in evs]
+    out = {}
+    for t, (kind, ch) in zip(summary["false_alarm_times"], summary["false_alarm_kinds"]):
+        cause = next((f"after a {link} {ev}" for link, ev, a, b in sorted(spans, key=lambda x: -x[2])
+                      if a - 5.0 <= t <= b + after_s), "unexplained")
+        out.setdefault(cause, {}).setdefault(kind, []).append(round(t, 1))
+    return {"window_s": after_s, "causes": out}
+
+
+def fmt_s(v):
+    return "-" if v is None else f"{v:.1f} s"
+
+
+def fmt_rate(v):
+    return "-" if v is None else f"{v:.2f}"
+
+
+def score_lines(score):
+    if "summary" not in score:
+        return [f"Alarms not scored: {score.get('error')}", ""]
+    m = score["summary"]
+    kinds = ", ".join(f"{k} {n}" for k, n in sorted(score["raises_by_kind"].items()))
+    return ["Alarms against the emulator's labels (`twin score ALARMS TRUTH --session SESSION`; "
+            "not an invariant):", "",
+            "| figure | value |", "|---|---|",
+            f"| faults, detected, isolated | {m['faults']}, {m['detected']}, {m['isolated']} |",
+            f"| delay median, max | {fmt_s(m['median_delay_s'])}, {fmt_s(m['max_delay_s'])} |",
+            f"| false alarms, per hour, during an FFC | {m['false_alarms']}, {fmt_rate(m['false_alarms_per_hour'])}, "
+            f"{m['false_alarms_during_ffc']} |",
+            f"| raises by kind | {kinds} |",
+            f"| clock | {score['moved']} |", ""] + cause_lines(score.get("false_by_cause"))
+
+
+def cause_lines(by_cause):
+    if not by_cause:
+        return []
+    rows = [f"False alarms by what came before them (a link event at most {by_cause['window_s']:.0f} s before "
+            "the raise, or during it; on the emulator's clock):", "", "| cause | raises by kind |", "|---|---|"]
+    for cause, kinds in sorted(by_cause["causes"].items()):
+        rows.append(f"| {cause} | " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())) + " |")
+    return rows + [""]
 
 
 def main():

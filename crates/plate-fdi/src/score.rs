@@ -88,6 +88,8 @@ pub struct ScoreSummary {
     pub false_alarms: usize,
     /// Their times, s, ascending.
     pub false_alarm_times: Vec<f64>,
+    /// Their kinds and channels, in the same order.
+    pub false_alarm_kinds: Vec<(FaultKind, i32)>,
     /// How many of the false alarms fell in a `camera_ffc` window (extended by the grace).
     pub false_alarms_during_ffc: usize,
     /// `false_alarms / duration_h`; `None` when the duration is not positive.
@@ -176,6 +178,7 @@ pub fn score(alarms: &[Alarm], labels: &[Fault], duration_s: f64, grace_s: f64) 
         max_delay_s: delays.last().copied(),
         false_alarms: false_raises.len(),
         false_alarm_times: false_raises.iter().map(|a| a.t).collect(),
+        false_alarm_kinds: false_raises.iter().map(|a| (a.kind, a.channel)).collect(),
         false_alarms_during_ffc,
         false_alarms_per_hour: (duration_h > 0.0 && duration_h.is_finite())
             .then(|| false_raises.len() as f64 / duration_h),
@@ -315,6 +318,10 @@ mod tests {
         assert_eq!(r.faults[0].delay_s, Some(0.0), "a raise exactly at t_start counts");
         assert_eq!(r.summary.faults, 1);
         assert_eq!(r.summary.false_alarm_times, vec![180.2, 200.0, 500.0]);
+        assert_eq!(
+            r.summary.false_alarm_kinds,
+            vec![(FaultKind::CameraDropout, -1), (FaultKind::CameraDropout, -1), (FaultKind::CameraBias, -1)]
+        );
         assert_eq!(r.summary.false_alarms_during_ffc, 2);
         assert_eq!(r.summary.false_alarms_per_hour, Some(1.5));
     }

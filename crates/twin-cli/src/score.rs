@@ -27,10 +27,25 @@ pub fn run(a: ScoreArgs) -> anyhow::Result<()> {
 
     let rec = RecordingReader::open(&a.recording)?;
     if let Some(session) = &a.session {
-        let shift_s = session_shift_s(&RecordingReader::open(session)?, &rec)
+        let clock = SessionClock::new(&RecordingReader::open(session)?, &rec)
             .with_context(|| format!("aligning {} with {}", session.display(), a.recording.display()))?;
-        outln!("alarms moved by {shift_s:+.3} s onto the clock of {}", a.recording.display());
-        alarms.iter_mut().for_each(|x| x.t += shift_s);
+        let shifts: Vec<f64> = alarms.iter().map(|x| clock.shift_s(x.t)).collect();
+        for (x, d) in alarms.iter_mut().zip(&shifts) {
+            x.t += d;
+        }
+        let (lo, hi) =
+            shifts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &d| (l.min(d), h.max(d)));
+        if shifts.is_empty() {
+            outln!("no alarms to move onto the clock of {}", a.recording.display());
+        } else if hi - lo < 0.01 {
+            outln!("alarms moved by {lo:+.3} s onto the clock of {}", a.recording.display());
+        } else {
+            outln!(
+                "alarms moved by {lo:+.3} .. {hi:+.3} s onto the clock of {} (the session's clock was re-based {} times)",
+                a.recording.display(),
+                clock.rebases()
+            );
+        }
     }
     let Some(labels) = rec.labels() else {
         bail!("{} has no /labels: nothing to score against", a.recording.display());
@@ -46,19 +61,47 @@ pub fn run(a: ScoreArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The time to add to a live session's clock to land on the truth's: the
-/// truth time of the session's first frame, found by its `frame_id`, minus
-/// the session time of that frame.
-fn session_shift_s(session: &RecordingReader, truth: &RecordingReader) -> anyhow::Result<f64> {
-    let (Some(&id), Some(&t_session)) = (session.frame_ids().first(), session.frame_times().first()) else {
-        bail!("the session has no frames");
-    };
-    let Some(k) = truth.frame_ids().iter().position(|&i| i == id) else {
-        bail!(
-            "frame_id {id} (the session's first frame) is not in the truth recording: not the same camera?"
-        );
-    };
-    Ok(truth.frame_times()[k] - t_session)
+/// A live session's clock against the truth's. The session's clock starts
+/// at its first frame and is re-based when the camera's clock jumps or the
+/// link is cut (plate-live camera.rs), so one shift does not hold for a
+/// long session: each time is moved by the shift of the session's last
+/// frame at or before it, that frame found in the truth by its `frame_id`.
+struct SessionClock {
+    /// (session time, truth - session), for the session's frames found in
+    /// the truth, in session order.
+    shifts: Vec<(f64, f64)>,
+}
+
+impl SessionClock {
+    fn new(session: &RecordingReader, truth: &RecordingReader) -> anyhow::Result<Self> {
+        let truth_t: std::collections::HashMap<u32, f64> =
+            truth.frame_ids().iter().copied().zip(truth.frame_times().iter().copied()).collect();
+        let (ids, times) = (session.frame_ids(), session.frame_times());
+        let Some(&first) = ids.first() else {
+            bail!("the session has no frames");
+        };
+        let shifts: Vec<(f64, f64)> =
+            ids.iter().zip(times).filter_map(|(id, &t)| truth_t.get(id).map(|&tt| (t, tt - t))).collect();
+        if shifts.is_empty() {
+            bail!(
+                "none of the session's {} frame_ids (the first {first}) is in the truth recording: not the same camera?",
+                ids.len()
+            );
+        }
+        Ok(Self { shifts })
+    }
+
+    /// The shift for session time `t_s`: that of the last frame at or before it (the first frame's before it).
+    fn shift_s(&self, t_s: f64) -> f64 {
+        let k = self.shifts.partition_point(|&(t, _)| t <= t_s);
+        self.shifts[k.saturating_sub(1)].1
+    }
+
+    /// How many times the shift changes along the session by more than a
+    /// tenth of a frame period (more than a capture time's jitter).
+    fn rebases(&self) -> usize {
+        self.shifts.windows(2).filter(|w| (w[1].1 - w[0].1).abs() > 0.01).count()
+    }
 }
 
 /// What a fault was isolated as: the matched raise, marked right or wrong.
@@ -108,14 +151,19 @@ fn render(r: &ScoreReport, duration_from: &str) -> String {
         r.grace_s
     );
     let _ = writeln!(s, "delay: median {}, max {}", opt_s(m.median_delay_s), opt_s(m.max_delay_s));
-    let times: Vec<String> = m.false_alarm_times.iter().map(|t| format!("{t:.1}")).collect();
+    let times: Vec<String> = m
+        .false_alarm_times
+        .iter()
+        .zip(&m.false_alarm_kinds)
+        .map(|(t, (k, c))| format!("{t:.1} s ({k} ch {c})"))
+        .collect();
     let _ = writeln!(
         s,
         "false alarms: {} in {:.3} h ({} per hour){}{}",
         m.false_alarms,
         m.duration_h,
         m.false_alarms_per_hour.map_or("-".into(), |x| format!("{x:.2}")),
-        if times.is_empty() { String::new() } else { format!(" at {} s", times.join(", ")) },
+        if times.is_empty() { String::new() } else { format!(" at {}", times.join(", ")) },
         if m.false_alarms_during_ffc > 0 {
             format!(", {} during an FFC", m.false_alarms_during_ffc)
         } else {

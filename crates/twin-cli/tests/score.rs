@@ -91,7 +91,9 @@ fn score_prints_the_table_and_writes_the_json_numbers() {
         )
         .stdout(predicate::str::contains("faults: 2, detected 2 (100 %), isolated 1 (50 %), grace 5 s"))
         .stdout(predicate::str::contains("delay: median 2.0 s, max 2.5 s"))
-        .stdout(predicate::str::contains("at 10.0, 50.2 s, 1 during an FFC"))
+        .stdout(predicate::str::contains(
+            "at 10.0 s (peltier_degraded ch 7), 50.2 s (camera_dropout ch -1), 1 during an FFC",
+        ))
         .stdout(predicate::str::contains("from the first to the last frame"));
 
     let j: serde_json::Value =
@@ -105,6 +107,7 @@ fn score_prints_the_table_and_writes_the_json_numbers() {
     assert_eq!(s["max_delay_s"], 2.5);
     assert_eq!(s["false_alarms"], 2);
     assert_eq!(s["false_alarm_times"], serde_json::json!([10.0, 50.2]));
+    assert_eq!(s["false_alarm_kinds"], serde_json::json!([["peltier_degraded", 7], ["camera_dropout", -1]]));
     assert_eq!(s["false_alarms_during_ffc"], 1);
     let rate = s["false_alarms_per_hour"].as_f64().expect("rate");
     assert!((rate - 2.0 * 3600.0 / duration_s).abs() < 1e-9, "{rate} for {duration_s} s");
@@ -128,7 +131,7 @@ fn score_prints_the_table_and_writes_the_json_numbers() {
         .assert()
         .success()
         .stdout(predicate::str::contains("false alarms: 1 in"))
-        .stdout(predicate::str::contains("at 10.0 s\n"));
+        .stdout(predicate::str::contains("at 10.0 s (peltier_degraded ch 7)\n"));
 }
 
 #[test]
@@ -178,6 +181,12 @@ fn score_names_the_bad_line_and_refuses_a_recording_without_labels() {
         .stderr(predicate::str::contains("nolabels.h5 has no /labels: nothing to score against"));
 }
 
+// `session_written_here`: the session files below are written by this test
+// process, and HDF5 opens files without close-on-exec, so a `twin` child
+// that another test spawns while one is open inherits its descriptor and
+// with it the file's lock, until that child exits: the `twin score` that
+// reads the file then finds it locked. The reader here skips the lock.
+
 /// A live session joined the rig late: its clock starts at its first frame.
 /// `--session` moves the alarms onto the truth's clock by that frame's
 /// `frame_id`, and the fault then scores as detected on time.
@@ -209,9 +218,54 @@ fn score_aligns_a_late_live_session_by_frame_id() {
         .arg(&rec)
         .arg("--session")
         .arg(&session)
+        .env("HDF5_USE_FILE_LOCKING", "FALSE") // see `session_written_here`
         .assert()
         .success()
         .stdout(predicate::str::contains(format!("alarms moved by {shift:+.3} s")))
+        .stdout(
+            predicate::str::is_match(r"peltier_open +3 +20\.0 +yes +2\.0 +peltier_open ch 3").expect("regex"),
+        );
+}
+
+/// A long live session's clock is re-based at link cuts and clock jumps,
+/// so one shift does not hold for the whole session: each alarm is moved
+/// by the shift of the session's last frame before it. Here the session
+/// lost 5 s of frames and re-based its clock so that it lags the truth by
+/// 4 s more; a raise after that scores as detected 2 s after the fault's
+/// start only when moved by the later shift.
+#[test]
+fn score_follows_a_rebased_session_clock_frame_by_frame() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rec = recording(dir.path());
+    let src = RecordingReader::open(&rec).expect("recording");
+    // Frames 0..40 (t < 4.6 s), then a cut, then frames 87.. (t = 10 s) on a clock that lost 4 s.
+    let (before, after) = (0..40, 87..200);
+    let lag_s = 4.0;
+    let session = dir.path().join("session.h5");
+    {
+        let mut w = RecordingWriter::create(&session, src.meta()).expect("create");
+        for (range, minus) in [(before, 0.0), (after, lag_s)] {
+            let frames = src.read_frames(range.clone()).expect("frames");
+            for (k, i) in range.enumerate() {
+                let px: Vec<u16> = frames.slice(ndarray::s![k, .., ..]).iter().copied().collect();
+                w.push_frame(src.frame_times()[i] - minus, src.frame_ids()[i], 0, &px).expect("frame");
+            }
+        }
+        w.finish().expect("finish");
+    }
+    // Raised 2 s after the fault's start (20 s), on the session's clock (4 s behind by then).
+    let alarms = dir.path().join("session.jsonl");
+    std::fs::write(&alarms, line(20.0 + 2.0 - lag_s, "raise", "peltier_open", 3)).expect("write");
+    twin()
+        .arg("score")
+        .arg(&alarms)
+        .arg(&rec)
+        .arg("--session")
+        .arg(&session)
+        .env("HDF5_USE_FILE_LOCKING", "FALSE") // see `session_written_here`
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("alarms moved by +4.000 s"))
         .stdout(
             predicate::str::is_match(r"peltier_open +3 +20\.0 +yes +2\.0 +peltier_open ch 3").expect("regex"),
         );

@@ -149,7 +149,10 @@ impl Dashboard {
         let hub = hub::Hub::new(Arc::clone(&shared), Arc::clone(&facts), Arc::clone(&dropped), predictor);
         std::thread::Builder::new()
             .name("twin-dashboard-hub".into())
-            .spawn(move || hub.run(rx))
+            .spawn(move || {
+                yield_to_the_detector();
+                hub.run(rx)
+            })
             .map_err(DashboardError::Start)?;
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_all()
@@ -158,7 +161,10 @@ impl Dashboard {
         let state = server::AppState { shared: Arc::clone(&shared), facts };
         std::thread::Builder::new()
             .name("twin-dashboard-http".into())
-            .spawn(move || runtime.block_on(server::serve(listener, state)))
+            .spawn(move || {
+                yield_to_the_detector();
+                runtime.block_on(server::serve(listener, state))
+            })
             .map_err(DashboardError::Start)?;
         Ok((Dashboard { addr: local, shared }, DashboardSink { tx, dropped }))
     }
@@ -194,5 +200,21 @@ impl Dashboard {
     /// Frames the hub has taken in.
     pub fn frames(&self) -> u64 {
         self.shared.lock().unwrap_or_else(|e| e.into_inner()).frames
+    }
+}
+
+/// Lowers the calling thread's priority to nice 9, so that on a busy
+/// machine the scheduler runs the detector's thread before the page's (the
+/// hub and the HTTP server): the page then gets fewer frames, the detector
+/// is not delayed. thread-priority maps its 0..99 scale onto nice 19..-20
+/// (23 is nice 9). Best effort: raising nice needs no privilege, and a
+/// failure leaves the thread at the default priority.
+fn yield_to_the_detector() {
+    use thread_priority::{ThreadPriority, ThreadPriorityValue, set_current_thread_priority};
+    let result = ThreadPriorityValue::try_from(23u8).map_err(|e| e.to_string()).and_then(|v| {
+        set_current_thread_priority(ThreadPriority::Crossplatform(v)).map_err(|e| format!("{e:?}"))
+    });
+    if let Err(e) = result {
+        log::debug!("dashboard thread left at the default priority: {e}");
     }
 }
