@@ -264,7 +264,7 @@ async def soak(a):
     out["ok"] = ok
     (HERE / f"{a.out}.json").write_text(json.dumps(out, indent=1) + "\n")
     md = [f"# Soak ({a.out})", "",
-          f"`python3 validation/soak/soak.py --hours {a.hours} --speed {a.speed} --seed {a.seed}`", "",
+          f"`python3 validation/soak/soak.py --hours {a.hours} --speed {a.speed} --seed {a.seed} --out {a.out}`", "",
           f"{a.hours} simulated hours in {wall_s / 60:.1f} min of wall time (emulator at speed {a.speed}), "
           f"the paper's PI driving the emulated rig through two relays, {n_faults} faults.", "",
           "| figure | value |", "|---|---|",
