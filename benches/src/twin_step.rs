@@ -37,11 +37,8 @@ impl Recorder for LastFrame {
 fn advance_loop(lazy: bool, calls: usize) -> Res<(f64, u64)> {
     let mut s = Scenario::default();
     s.solver.method = Method::Reduced;
-    s.inputs.clear();
-    s.controller = None;
-    s.run.duration_s = 7.0 * 86_400.0;
-    s.run.field_times_s.clear();
-    s.run.field_interval_s = 0.0;
+    // As the Python `Twin` sets its scenario up (crates/twin-py twin.rs).
+    s.drive_from_outside(7.0 * 86_400.0);
     let mut sim = Simulation::new(&s, Some(1))?;
     if lazy {
         sim.set_lazy_frames();

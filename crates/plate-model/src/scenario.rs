@@ -203,6 +203,18 @@ impl Checker {
 }
 
 impl Scenario {
+    /// Makes this a scenario driven from outside (the Python `Twin`, a
+    /// benchmark of its step): no scheduled inputs and no controller (the
+    /// caller sets the commands), no field snapshots, and a run of
+    /// `horizon_s`, as long as any session driven so may last.
+    pub fn drive_from_outside(&mut self, horizon_s: f64) {
+        self.inputs.clear();
+        self.controller = None;
+        self.run.duration_s = horizon_s;
+        self.run.field_times_s.clear();
+        self.run.field_interval_s = 0.0;
+    }
+
     /// The physical parameters of the rig.
     pub fn rig(&self) -> RigParams {
         RigParams {

@@ -104,11 +104,7 @@ fn build_scenario(
         m => return Err(errors::value_error(format!("model {m:?}: allowed: \"full\", \"reduced\""))),
     }
     // The caller is the controller; the twin runs as long as it is driven.
-    s.inputs.clear();
-    s.controller = None;
-    s.run.duration_s = HORIZON_S;
-    s.run.field_times_s.clear();
-    s.run.field_interval_s = 0.0;
+    s.drive_from_outside(HORIZON_S);
     Ok(s)
 }
 
