@@ -135,6 +135,11 @@ def main():
     ap.add_argument("--seed", type=int, default=2027)
     ap.add_argument("--out", default="results")
     ap.add_argument("--keep", action="store_true")
+    ap.add_argument("--recordings", default=None,
+                    help="directory of the truths' recordings: cal-<i>.h5 there is used when it exists "
+                         "(written by an earlier run with the same options), else written there and kept")
+    ap.add_argument("--skip-plain", action="store_true",
+                    help="with --dynamic: skip the comparison fit without gain_cooling and sink_dynamics")
     a = ap.parse_args()
     excitation = a.excitation or ("zero" if a.dynamic else "heat")
     fit = "conductivity,gain,sink_conductance,loss"
@@ -149,9 +154,23 @@ def main():
         rng = random.Random(a.seed * 1000 + i)
         t = draw_truth(rng, a.dynamic, a.dynamic and a.joule)
         sc, rec = work / f"cal-{i}.toml", work / f"cal-{i}.h5"
-        sc.write_text(scenario(t, i, excitation, a.truth_grid, a.duration,
-                               a.truth_method, a.truth_dt, a.ffc_step_std, a.jitter))
-        _, sim_s = run([a.twin, "run", sc, "-o", rec, "--quiet"])
+        text = scenario(t, i, excitation, a.truth_grid, a.duration,
+                        a.truth_method, a.truth_dt, a.ffc_step_std, a.jitter)
+        sc.write_text(text)
+        if a.recordings:
+            # A kept recording is reused only if it came from the same scenario.
+            keep = Path(a.recordings)
+            keep.mkdir(parents=True, exist_ok=True)
+            rec = keep / f"cal-{i}.h5"
+            kept_sc = keep / f"cal-{i}.toml"
+            if not (rec.exists() and kept_sc.exists() and kept_sc.read_text() == text):
+                rec.unlink(missing_ok=True)
+                _, sim_s = run([a.twin, "run", sc, "-o", rec, "--quiet"])
+                kept_sc.write_text(text)
+            else:
+                sim_s = 0.0
+        else:
+            _, sim_s = run([a.twin, "run", sc, "-o", rec, "--quiet"])
         truth_params = work / f"truth-{i}.toml"
         truth_params.write_text(rig_toml(t))
         common = ["--window", FIT_WINDOW, "--validate", VALIDATE, "--pixels", a.pixels]
@@ -165,7 +184,8 @@ def main():
         run([a.twin, "calibrate", rec, *common, "--fit", "", "--init", truth_params,
              "-o", work / f"ceiling-{i}.toml", "--report", ceil_path])
         ceil = json.loads(ceil_path.read_text())
-        if a.dynamic:
+        plain = None
+        if a.dynamic and not a.skip_plain:
             # The same recording fitted without the sink node and the cooling gains.
             plain_path = work / f"plain-{i}.json"
             run([a.twin, "calibrate", rec, *common, "-o", work / f"plain-{i}.toml", "--report", plain_path])
@@ -177,8 +197,9 @@ def main():
              "validation_fit_percent": rep["validation"]["fit_percent"],
              "ceiling_validation_fit_percent": ceil["validation"]["fit_percent"],
              "rmse_k": rep["fit"]["rmse_k"], "validation_rmse_k": rep["validation"]["rmse_k"],
-             "ceiling_rmse_k": ceil["fit"]["rmse_k"], "ceiling_validation_rmse_k": ceil["validation"]["rmse_k"]}
-        if a.dynamic:
+             "ceiling_rmse_k": ceil["fit"]["rmse_k"], "ceiling_validation_rmse_k": ceil["validation"]["rmse_k"],
+             "starts": rep.get("starts", [])}
+        if plain is not None:
             d["plain_validation_fit_percent"] = plain["validation"]["fit_percent"]
             d["plain_fit_percent"] = plain["fit"]["fit_percent"]
         for fam, key, p, tv in families(t):
@@ -201,8 +222,10 @@ def main():
         print(f"dataset {i}: {rep['stop_reason']} after {rep['iterations']} it, {rep['wall_s']:.1f} s; "
               + ", ".join(f"{k} {v:.2f} %" for k, v in worst.items())
               + f"; FIT - ceiling >= {dfit:+.2f} (fit), {dval:+.2f} (validation)", file=sys.stderr)
-        if not a.keep:
+        if not a.keep and not a.recordings:
             rec.unlink()
+        # After every dataset, so that a study stopped early keeps what it measured.
+        write_results(a, excitation, fit, datasets, quiet=True)
     write_results(a, excitation, fit, datasets)
     if not a.keep:
         shutil.rmtree(work)
@@ -221,7 +244,7 @@ def shown_args():
     return out
 
 
-def write_results(a, excitation, fit, datasets):
+def write_results(a, excitation, fit, datasets, quiet=False):
     fams = []
     for d in datasets:
         for q in d["params"]:
@@ -248,7 +271,7 @@ def write_results(a, excitation, fit, datasets):
         "wall_s_median": walls[len(walls) // 2], "wall_s_max": walls[-1],
         "converged": sum(d["converged"] for d in datasets),
     }
-    if a.dynamic:
+    if a.dynamic and not a.skip_plain:
         fit_stats["plain_worst_fit_minus_ceiling"] = gap("plain_fit_percent", "ceiling_fit_percent")
         fit_stats["plain_worst_validation_minus_ceiling"] = gap("plain_validation_fit_percent",
                                                                 "ceiling_validation_fit_percent")
@@ -287,15 +310,24 @@ def write_results(a, excitation, fit, datasets):
               f"{f['min_ceiling_validation_fit_percent']:.2f} |",
               f"| worst calibrated - ceiling, any point | {f['worst_fit_minus_ceiling']:+.3f} | "
               f"{f['worst_validation_minus_ceiling']:+.3f} |"]
-    if a.dynamic:
+    if a.dynamic and not a.skip_plain:
         lines.append(f"| the same, fitted without gain_cooling and sink_dynamics | "
                      f"{f['plain_worst_fit_minus_ceiling']:+.3f} | {f['plain_worst_validation_minus_ceiling']:+.3f} |")
     lines += ["",
               f"Converged: {f['converged']} of {len(datasets)}. Wall time per calibration (the report's "
               f"`wall_s`, {os.cpu_count()} cores shared): median {f['wall_s_median']:.1f} s, "
               f"max {f['wall_s_max']:.1f} s.", ""]
+    per = ["", "| dataset | stop | fit RMSE, K | ceiling, K | worst validation FIT - ceiling | start chosen |",
+           "|---|---|---|---|---|---|"]
+    for d in datasets:
+        chosen = next((s["label"] for s in d.get("starts", []) if s.get("chosen")), "-")
+        dval = min(x - y for x, y in zip(d["validation_fit_percent"], d["ceiling_validation_fit_percent"]))
+        per.append(f"| {d['dataset']} | {d['stop_reason']} | {d['rmse_k']:.4f} | {d['ceiling_rmse_k']:.4f} | "
+                   f"{dval:+.3f} | {chosen} |")
+    lines += per + [""]
     (HERE / f"{a.out}.md").write_text("\n".join(lines))
-    print("\n".join(lines))
+    if not quiet:
+        print("\n".join(lines))
 
 
 if __name__ == "__main__":

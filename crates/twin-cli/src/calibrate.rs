@@ -52,6 +52,14 @@ pub fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
         report.fit.fit_percent.iter().cloned().fold(f64::INFINITY, f64::min),
         report.fit.fit_percent.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
     );
+    if let Some(s) = report.starts.iter().find(|s| s.chosen) {
+        outln!(
+            "start: {} (best of {} staged starts, RMSE {:.4} K on the thinned fit)",
+            s.label,
+            report.starts.len(),
+            s.rmse_k
+        );
+    }
     outln!("-> {} (parameters), {} (report)", a.output.display(), a.report.display());
     if let Some(dir) = &a.plot {
         let series =

@@ -34,6 +34,8 @@ pub(crate) struct Solution {
     pub lm: LmResult,
     pub cov: Covariance,
     pub ge: Option<GridError>,
+    /// The starts of the staged fit (with the sink node fitted).
+    pub starts: Vec<super::report::StartOutcome>,
 }
 
 /// What the assembly reads.
@@ -461,6 +463,7 @@ pub(crate) fn report(
         converged: lm.stop.converged(),
         stop_reason: lm.stop,
         iterations: lm.iterations,
+        starts: sol.starts.clone(),
         evaluations: lm.evaluations,
         wall_s: wall_s(),
         noise_std_k: sol.cov.s2.sqrt(),

@@ -263,6 +263,28 @@ fn groups(fs: &FrameSet, n_out: usize) -> Groups<'_> {
 }
 
 impl Problem<'_> {
+    /// The same problem (model, layout, options) on other data, e.g. the
+    /// fit window thinned to fewer frames.
+    pub(crate) fn clone_on<'b>(&self, data: &'b Data) -> Problem<'b> {
+        Problem {
+            data,
+            base: self.base.clone(),
+            grid: self.grid,
+            reduced: self.reduced.clone(),
+            layout: self.layout.clone(),
+            par: self.par,
+            parallel: self.parallel,
+            fd_step: self.fd_step,
+            cancel: self.cancel.clone(),
+        }
+    }
+
+    /// The fitted Joule heat per module at full duty, W: the Joule
+    /// column's coefficient, when it is fitted.
+    pub(crate) fn fitted_joule_w(&self, coef: &[f64]) -> Option<f64> {
+        self.layout.cols.iter().position(|c| c.1 == Side::Joule).and_then(|c| coef.get(c).copied())
+    }
+
     fn n_out(&self) -> usize {
         self.data.n_out()
     }
@@ -344,7 +366,16 @@ impl Problem<'_> {
         let g = groups(fs, self.n_out());
         let tl = &self.data.timeline;
         let gains = gains_with(&self.layout, &ev.ls.coef);
-        let y0 = self.predict_at(&ev.modal, &ev.prop, fs, &gains);
+        // The prediction at fixed linear coefficients includes the fitted
+        // Joule heat: its response moves with the plate's and the sink's
+        // parameters too. Left out, the derivatives missed its part, the
+        // gradient was not the cost's, and no step lowered the cost
+        // (`no_decrease` after 1-2 iterations in
+        // results-fine-dynamic-20-23).
+        let joule = self.fitted_joule_w(&ev.ls.coef);
+        let mut modal0 = ev.modal.clone();
+        with_joule(&mut modal0, joule);
+        let y0 = self.predict_at(&modal0, &ev.prop, fs, &gains);
         let m = y0.len();
         let mut d = vec![0.0; m * n];
         let one = |(k, col): (usize, &mut [f64])| -> Result<Vec<f64>, CalibError> {
@@ -353,7 +384,8 @@ impl Problem<'_> {
             let h = if th[k] + self.fd_step > hi.ln() { -self.fd_step } else { self.fd_step };
             th[k] += h;
             // Used once: the propagators are computed during the run.
-            let (md, p) = self.modal_upto(&th, 0)?;
+            let (mut md, p) = self.modal_upto(&th, 0)?;
+            with_joule(&mut md, joule);
             predict_into(&md, &p, tl, &fs.events, &gains, col);
             col.iter_mut().zip(&y0).for_each(|(a, b)| *a = (*a - b) / h);
             Ok(g.center(col))
@@ -371,6 +403,14 @@ impl Problem<'_> {
         let dtr = (0..n).map(|k| dtr[(k, 0)]).collect();
         let class_grams = minor_class_grams(self.data, dm, a);
         Ok(Derivs { means, dtd, dta, dtr, class_grams })
+    }
+}
+
+/// Sets a model's Joule heat (every module's, W at full duty) to `joule`,
+/// when given and the model has a lumped sink.
+pub(crate) fn with_joule(modal: &mut Modal, joule: Option<f64>) {
+    if let (Some(j), Some(_)) = (joule, &modal.joule_w) {
+        modal.joule_w = Some([j; plate_model::N_PATCHES]);
     }
 }
 

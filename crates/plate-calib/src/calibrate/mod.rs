@@ -44,7 +44,12 @@
 //! node's ln C, ln G (within k 50..400 W/(m K), g 0..2000 and h 0..100
 //! W/(m^2 K), C 1..1e6 J/K, G 0..1000 W/K) minimizes the
 //! projected residual, with a forward-difference Jacobian (Kaufman's
-//! approximation). Standard errors come from the Jacobian of all
+//! approximation). With the sink node fitted the iteration's start is
+//! chosen by a staged fit ([`CalibrateOptions::staged_sink_fit`]): the
+//! plate's parameters with the sink held, a scan of the sink's time
+//! constant C / G and conductance G, joint fits from the best scan points
+//! and from the base's values, the lowest cost kept (the report's
+//! `starts` lists them all). Standard errors come from the Jacobian of all
 //! parameters at the optimum with the noise estimated from the residuals,
 //! s^2 = RSS / (n - p); they assume white noise. The model's own error is
 //! estimated by refitting on a grid of half the resolution
@@ -98,6 +103,7 @@ mod report;
 mod series;
 mod setup;
 mod solve;
+mod starts;
 
 use std::path::Path;
 use std::str::FromStr;
@@ -114,6 +120,7 @@ pub use crate::error::CalibError;
 pub use crate::lm::StopReason;
 pub use report::{
     CalibrationReport, Correlation, Derived, Estimate, EstimateStatus, Evaluation, FitStats, Parameters,
+    StartOutcome,
 };
 pub use series::{FittedSeries, ResidualMap, WindowSeries, fitted_series};
 
@@ -261,6 +268,16 @@ pub struct CalibrateOptions {
     /// Costs a few more model evaluations. Default true (ignored on grids
     /// coarser than 8 x 8).
     pub grid_error: bool,
+    /// With the sink node fitted (`sink_dynamics`), start the outer
+    /// iteration from a staged fit: the plate's parameters with the sink
+    /// held, a scan of the sink's time constant and conductance, joint fits
+    /// from the best scan points and from the base's values, the lowest
+    /// cost kept (the module `starts`; every start is in the report's
+    /// `starts`). From the base's values alone the iteration ends in a
+    /// poor local minimum on many warming-sink recordings (3 of 4 in
+    /// validation/calibration/results-fine-dynamic-20-23.md). Costs about
+    /// four thinned fits more. Default true.
+    pub staged_sink_fit: bool,
     /// Raised by another thread (a Ctrl-C in Python), the calibration stops
     /// at its next model evaluation with [`CalibError::Cancelled`]: a fit
     /// left running after its caller gave up would hold the cores for
@@ -287,6 +304,7 @@ impl Default for CalibrateOptions {
             reduced: ReducedParams::default(),
             parallel: true,
             grid_error: true,
+            staged_sink_fit: true,
             cancel: None,
         }
     }
@@ -453,7 +471,11 @@ fn solve(o: &CalibrateOptions, data: &Data, pb: &Problem<'_>, setup: &Setup) -> 
         step_tol_chi2: o.step_tol_chi2,
         cost_tol_chi2: o.cost_tol_chi2,
     };
-    let lm = solve::fit(pb, setup.theta0.clone(), &settings)?;
+    let (lm, starts) = if o.staged_sink_fit {
+        starts::fit_with_starts(pb, setup.theta0.clone(), &settings)?
+    } else {
+        (solve::fit(pb, setup.theta0.clone(), &settings)?, Vec::new())
+    };
     let ev = &lm.eval;
     let cov = covariance::covariance(pb, ev, &lm.d);
     let ge = if o.grid_error && o.grid[0] >= 8 && o.grid[1] >= 8 {
@@ -465,5 +487,5 @@ fn solve(o: &CalibrateOptions, data: &Data, pb: &Problem<'_>, setup: &Setup) -> 
     } else {
         None
     };
-    Ok(Solution { lm, cov, ge })
+    Ok(Solution { lm, cov, ge, starts })
 }

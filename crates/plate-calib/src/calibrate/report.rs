@@ -160,6 +160,33 @@ pub struct FitStats {
     pub interval_offsets_c: Vec<f64>,
 }
 
+/// One start of the outer iteration with the sink node fitted, and where
+/// its fit on the thinned problem ended (see `calibrate::starts`): the
+/// report lists every start, the chosen one (lowest cost) marked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StartOutcome {
+    /// How the start was made: "nominal start" (the base's values), or the
+    /// plate stage followed by a point of the sink scan.
+    pub label: String,
+    /// The start's sink time constant C / G, s.
+    pub start_sink_time_constant_s: f64,
+    /// The start's sink conductance to ambient, W/K.
+    pub start_sink_conductance_to_ambient_w_per_k: f64,
+    /// The fit's sink time constant, s.
+    pub end_sink_time_constant_s: f64,
+    /// The fit's sink conductance to ambient, W/K.
+    pub end_sink_conductance_to_ambient_w_per_k: f64,
+    /// Root-mean-square residual of the fit on the problem the starts are
+    /// compared on (every 8th frame of long windows), K.
+    pub rmse_k: f64,
+    /// Why its iteration stopped.
+    pub stop_reason: StopReason,
+    /// Its iterations.
+    pub iterations: usize,
+    /// Whether the full fit continued from this one (the lowest cost).
+    pub chosen: bool,
+}
+
 /// What [`calibrate`] found.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CalibrationReport {
@@ -183,6 +210,10 @@ pub struct CalibrationReport {
     pub stop_reason: StopReason,
     /// Outer iterations.
     pub iterations: usize,
+    /// With the sink node fitted: every start of the staged fit and its
+    /// outcome, the chosen one marked (empty otherwise).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub starts: Vec<StartOutcome>,
     /// Model evaluations (full ones and finite-difference ones).
     pub evaluations: usize,
     /// Wall time of the whole calibration, s.
