@@ -144,8 +144,9 @@ fn summary(what: &str, r: &CalibrationReport, ceiling: &Evaluation, t: &RigParam
 /// point), with k within 3 % and the gains within 5 % (a 20 x 20 fit of a
 /// 40 x 40 truth biases them by 2-3 %: tests/calibrate.rs), and the report lists the starts with the chosen one marked.
 /// Before the derivatives carried the fitted Joule heat, the same
-/// recording ended `no_decrease` after 1 iteration from every start at
-/// 0.0873 K against the ceiling's 0.0520 K.
+/// recording ended `no_decrease` after 1 iteration: at 0.0873 K from the
+/// base's values alone, 0.0769 K through the staged fit, against the
+/// ceiling's 0.0520 K.
 #[test]
 fn a_warming_sink_with_joule_heat_reaches_the_true_models_fit() {
     let dir = tempfile::tempdir().unwrap();
