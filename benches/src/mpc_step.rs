@@ -5,9 +5,10 @@
 //! disturbance estimate has work to do) and measurement noise; the wall
 //! time of every `Controller::update` (filter + QP or law) gives p50 and
 //! p99. The MPC runs its default design (condensed QP: horizon 30 steps of
-//! 9 frames, 6 independent moves, 96 variables), and once more with the
-//! study's soft band on max - min (0.15 K on prediction steps 1 and 2
-//! over the plant's extreme cells, `mpc-band-early2.toml`).
+//! 9 frames, 6 independent moves, 96 variables), and with the study's
+//! soft band on max - min over the plant's extreme cells (0.15 K on
+//! prediction steps 1..6, `mpc-band-early.toml`, the design that meets the
+//! uniformity goal; and on steps 1 and 2, `mpc-band-early2.toml`).
 
 use crate::Res;
 use plate_control::{ControllerFile, MpcOptions, TruePlant, design_mpc, lqi_from_file, mpc_from_file};
@@ -63,39 +64,44 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
     let t0 = Instant::now();
     let lqi_file = plate_control::design(&scenario, ControllerKind::Lqi, &opts)?;
     let mpc_file = design_mpc(&scenario, &opts, &MpcOptions::default())?;
-    // The study's banded design with the fewer rows
-    // (validation/control/mpc-band-early2.toml): a soft 0.15 K band on
-    // prediction steps 1 and 2 over the plant's extreme cells.
-    let early_band = MpcOptions {
+    // The study's banded designs (validation/control/mpc-band-early.toml
+    // and mpc-band-early2.toml): a soft 0.15 K band over the plant's
+    // extreme cells on prediction steps 1..=until.
+    let early_band = |until: usize| MpcOptions {
         band_k: Some(0.15),
         band_cell_set: plate_control::BandCellSet::Extremes,
-        band_until_step: Some(2),
+        band_until_step: Some(until),
         band_every_blocks: 1,
         band_penalty_per_k: 1e5,
         ..MpcOptions::default()
     };
-    let band_file = design_mpc(&scenario, &opts, &early_band)?;
-    println!("designs (LQI, MPC, MPC with band): {:.2} s; {frames} frames each", t0.elapsed().as_secs_f64());
+    let band6_file = design_mpc(&scenario, &opts, &early_band(6))?;
+    let band2_file = design_mpc(&scenario, &opts, &early_band(2))?;
+    println!("designs (LQI, MPC, 2 MPCs with band): {:.2} s; {frames} frames each", t0.elapsed().as_secs_f64());
     let mut lqi = lqi_from_file(&lqi_file, setpoints.clone(), 100.0)?;
-    let mut mpc = mpc_from_file(&mpc_file, setpoints.clone(), 100.0)?;
-    let mut band = mpc_from_file(&band_file, setpoints, 100.0)?;
     let t_lqi = run_loop(&mut lqi, &lqi_file, frames, dt)?;
-    let t_mpc = run_loop(&mut mpc, &mpc_file, frames, dt)?;
-    let t_band = run_loop(&mut band, &band_file, frames, dt)?;
     let (l50, l99) = summary("LQI (filter + law)", t_lqi);
-    let (m50, m99) = summary("MPC N=30 x 9 frames, 6 moves", t_mpc);
-    let (b50, b99) = summary("MPC N=30 x 9, early band 0.15 K", t_band);
-    println!(
-        "ratio MPC / LQI: p50 {:.0}x, p99 {:.0}x; with band p50 {:.0}x, p99 {:.0}x",
-        m50 / l50,
-        m99 / l99,
-        b50 / l50,
-        b99 / l99
-    );
-    for (name, c) in [("MPC", &mpc), ("MPC band", &band)] {
-        let s = c.stats();
-        println!("{name}: {} QPs solved, {} frames without a plan", s.solves, s.failures);
+    let mut met = true;
+    for (name, file) in [
+        ("MPC N=30 x 9 frames, 6 moves", &mpc_file),
+        ("MPC early band 0.15 K, steps 1..6", &band6_file),
+        ("MPC early band 0.15 K, steps 1..2", &band2_file),
+    ] {
+        let mut mpc = mpc_from_file(file, setpoints.clone(), 100.0)?;
+        let times = run_loop(&mut mpc, file, frames, dt)?;
+        let (m50, m99) = summary(name, times);
+        let s = mpc.stats();
+        println!(
+            "  {} QPs solved, {} frames without a plan; iterations mean {:.1}, max {}; vs LQI p50 {:.0}x, p99 {:.0}x",
+            s.solves,
+            s.failures,
+            s.iterations_total as f64 / s.solves.max(1) as f64,
+            s.iterations_max,
+            m50 / l50,
+            m99 / l99
+        );
+        met &= m99 < 0.010 && s.failures == 0;
     }
-    println!("target: MPC p99 < 10 ms: {}", if m99 < 0.010 { "met" } else { "NOT met" });
+    println!("target: every MPC p99 < 10 ms with a plan every frame: {}", if met { "met" } else { "NOT met" });
     Ok(())
 }

@@ -5,7 +5,7 @@
 //! non-uniformity and anti-windup ([`lqi`]), the Riccati solver they
 //! share ([`dare`]), and the controller file of `twin control design`
 //! ([`file`], [`design`]), and the constrained MPC ([`mpc`], its QP
-//! [`mpc_qp`], solver [`mpc_solve`], band cells [`mpc_cells`] and file section
+//! [`mpc_qp`], solver [`mpc_solve`] on the ADMM of [`mpc_admm`], band cells [`mpc_cells`] and file section
 //! [`mpc_file`]), and a noise-free plant to close them around in tests and
 //! benchmarks ([`true_plant`]). [`build_controller`] turns a scenario's
 //! `[controller]` into the [`plate_model::Controller`] the simulator, the
@@ -20,6 +20,7 @@ pub mod kalman;
 pub mod lqi;
 pub mod metrics;
 pub mod mpc;
+pub mod mpc_admm;
 pub mod mpc_cells;
 pub mod mpc_file;
 pub mod mpc_qp;

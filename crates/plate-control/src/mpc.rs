@@ -1,6 +1,6 @@
 //! The constrained MPC: every frame, the Kalman filter's estimate (modes
 //! and input disturbance) seeds a QP over a move-blocked horizon
-//! ([`crate::mpc_qp`]) solved by Clarabel ([`crate::mpc_solve`]); the
+//! ([`crate::mpc_qp`]) solved by a warm-started ADMM ([`crate::mpc_solve`]); the
 //! first move is applied. Offset-free through the disturbance model: the
 //! targets (x_ss, u_ss) put the points on the setpoint under the
 //! estimated disturbance, as in the LQI.
@@ -190,6 +190,10 @@ pub struct MpcStats {
     pub last_error: Option<MpcError>,
     /// The last successful solve.
     pub last_solve: Option<SolveInfo>,
+    /// Solver iterations over the solved frames, and the most in one.
+    pub iterations_total: u64,
+    /// See `iterations_total`.
+    pub iterations_max: u32,
 }
 
 /// The running MPC.
@@ -291,13 +295,8 @@ impl MpcController {
             band,
         };
         let qp = MpcQp::new(&plant, spec);
-        let zero = [0.0; N_PATCHES];
-        let solver = QpSolver::new(
-            &qp,
-            &qp.linear_cost(&vec![0.0; r], &zero, &vec![0.0; r], &zero, &zero),
-            &qp.rhs(&vec![0.0; r], &zero, &zero),
-        )
-        .map_err(|e| ControlError::Design { key: "mpc".into(), message: e.to_string() })?;
+        let solver =
+            QpSolver::new(&qp).map_err(|e| ControlError::Design { key: "mpc".into(), message: e.to_string() })?;
         Ok(Self {
             est,
             qp,
@@ -386,8 +385,10 @@ impl MpcController {
         let q = self.qp.linear_cost(x0, &d, &x_ss, &u_ss, &self.applied_w);
         let b = self.qp.rhs(x0, &d, &self.applied_w);
         let (z, info) = self.solver.solve(&q, &b)?;
-        let u0 = self.qp.first_move(z);
+        let u0 = self.qp.first_move(&z);
         self.stats.solves += 1;
+        self.stats.iterations_total += u64::from(info.iterations);
+        self.stats.iterations_max = self.stats.iterations_max.max(info.iterations);
         self.stats.last_solve = Some(info);
         // The solver's tolerance may leave u0 a hair outside a limit.
         Ok(self.clamp(u0))

@@ -3,17 +3,21 @@
 //! eliminated through the (diagonal) dynamics, so the Hessian and the
 //! constraint matrix are fixed, built once here, and each frame only the
 //! linear cost q and the right-hand side b change (cheap maps of the
-//! estimate). Clarabel then factors a small dense KKT (16 x moves
-//! variables) instead of one over every predicted mode: the sparse form
-//! (modes as variables, 30 x (24 + 16) unknowns) took ~70 ms a frame, most
-//! of it in QDLDL's factorization (perf, benches/results.md).
+//! estimate). The solver ([`crate::mpc_admm`]) then works on a small dense
+//! system (16 x moves variables) instead of one over every predicted mode:
+//! the sparse form (modes as variables, 30 x (24 + 16) unknowns) took ~70
+//! ms a frame in Clarabel, most of it in QDLDL's factorization (perf,
+//! benches/results.md).
 //!
 //! Prediction steps: step 0 is one frame, steps 1..N-1 hold `block_frames`
 //! frames each (30 steps of 9 frames see 1 + 29 x 9 frames, 30 s). Moves:
 //! step 0 has its own move (the one applied); steps 1..N-1 share
 //! `move_blocks - 1` further moves, split evenly (move blocking).
 //! Variables, in order: the moves u_0..u_{M-1} (W), then per band step the
-//! cells' max and min (K) and the band's slack (K) when the band is soft.
+//! cells' max and min (K above the band cells' mean rest temperature, so
+//! that they are near 0 like the moves: an ADMM's iterates travel slowly to
+//! a far optimum of a variable without cost) and the band's slack (K) when
+//! the band is soft.
 //!
 //! Cost (over x~ = x - x_ss, u~ = u - u_ss, from the setpoint's steady
 //! state under the estimated input disturbance d), each step weighted by
@@ -21,15 +25,14 @@
 //! terminal x~_N' P x~_N with P the blocked model's Riccati solution, and
 //! r_rate |u_i - u_{i-1}|^2 between moves (u_{-1} the last command).
 //!
-//! Rows (A z + s = b, s >= 0): the limits; the rate (u_0 against the last
+//! Rows (A z <= b): the limits; the rate (u_0 against the last
 //! applied command per frame, later moves per step); the band: cells <=
 //! max, cells >= min, max - min - slack <= band (no slack when hard).
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::SupportedConeT;
 use faer::Mat;
 use plate_model::N_PATCHES;
 
+use crate::mpc_admm::RowMatrix;
 use crate::plant::DiscretePlant;
 
 /// Everything the QP is assembled from.
@@ -105,15 +108,13 @@ impl Dense {
     }
 }
 
-/// The assembled QP: fixed P, A and cones; q and b filled per frame.
+/// The assembled QP: fixed P and A; q and b filled per frame.
 #[derive(Debug)]
 pub struct MpcQp {
-    /// Hessian, upper triangle (cost 1/2 z'Pz + q'z).
-    pub p: CscMatrix<f64>,
-    /// Constraint matrix.
-    pub a: CscMatrix<f64>,
-    /// Cones of the rows of A, in order.
-    pub cones: Vec<SupportedConeT<f64>>,
+    /// Hessian, dense and symmetric (cost 1/2 z'Pz + q'z).
+    pub p: Mat<f64>,
+    /// Constraint rows: A z <= b.
+    pub a: RowMatrix,
     spec: QpSpec,
     n_moves: usize,
     /// q = f_x x0 + f_d d - f_ss x_ss + (u_ss, u_prev terms).
@@ -233,31 +234,19 @@ impl MpcQp {
         }
         let band_vars = if spec.band.as_ref().is_some_and(|b| !b.hard) { 3 } else { 2 } * band_steps.len();
         let n_all = nv + band_vars;
-        let (mut hi, mut hj, mut hv) = (Vec::new(), Vec::new(), Vec::new());
-        for a in 0..nv {
-            for b in a..nv {
-                hi.push(a);
-                hj.push(b);
-                hv.push(h.at(a, b));
-            }
-        }
+        let mut p = Mat::from_fn(n_all, n_all, |a, b| {
+            if a < nv && b < nv { if a <= b { h.at(a, b) } else { h.at(b, a) } } else { 0.0 }
+        });
         if let Some(b) = spec.band.as_ref().filter(|b| !b.hard) {
             for j in 0..band_steps.len() {
                 let v = nv + 3 * j + 2;
-                hi.push(v);
-                hj.push(v);
-                hv.push(2.0 * b.penalty_per_k2);
+                p[(v, v)] = 2.0 * b.penalty_per_k2;
             }
         }
-        let p = CscMatrix::new_from_triplets(n_all, n_all, hi, hj, hv);
         // Constraint rows.
-        let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
+        let mut entries: Vec<(usize, usize, f64)> = Vec::new();
         let mut row = 0;
-        let mut put = |i: usize, j: usize, v: f64| {
-            ai.push(i);
-            aj.push(j);
-            av.push(v);
-        };
+        let mut put = |i: usize, j: usize, v: f64| entries.push((i, j, v));
         for j in 0..nv {
             put(row, j, 1.0);
             put(row + 1, j, -1.0);
@@ -304,14 +293,18 @@ impl MpcQp {
                 row += 1;
             }
         }
-        let a = CscMatrix::new_from_triplets(row, n_all, ai, aj, av);
-        let cones = vec![SupportedConeT::NonnegativeConeT(row)];
-        Self { p, a, cones, spec, n_moves, f_x, f_d, f_ss, r_move, band_free_x, band_free_d, n_rows: row }
+        let a = RowMatrix::from_triplets(row, n_all, &entries);
+        Self { p, a, spec, n_moves, f_x, f_d, f_ss, r_move, band_free_x, band_free_d, n_rows: row }
     }
 
     /// Number of variables.
     pub fn n_vars(&self) -> usize {
-        self.p.n
+        self.p.nrows()
+    }
+
+    /// Number of constraint rows.
+    pub fn n_rows(&self) -> usize {
+        self.n_rows
     }
 
     /// Number of independent moves.
@@ -377,12 +370,15 @@ impl MpcQp {
         }
         if let Some(bs) = &self.spec.band {
             let r = x0.len();
+            let rest_mean_c = bs.rest_c.iter().sum::<f64>() / bs.rest_c.len().max(1) as f64;
             for (tx, gd) in self.band_free_x.iter().zip(&self.band_free_d) {
                 // The modes' free response at this step: decay x0 + G d.
                 let mut free: Vec<f64> = (0..r).map(|i| tx[i] * x0[i]).collect();
                 gd.mul_add(d, &mut free);
                 let cells: Vec<f64> = (0..bs.rows.nrows())
-                    .map(|c| bs.rest_c[c] + (0..r).map(|l| bs.rows[(c, l)] * free[l]).sum::<f64>())
+                    .map(|c| {
+                        bs.rest_c[c] - rest_mean_c + (0..r).map(|l| bs.rows[(c, l)] * free[l]).sum::<f64>()
+                    })
                     .collect();
                 b.extend(cells.iter().map(|v| -v));
                 b.extend(cells.iter().copied());

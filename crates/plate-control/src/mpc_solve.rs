@@ -1,15 +1,20 @@
-//! The QP solver behind the MPC: Clarabel (interior point, pure Rust),
-//! built once per controller and re-solved every frame after updating only
-//! q and b in place. What is reused ("warm"): the equilibration, the KKT
-//! matrix's pattern, its AMD ordering and symbolic factorization, and every
-//! buffer; an interior-point method restarts its iterates from its own
-//! central point each solve (Clarabel takes no starting point), so the
-//! iteration count is not reduced. Every solve's status is checked: only
-//! Solved / AlmostSolved with finite values is a plan.
+//! The QP solver behind the MPC: the dense ADMM of [`crate::mpc_admm`],
+//! built once per controller (scaling, A'A, the Cholesky factor) and
+//! re-solved every frame after updating only q and b. Warm: each frame
+//! starts from the last frame's solution and duals, its plan shifted by
+//! the frame that has passed (the applied move's slot takes the next
+//! move's value), and with the step size rho the last solve ended on. It
+//! replaced Clarabel (interior point: no warm start, a KKT factorization
+//! every iteration), which took 12-35 ms a frame on the plain MPC and
+//! 50-400 ms with the band (benches/results.md). Every solve's status is
+//! checked: only Solved with finite values is a plan; a solve that reaches
+//! the iteration limit gives no plan (the controller's fallback runs).
 
-use clarabel::solver::{DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus};
+use std::time::Instant;
 
+use crate::mpc_admm::{Admm, AdmmSettings, AdmmStatus};
 use crate::mpc_qp::MpcQp;
+use plate_model::N_PATCHES;
 
 /// Why a frame's QP gave no plan.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -43,75 +48,91 @@ pub enum MpcError {
 /// One solve's outcome.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolveInfo {
-    /// Interior-point iterations.
+    /// ADMM iterations.
     pub iterations: u32,
-    /// Solver's own time, s.
+    /// Changes of the step size (each a refactorization) in this solve.
+    pub rho_updates: u32,
+    /// The solve's wall time, s.
     pub solve_time_s: f64,
 }
 
-/// A Clarabel solver kept across frames.
+/// The ADMM solver kept across frames.
+#[derive(Debug)]
 pub struct QpSolver {
-    solver: DefaultSolver<f64>,
+    admm: Admm,
     band_k: Option<f64>,
+    n_moves: usize,
+    /// Whether the next solve may start from the last solution.
+    warm: bool,
 }
 
-impl std::fmt::Debug for QpSolver {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("QpSolver").field("band_k", &self.band_k).finish_non_exhaustive()
-    }
-}
-
-fn settings() -> Result<DefaultSettings<f64>, MpcError> {
-    DefaultSettingsBuilder::default()
-        .verbose(false)
-        // In-place data updates need the problem as given.
-        .presolve_enable(false)
-        .input_sparse_dropzeros(false)
-        .max_iter(100)
-        // Commands are needed to ~1e-4 of full power, not to 1e-8.
-        .tol_gap_abs(1e-6)
-        .tol_gap_rel(1e-6)
-        .tol_feas(1e-6)
-        .build()
-        .map_err(|e| MpcError::Setup(e.to_string()))
+/// The tolerances: commands are needed to ~1e-4 of full power (W), the
+/// band's cells to ~1e-4 K.
+fn settings() -> AdmmSettings {
+    AdmmSettings { eps_abs: 1e-5, eps_rel: 1e-5, max_iter: 4000, ..AdmmSettings::default() }
 }
 
 impl QpSolver {
-    /// Sets the solver up on `qp` with a first q and b.
-    pub fn new(qp: &MpcQp, q: &[f64], b: &[f64]) -> Result<Self, MpcError> {
-        let solver = DefaultSolver::new(&qp.p, q, &qp.a, b, &qp.cones, settings()?)
-            .map_err(|e| MpcError::Setup(e.to_string()))?;
+    /// Sets the solver up on `qp`'s fixed P and A.
+    pub fn new(qp: &MpcQp) -> Result<Self, MpcError> {
+        // The linear cost at rest holds the soft band's slack penalty (the
+        // largest entry, fixed): what the cost scaling must see.
+        let r = qp.spec().terminal.nrows();
+        let zero = [0.0; N_PATCHES];
+        let q_rest = qp.linear_cost(&vec![0.0; r], &zero, &vec![0.0; r], &zero, &zero);
+        let admm = Admm::new(&qp.p, qp.a.clone(), &q_rest, settings()).map_err(MpcError::Setup)?;
         let band_k = qp.spec().band.as_ref().filter(|b| b.hard).map(|b| b.band_k);
-        Ok(Self { solver, band_k })
+        Ok(Self { admm, band_k, n_moves: qp.n_moves(), warm: false })
     }
 
     /// Solves with new q and b; the primal solution, checked.
-    pub fn solve(&mut self, q: &[f64], b: &[f64]) -> Result<(&[f64], SolveInfo), MpcError> {
-        self.solver.update_q(&q.to_vec()).map_err(|e| MpcError::Setup(e.to_string()))?;
-        self.solver.update_b(&b.to_vec()).map_err(|e| MpcError::Setup(e.to_string()))?;
-        self.solver.solve();
-        let sol = &self.solver.solution;
-        let status = sol.status;
-        match status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => {}
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible
-                if self.band_k.is_some() =>
-            {
+    pub fn solve(&mut self, q: &[f64], b: &[f64]) -> Result<(Vec<f64>, SolveInfo), MpcError> {
+        let t0 = Instant::now();
+        if self.warm && self.n_moves > 1 {
+            // One frame later the first move's slot stands for what was the
+            // second move's first frame.
+            let mut x = self.admm.x();
+            x.copy_within(N_PATCHES..2 * N_PATCHES, 0);
+            self.admm.warm_start_x(&x);
+        } else if !self.warm {
+            self.admm.reset().map_err(MpcError::Setup)?;
+        }
+        let out = self.admm.solve(q, b).map_err(MpcError::Setup)?;
+        let info =
+            SolveInfo { iterations: out.iterations, rho_updates: out.rho_updates, solve_time_s: t0.elapsed().as_secs_f64() };
+        match out.status {
+            AdmmStatus::Solved => {}
+            AdmmStatus::PrimalInfeasible if self.band_k.is_some() => {
+                self.warm = false;
                 return Err(MpcError::Infeasible {
                     band_k: self.band_k.unwrap_or_default(),
-                    status: format!("{status:?}"),
+                    status: "PrimalInfeasible (a certificate)".into(),
                 });
             }
-            _ => {
-                return Err(MpcError::NotSolved {
-                    status: format!("{status:?}"),
-                    iterations: sol.iterations,
+            // A hard band at the edge of what the limits allow: the rows
+            // are the unconverged part, the ADMM creeps. No plan either way;
+            // the band is what to change.
+            AdmmStatus::MaxIterations if self.band_k.is_some() && out.only_primal_open => {
+                self.warm = false;
+                return Err(MpcError::Infeasible {
+                    band_k: self.band_k.unwrap_or_default(),
+                    status: format!(
+                        "MaxIterations after {} iterations with only the constraint residual open",
+                        out.iterations
+                    ),
                 });
+            }
+            status => {
+                self.warm = false;
+                return Err(MpcError::NotSolved { status: format!("{status:?}"), iterations: out.iterations });
             }
         }
-        if let Some(i) = sol.x.iter().position(|v| !v.is_finite()) {
+        let x = self.admm.x();
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            self.warm = false;
             return Err(MpcError::NotFinite(i));
         }
-        Ok((&sol.x, SolveInfo { iterations: sol.iterations, solve_time_s: sol.solve_time }))
+        self.warm = true;
+        Ok((x, info))
     }
 }

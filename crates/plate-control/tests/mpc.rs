@@ -73,7 +73,7 @@ fn a_hard_band_that_cannot_be_met_is_a_clear_error_and_a_soft_one_stays_feasible
         }
     }
     let (k, e) = first_err.expect("a 1 K hot corner cannot be held within 0.01 K");
-    assert!(k > 0, "the plate at rest is within any band");
+    assert!(k > 0, "the plate at rest is within any band: {e:?}");
     assert!(matches!(e, MpcError::Infeasible { band_k, .. } if band_k == 0.01), "{e:?}");
     let msg = e.to_string();
     assert!(msg.contains("hard band") && msg.contains("0.01 K") && msg.contains("mpc.band_k"), "{msg}");

@@ -74,11 +74,9 @@ fn simulated_cost(
 fn qp_cost(qp: &MpcQp, q: &[f64], z: &[f64]) -> f64 {
     let mut j: f64 = q.iter().zip(z).map(|(a, b)| a * b).sum();
     let p = &qp.p;
-    for col in 0..p.n {
-        for idx in p.colptr[col]..p.colptr[col + 1] {
-            let row = p.rowval[idx];
-            let v = p.nzval[idx] * z[row] * z[col];
-            j += if row == col { 0.5 * v } else { v };
+    for row in 0..p.nrows() {
+        for col in 0..p.ncols() {
+            j += 0.5 * p[(row, col)] * z[row] * z[col];
         }
     }
     j
@@ -140,20 +138,17 @@ fn the_condensed_cost_and_band_rows_equal_a_direct_simulation_of_the_blocked_pre
     assert!(((j0 - j1) - dq).abs() <= 1e-9 * j0.abs().max(1.0), "simulated {} vs QP {dq}", j0 - j1);
 
     // Band rows (hard band, max and min at 0): row c of step k reads
-    // rows S_k U <= -(rest + rows free_k), so A z - b is the simulated cell.
+    // rows S_k U <= -(rest + rows free_k - rest mean), so A z - b is the
+    // simulated cell above the cells' mean rest temperature.
+    let rest_mean = cr.rest_c.iter().sum::<f64>() / cr.rest_c.len() as f64;
     let nc = cells.len();
     let limit_rows = 2 * N_PATCHES * MOVES;
-    let a = &qp.a;
-    let mut az = vec![0.0; a.m];
-    for col in 0..a.n {
-        for idx in a.colptr[col]..a.colptr[col + 1] {
-            az[a.rowval[idx]] += a.nzval[idx] * z0[col];
-        }
-    }
+    let mut az = vec![0.0; qp.n_rows()];
+    qp.a.mul(&z0, &mut az);
     for (k, x) in states0.iter().enumerate() {
         let base = limit_rows + k * (2 * nc + 1);
         for c in 0..nc {
-            let cell = cr.rest_c[c] + (0..r).map(|l| cr.rows[(c, l)] * x[l]).sum::<f64>();
+            let cell = cr.rest_c[c] - rest_mean + (0..r).map(|l| cr.rows[(c, l)] * x[l]).sum::<f64>();
             let from_qp = az[base + c] - b[base + c];
             assert!((cell - from_qp).abs() < 1e-9, "step {k} cell {c}: simulated {cell}, QP rows {from_qp}");
         }
