@@ -92,8 +92,9 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
         let (m50, m99) = summary(name, times);
         let s = mpc.stats();
         println!(
-            "  {} QPs solved, {} frames without a plan; iterations mean {:.1}, max {}; vs LQI p50 {:.0}x, p99 {:.0}x",
+            "  {} QPs solved ({} by the interior-point fallback), {} frames without a plan; ADMM iterations mean {:.1}, max {}; vs LQI p50 {:.0}x, p99 {:.0}x",
             s.solves,
+            s.interior_point_solves,
             s.failures,
             s.iterations_total as f64 / s.solves.max(1) as f64,
             s.iterations_max,

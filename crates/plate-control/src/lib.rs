@@ -23,6 +23,7 @@ pub mod mpc;
 pub mod mpc_admm;
 pub mod mpc_cells;
 pub mod mpc_file;
+pub mod mpc_ipm;
 pub mod mpc_qp;
 pub mod mpc_solve;
 pub mod plant;

@@ -194,6 +194,8 @@ pub struct MpcStats {
     pub iterations_total: u64,
     /// See `iterations_total`.
     pub iterations_max: u32,
+    /// Frames the ADMM did not finish, planned by the interior point.
+    pub interior_point_solves: usize,
 }
 
 /// The running MPC.
@@ -389,6 +391,7 @@ impl MpcController {
         self.stats.solves += 1;
         self.stats.iterations_total += u64::from(info.iterations);
         self.stats.iterations_max = self.stats.iterations_max.max(info.iterations);
+        self.stats.interior_point_solves += usize::from(info.interior_point);
         self.stats.last_solve = Some(info);
         // The solver's tolerance may leave u0 a hair outside a limit.
         Ok(self.clamp(u0))

@@ -322,6 +322,14 @@ impl Admm {
         }
     }
 
+    /// Starts the next solve from `x` and the duals `y` (unscaled).
+    pub fn warm_start(&mut self, x: &[f64], y: &[f64]) {
+        self.warm_start_x(x);
+        for (i, v) in y.iter().enumerate().take(self.y.len()) {
+            self.y[i] = v * self.c / self.e[i];
+        }
+    }
+
     /// Forgets the iterates (after a failed solve) and the adapted rho.
     pub fn reset(&mut self) -> Result<(), String> {
         self.x.fill(0.0);
@@ -392,9 +400,6 @@ impl Admm {
             }
             let res = self.residuals();
             only_primal_open = !res.primal_ok(&self.s) && res.dual_ok(&self.s);
-            if std::env::var("ADMM_DEBUG").is_ok() && it % 500 == 0 {
-                eprintln!("it {it} prim {:.3e}/{:.3e} dual {:.3e}/{:.3e} rho {:.3e}", res.prim, res.prim_scale, res.dual, res.dual_scale, self.rho);
-            }
             if res.converged(&self.s) {
                 return Ok(AdmmOutcome { status: AdmmStatus::Solved, iterations: it, rho_updates, only_primal_open });
             }
@@ -478,10 +483,6 @@ impl Admm {
             return false;
         }
         self.a.mul_t(&self.dy, &mut self.w_n2);
-        if std::env::var("ADMM_DEBUG").is_ok() {
-            let aty = self.w_n2.iter().zip(&self.d).fold(0.0f64, |m, (v, d)| m.max((v / d).abs()));
-            eprintln!("pinf: norm {norm:.3e} bdy/norm {:.3e} aty/norm {:.3e}", bdy / norm, aty / norm);
-        }
         self.w_n2.iter().zip(&self.d).all(|(v, d)| (v / d).abs() <= eps)
     }
 }

@@ -7,12 +7,17 @@
 //! replaced Clarabel (interior point: no warm start, a KKT factorization
 //! every iteration), which took 12-35 ms a frame on the plain MPC and
 //! 50-400 ms with the band (benches/results.md). Every solve's status is
-//! checked: only Solved with finite values is a plan; a solve that reaches
-//! the iteration limit gives no plan (the controller's fallback runs).
+//! checked: only Solved with finite values is a plan. A frame the ADMM does
+//! not finish within its budget (400 iterations) goes to the interior point
+//! ([`crate::mpc_ipm`], Clarabel as before, its status checked the same
+//! way: Solved / AlmostSolved is a plan, PrimalInfeasible with a hard band
+//! the band's error, anything else no plan, and the controller's fallback
+//! runs).
 
 use std::time::Instant;
 
 use crate::mpc_admm::{Admm, AdmmSettings, AdmmStatus};
+use crate::mpc_ipm::IpmSolver;
 use crate::mpc_qp::MpcQp;
 use plate_model::N_PATCHES;
 
@@ -54,12 +59,16 @@ pub struct SolveInfo {
     pub rho_updates: u32,
     /// The solve's wall time, s.
     pub solve_time_s: f64,
+    /// The ADMM did not finish within its budget and the interior point
+    /// (Clarabel) gave this frame's plan.
+    pub interior_point: bool,
 }
 
 /// The ADMM solver kept across frames.
 #[derive(Debug)]
 pub struct QpSolver {
     admm: Admm,
+    ipm: IpmSolver,
     band_k: Option<f64>,
     n_moves: usize,
     /// Whether the next solve may start from the last solution.
@@ -69,8 +78,12 @@ pub struct QpSolver {
 /// The tolerances: commands are needed to ~1e-4 of full power (W), the
 /// band's cells to ~1e-4 K.
 fn settings() -> AdmmSettings {
-    AdmmSettings { eps_abs: 1e-5, eps_rel: 1e-5, max_iter: 4000, ..AdmmSettings::default() }
+    AdmmSettings { eps_abs: 1e-5, eps_rel: 1e-5, max_iter: ADMM_BUDGET, ..AdmmSettings::default() }
 }
+
+/// ADMM iterations before a frame goes to the interior point (~3 ms in
+/// release on the banded design).
+const ADMM_BUDGET: u32 = 400;
 
 impl QpSolver {
     /// Sets the solver up on `qp`'s fixed P and A.
@@ -82,7 +95,8 @@ impl QpSolver {
         let q_rest = qp.linear_cost(&vec![0.0; r], &zero, &vec![0.0; r], &zero, &zero);
         let admm = Admm::new(&qp.p, qp.a.clone(), &q_rest, settings()).map_err(MpcError::Setup)?;
         let band_k = qp.spec().band.as_ref().filter(|b| b.hard).map(|b| b.band_k);
-        Ok(Self { admm, band_k, n_moves: qp.n_moves(), warm: false })
+        let ipm = IpmSolver::new(qp).map_err(MpcError::Setup)?;
+        Ok(Self { admm, ipm, band_k, n_moves: qp.n_moves(), warm: false })
     }
 
     /// Solves with new q and b; the primal solution, checked.
@@ -98,8 +112,12 @@ impl QpSolver {
             self.admm.reset().map_err(MpcError::Setup)?;
         }
         let out = self.admm.solve(q, b).map_err(MpcError::Setup)?;
-        let info =
-            SolveInfo { iterations: out.iterations, rho_updates: out.rho_updates, solve_time_s: t0.elapsed().as_secs_f64() };
+        let mut info = SolveInfo {
+            iterations: out.iterations,
+            rho_updates: out.rho_updates,
+            solve_time_s: t0.elapsed().as_secs_f64(),
+            interior_point: false,
+        };
         match out.status {
             AdmmStatus::Solved => {}
             AdmmStatus::PrimalInfeasible if self.band_k.is_some() => {
@@ -109,18 +127,31 @@ impl QpSolver {
                     status: "PrimalInfeasible (a certificate)".into(),
                 });
             }
-            // A hard band at the edge of what the limits allow: the rows
-            // are the unconverged part, the ADMM creeps. No plan either way;
-            // the band is what to change.
-            AdmmStatus::MaxIterations if self.band_k.is_some() && out.only_primal_open => {
-                self.warm = false;
-                return Err(MpcError::Infeasible {
-                    band_k: self.band_k.unwrap_or_default(),
-                    status: format!(
-                        "MaxIterations after {} iterations with only the constraint residual open",
-                        out.iterations
-                    ),
-                });
+            AdmmStatus::MaxIterations => {
+                // The interior point, checked the same way; its solution
+                // and duals seed the next frame's ADMM.
+                return match self.ipm.solve(q, b) {
+                    Ok((x, y, _)) if x.iter().all(|v| v.is_finite()) => {
+                        self.admm.warm_start(&x, &y);
+                        self.warm = true;
+                        info.interior_point = true;
+                        info.solve_time_s = t0.elapsed().as_secs_f64();
+                        Ok((x, info))
+                    }
+                    Ok((x, _, _)) => {
+                        self.warm = false;
+                        Err(MpcError::NotFinite(x.iter().position(|v| !v.is_finite()).unwrap_or(0)))
+                    }
+                    Err((status, iterations)) => {
+                        self.warm = false;
+                        match (&status[..], self.band_k) {
+                            ("PrimalInfeasible" | "AlmostPrimalInfeasible", Some(band_k)) => {
+                                Err(MpcError::Infeasible { band_k, status })
+                            }
+                            _ => Err(MpcError::NotSolved { status, iterations }),
+                        }
+                    }
+                };
             }
             status => {
                 self.warm = false;
