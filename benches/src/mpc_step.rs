@@ -77,7 +77,10 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
     };
     let band6_file = design_mpc(&scenario, &opts, &early_band(6))?;
     let band2_file = design_mpc(&scenario, &opts, &early_band(2))?;
-    println!("designs (LQI, MPC, 2 MPCs with band): {:.2} s; {frames} frames each", t0.elapsed().as_secs_f64());
+    println!(
+        "designs (LQI, MPC, 2 MPCs with band): {:.2} s; {frames} frames each",
+        t0.elapsed().as_secs_f64()
+    );
     let mut lqi = lqi_from_file(&lqi_file, setpoints.clone(), 100.0)?;
     let t_lqi = run_loop(&mut lqi, &lqi_file, frames, dt)?;
     let (l50, l99) = summary("LQI (filter + law)", t_lqi);
@@ -103,6 +106,9 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
         );
         met &= m99 < 0.010 && s.failures == 0;
     }
-    println!("target: every MPC p99 < 10 ms with a plan every frame: {}", if met { "met" } else { "NOT met" });
+    println!(
+        "target: every MPC p99 < 10 ms with a plan every frame: {}",
+        if met { "met" } else { "NOT met" }
+    );
     Ok(())
 }

@@ -297,8 +297,8 @@ impl MpcController {
             band,
         };
         let qp = MpcQp::new(&plant, spec);
-        let solver =
-            QpSolver::new(&qp).map_err(|e| ControlError::Design { key: "mpc".into(), message: e.to_string() })?;
+        let solver = QpSolver::new(&qp)
+            .map_err(|e| ControlError::Design { key: "mpc".into(), message: e.to_string() })?;
         Ok(Self {
             est,
             qp,

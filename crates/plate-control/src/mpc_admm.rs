@@ -278,7 +278,8 @@ impl Admm {
         let k = Mat::from_fn(n, n, |i, j| {
             self.p[i * n + j] + self.rho * self.ata[i * n + j] + if i == j { self.s.sigma } else { 0.0 }
         });
-        let llt = k.llt(Side::Lower).map_err(|e| format!("the ADMM system is not positive definite: {e:?}"))?;
+        let llt =
+            k.llt(Side::Lower).map_err(|e| format!("the ADMM system is not positive definite: {e:?}"))?;
         let l = llt.L();
         for i in 0..n {
             for j in 0..n {
@@ -401,7 +402,12 @@ impl Admm {
             let res = self.residuals();
             only_primal_open = !res.primal_ok(&self.s) && res.dual_ok(&self.s);
             if res.converged(&self.s) {
-                return Ok(AdmmOutcome { status: AdmmStatus::Solved, iterations: it, rho_updates, only_primal_open });
+                return Ok(AdmmOutcome {
+                    status: AdmmStatus::Solved,
+                    iterations: it,
+                    rho_updates,
+                    only_primal_open,
+                });
             }
             if self.primal_infeasible() {
                 return Ok(AdmmOutcome {
@@ -420,7 +426,12 @@ impl Admm {
                 }
             }
         }
-        Ok(AdmmOutcome { status: AdmmStatus::MaxIterations, iterations: self.s.max_iter, rho_updates, only_primal_open })
+        Ok(AdmmOutcome {
+            status: AdmmStatus::MaxIterations,
+            iterations: self.s.max_iter,
+            rho_updates,
+            only_primal_open,
+        })
     }
 
     /// The residuals of the present iterates (unscaled), and their scales.

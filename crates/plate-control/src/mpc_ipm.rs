@@ -78,7 +78,9 @@ impl IpmSolver {
         self.solver.solve();
         let sol = &self.solver.solution;
         match sol.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok((sol.x.clone(), sol.z.clone(), sol.iterations)),
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                Ok((sol.x.clone(), sol.z.clone(), sol.iterations))
+            }
             status => Err((format!("{status:?}"), sol.iterations)),
         }
     }

@@ -155,7 +155,10 @@ impl QpSolver {
             }
             status => {
                 self.warm = false;
-                return Err(MpcError::NotSolved { status: format!("{status:?}"), iterations: out.iterations });
+                return Err(MpcError::NotSolved {
+                    status: format!("{status:?}"),
+                    iterations: out.iterations,
+                });
             }
         }
         let x = self.admm.x();

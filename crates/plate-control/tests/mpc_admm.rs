@@ -175,4 +175,3 @@ fn a_hard_band_below_what_the_free_response_allows_is_primal_infeasible() {
     let out = admm.solve(&q, &b).expect("runs");
     assert_eq!(out.status, AdmmStatus::PrimalInfeasible, "{out:?}");
 }
-
