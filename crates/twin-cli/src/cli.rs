@@ -283,8 +283,9 @@ pub struct ScoreArgs {
     pub grace_s: f64,
     /// The live session's own recording (`twin live --record`) when the
     /// alarms come from a live session: its clock starts at its first
-    /// frame, so the alarms are moved onto RECORDING's clock by matching
-    /// that frame's `frame_id` in RECORDING (e.g. an emulator's `--record`).
+    /// frame and re-bases at cuts, so each alarm is moved onto RECORDING's
+    /// clock through the session's last frame before it, found in
+    /// RECORDING by its `frame_id` (e.g. an emulator's `--record`).
     #[arg(long, value_name = "SESSION")]
     pub session: Option<PathBuf>,
 }
