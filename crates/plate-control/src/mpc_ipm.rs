@@ -45,26 +45,7 @@ impl IpmSolver {
     /// Sets Clarabel up on `qp`'s P (upper triangle) and A.
     pub fn new(qp: &MpcQp) -> Result<Self, String> {
         let n = qp.n_vars();
-        let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
-        for j in 0..n {
-            for i in 0..=j {
-                if qp.p[(i, j)] != 0.0 {
-                    pi.push(i);
-                    pj.push(j);
-                    pv.push(qp.p[(i, j)]);
-                }
-            }
-        }
-        let p = CscMatrix::new_from_triplets(n, n, pi, pj, pv);
-        let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
-        for i in 0..qp.n_rows() {
-            for k in qp.a.row_ptr[i]..qp.a.row_ptr[i + 1] {
-                ai.push(i);
-                aj.push(qp.a.col[k]);
-                av.push(qp.a.val[k]);
-            }
-        }
-        let a = CscMatrix::new_from_triplets(qp.n_rows(), n, ai, aj, av);
+        let (p, a) = clarabel_matrices(qp);
         let cones = [SupportedConeT::NonnegativeConeT(qp.n_rows())];
         let (q, b) = (vec![0.0; n], vec![0.0; qp.n_rows()]);
         let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings()?).map_err(|e| e.to_string())?;
@@ -84,4 +65,29 @@ impl IpmSolver {
             status => Err((format!("{status:?}"), sol.iterations)),
         }
     }
+}
+
+/// `qp`'s P (upper triangle) and A in Clarabel's compressed-column form.
+pub fn clarabel_matrices(qp: &MpcQp) -> (CscMatrix<f64>, CscMatrix<f64>) {
+    let n = qp.n_vars();
+    let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
+    for j in 0..n {
+        for i in 0..=j {
+            if qp.p[(i, j)] != 0.0 {
+                pi.push(i);
+                pj.push(j);
+                pv.push(qp.p[(i, j)]);
+            }
+        }
+    }
+    let p = CscMatrix::new_from_triplets(n, n, pi, pj, pv);
+    let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..qp.n_rows() {
+        for k in qp.a.row_ptr[i]..qp.a.row_ptr[i + 1] {
+            ai.push(i);
+            aj.push(qp.a.col[k]);
+            av.push(qp.a.val[k]);
+        }
+    }
+    (p, CscMatrix::new_from_triplets(qp.n_rows(), n, ai, aj, av))
 }

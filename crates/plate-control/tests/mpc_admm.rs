@@ -6,11 +6,11 @@
 
 mod common;
 
-use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use common::scenario;
 use faer::Mat;
 use plate_control::mpc_admm::{Admm, AdmmSettings, AdmmStatus};
+use plate_control::mpc_ipm::clarabel_matrices;
 use plate_control::mpc_qp::{BandSpec, MpcQp, QpSpec};
 use plate_control::{DiscretePlant, PlantOptions};
 use plate_model::N_PATCHES;
@@ -21,27 +21,7 @@ fn lcg(seed: &mut u64) -> f64 {
 }
 
 fn reference(qp: &MpcQp, q: &[f64], b: &[f64]) -> (Vec<f64>, f64) {
-    let n = qp.n_vars();
-    let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
-    for j in 0..n {
-        for i in 0..=j {
-            if qp.p[(i, j)] != 0.0 {
-                pi.push(i);
-                pj.push(j);
-                pv.push(qp.p[(i, j)]);
-            }
-        }
-    }
-    let p = CscMatrix::new_from_triplets(n, n, pi, pj, pv);
-    let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
-    for i in 0..qp.n_rows() {
-        for k in qp.a.row_ptr[i]..qp.a.row_ptr[i + 1] {
-            ai.push(i);
-            aj.push(qp.a.col[k]);
-            av.push(qp.a.val[k]);
-        }
-    }
-    let a = CscMatrix::new_from_triplets(qp.n_rows(), n, ai, aj, av);
+    let (p, a) = clarabel_matrices(qp);
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .tol_gap_abs(1e-9)

@@ -181,11 +181,23 @@ fn score_names_the_bad_line_and_refuses_a_recording_without_labels() {
         .stderr(predicate::str::contains("nolabels.h5 has no /labels: nothing to score against"));
 }
 
-// `session_written_here`: the session files below are written by this test
-// process, and HDF5 opens files without close-on-exec, so a `twin` child
-// that another test spawns while one is open inherits its descriptor and
-// with it the file's lock, until that child exits: the `twin score` that
-// reads the file then finds it locked. The reader here skips the lock.
+/// `twin score ALARMS REC --session SESSION`, succeeding. The session files
+/// are written by this test process, and HDF5 opens files without
+/// close-on-exec, so a `twin` child that another test spawns while one is
+/// open inherits its descriptor and with it the file's lock, until that
+/// child exits: the `twin score` reading the file would find it locked. It
+/// skips the lock.
+fn score_with_session(alarms: &Path, rec: &Path, session: &Path) -> assert_cmd::assert::Assert {
+    twin()
+        .arg("score")
+        .arg(alarms)
+        .arg(rec)
+        .arg("--session")
+        .arg(session)
+        .env("HDF5_USE_FILE_LOCKING", "FALSE")
+        .assert()
+        .success()
+}
 
 /// A live session joined the rig late: its clock starts at its first frame.
 /// `--session` moves the alarms onto the truth's clock by that frame's
@@ -212,15 +224,7 @@ fn score_aligns_a_late_live_session_by_frame_id() {
     // Raised 2 s after the fault's start, on the session's clock.
     let alarms = dir.path().join("session.jsonl");
     std::fs::write(&alarms, line(20.0 + 2.0 - shift, "raise", "peltier_open", 3)).expect("write");
-    twin()
-        .arg("score")
-        .arg(&alarms)
-        .arg(&rec)
-        .arg("--session")
-        .arg(&session)
-        .env("HDF5_USE_FILE_LOCKING", "FALSE") // see `session_written_here`
-        .assert()
-        .success()
+    score_with_session(&alarms, &rec, &session)
         .stdout(predicate::str::contains(format!("alarms moved by {shift:+.3} s")))
         .stdout(
             predicate::str::is_match(r"peltier_open +3 +20\.0 +yes +2\.0 +peltier_open ch 3").expect("regex"),
@@ -256,15 +260,7 @@ fn score_follows_a_rebased_session_clock_frame_by_frame() {
     // Raised 2 s after the fault's start (20 s), on the session's clock (4 s behind by then).
     let alarms = dir.path().join("session.jsonl");
     std::fs::write(&alarms, line(20.0 + 2.0 - lag_s, "raise", "peltier_open", 3)).expect("write");
-    twin()
-        .arg("score")
-        .arg(&alarms)
-        .arg(&rec)
-        .arg("--session")
-        .arg(&session)
-        .env("HDF5_USE_FILE_LOCKING", "FALSE") // see `session_written_here`
-        .assert()
-        .success()
+    score_with_session(&alarms, &rec, &session)
         .stdout(predicate::str::contains("alarms moved by +4.000 s"))
         .stdout(
             predicate::str::is_match(r"peltier_open +3 +20\.0 +yes +2\.0 +peltier_open ch 3").expect("regex"),
