@@ -310,7 +310,7 @@ def score_alarms(twin, alarms, truth, session, json_path):
 
 def false_alarms_by_cause(summary, truth, session, t0, speed, events):
     """Each false alarm (on the truth's clock) put with the link event that
-    came at most AFTER_S before it (or during it): a proxy's cut or stall
+    came at most 120 s before it (or during it): a proxy's cut or stall
     of the camera, a cut of the actuator link (the rig's watchdog then
     zeroes the modules: real, but not labelled). The events' wall times are
     moved onto the session's clock through its frames' receive times (the
