@@ -7,7 +7,6 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::ops::ControlFlow;
 use std::path::Path;
 
 use plate_calib::calibrate::{
@@ -16,22 +15,7 @@ use plate_calib::calibrate::{
 use plate_io::recording::rfc3339_utc;
 use plate_io::{RecordingMeta, RecordingWriter};
 use plate_model::{InputSpec, Method, N_PATCHES, PerPatch, RigParams, Scenario, Sink};
-use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError, Simulation};
-
-struct H5(RecordingWriter);
-
-impl Recorder for H5 {
-    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-        Ok(self.0.push_frame(f.time_s, f.frame_id, f.flags, &f.pixels)?)
-    }
-    fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-        Ok(self.0.push_command(t_s, counts)?)
-    }
-    fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
-        ControlFlow::Continue(())
-    }
-}
+use plate_sim::Simulation;
 
 /// A rig drawn as validation/calibration/study.py's `--dynamic --joule`
 /// draws them (k 120..200, h 5..20, gains 0.5..1.5 W, g_p 100..400, cooling
@@ -93,7 +77,7 @@ fn record(rig: &RigParams, n: usize, duration_s: f64, seed: u64, path: &Path) {
     }];
     let created = rfc3339_utc(std::time::SystemTime::now());
     let meta = RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "warming-sink test", &created);
-    let mut rec = H5(RecordingWriter::create(path, &meta).unwrap());
+    let mut rec = plate_test_kit::WriteFrames(RecordingWriter::create(path, &meta).unwrap());
     Simulation::new(&s, None).unwrap().run(&mut rec).unwrap();
     rec.0.finish().unwrap();
 }

@@ -27,6 +27,19 @@ pub fn scenario(name: &str) -> Scenario {
     plate_io::load_scenario(&path, &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// A recorder that writes a run's frames and commands into a recording
+/// (what the calibration tests fit).
+pub struct WriteFrames(pub plate_io::RecordingWriter);
+
+impl Recorder for WriteFrames {
+    fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
+        Ok(self.0.push_frame(f.time_s, f.frame_id, f.flags, &f.pixels)?)
+    }
+    fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
+        Ok(self.0.push_command(t_s, counts)?)
+    }
+}
+
 /// A recorder that keeps everything a run hands it.
 #[derive(Debug, Default)]
 pub struct Collect {

@@ -506,30 +506,14 @@ pub(crate) fn excited(data: &Data, wanted: &[Column]) -> (Vec<Column>, Vec<Colum
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
-    use std::ops::ControlFlow;
 
     use plate_io::{RecordingMeta, RecordingWriter};
-    use plate_model::{InputSpec, Method, N_PATCHES, Scenario};
-    use plate_sim::camera::Frame;
-    use plate_sim::{Recorder, RecorderError, Simulation};
+    use plate_model::{InputSpec, Method, Scenario};
+    use plate_sim::Simulation;
 
     use super::*;
     use crate::calibrate::solve::WARM_STRIDE;
     use crate::calibrate::{CalibrateOptions, base_rig, load};
-
-    struct H5(RecordingWriter);
-
-    impl Recorder for H5 {
-        fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-            Ok(self.0.push_frame(f.time_s, f.frame_id, f.flags, &f.pixels)?)
-        }
-        fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-            Ok(self.0.push_command(t_s, counts)?)
-        }
-        fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
-            ControlFlow::Continue(())
-        }
-    }
 
     /// The warm start's thinned problem drops only time-line events where
     /// nothing changes (exact under the zero-order hold), so at the frames
@@ -557,7 +541,7 @@ mod tests {
             seed: 5,
         }];
         let meta = RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "thin test", "2026-01-01T00:00:00Z");
-        let mut rec = H5(RecordingWriter::create(&path, &meta).unwrap());
+        let mut rec = plate_test_kit::WriteFrames(RecordingWriter::create(&path, &meta).unwrap());
         Simulation::new(&s, None).unwrap().run(&mut rec).unwrap();
         rec.0.finish().unwrap();
 

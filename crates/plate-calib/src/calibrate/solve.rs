@@ -233,29 +233,13 @@ pub(crate) fn levenberg_marquardt(
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
-    use std::ops::ControlFlow;
 
     use plate_io::{RecordingMeta, RecordingWriter};
-    use plate_model::{InputSpec, Method, N_PATCHES, PerPatch, Scenario, Sink};
-    use plate_sim::camera::Frame;
-    use plate_sim::{Recorder, RecorderError, Simulation};
+    use plate_model::{InputSpec, Method, PerPatch, Scenario, Sink};
+    use plate_sim::Simulation;
 
     use super::*;
     use crate::calibrate::{CalibrateOptions, FitParam, base_rig, load, problem, setup};
-
-    struct H5(RecordingWriter);
-
-    impl Recorder for H5 {
-        fn frame(&mut self, f: &Frame) -> Result<(), RecorderError> {
-            Ok(self.0.push_frame(f.time_s, f.frame_id, f.flags, &f.pixels)?)
-        }
-        fn command(&mut self, t_s: f64, counts: &[i16; N_PATCHES]) -> Result<(), RecorderError> {
-            Ok(self.0.push_command(t_s, counts)?)
-        }
-        fn progress(&mut self, _t_s: f64) -> ControlFlow<()> {
-            ControlFlow::Continue(())
-        }
-    }
 
     /// With the Joule heat fitted (a linear column) beside the sink node,
     /// the gradient the iteration uses is the projected cost's: a central
@@ -287,7 +271,7 @@ mod tests {
         }];
         let meta =
             RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "joule test", "2026-01-01T00:00:00Z");
-        let mut rec = H5(RecordingWriter::create(&path, &meta).unwrap());
+        let mut rec = plate_test_kit::WriteFrames(RecordingWriter::create(&path, &meta).unwrap());
         Simulation::new(&s, None).unwrap().run(&mut rec).unwrap();
         rec.0.finish().unwrap();
 
