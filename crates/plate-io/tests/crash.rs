@@ -6,9 +6,8 @@
 //! test, with `PLATE_IO_CRASH_CHILD` naming the file and the mode), reads
 //! its progress lines from stdout and kills it at chosen points.
 //!
-//! It is a test binary of its own on purpose: the HDF5 library opens files
-//! without close-on-exec, so a child spawned while another test thread has
-//! a recording open would inherit that file's lock and make it unopenable.
+//! It is a test binary of its own: the children it spawns and kills are
+//! copies of this binary, which should not run the other tests' threads.
 
 #![allow(clippy::unwrap_used)]
 

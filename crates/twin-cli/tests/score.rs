@@ -181,22 +181,12 @@ fn score_names_the_bad_line_and_refuses_a_recording_without_labels() {
         .stderr(predicate::str::contains("nolabels.h5 has no /labels: nothing to score against"));
 }
 
-/// `twin score ALARMS REC --session SESSION`, succeeding. The session files
-/// are written by this test process, and HDF5 opens files without
-/// close-on-exec, so a `twin` child that another test spawns while one is
-/// open inherits its descriptor and with it the file's lock, until that
-/// child exits: the `twin score` reading the file would find it locked. It
-/// skips the lock.
+/// `twin score ALARMS REC --session SESSION`, succeeding. (The session
+/// files are written by this test process while other tests spawn `twin`
+/// children: that these never inherit a recording's descriptor and lock is
+/// plate-io's `a_child_process_inherits_no_open_recording`.)
 fn score_with_session(alarms: &Path, rec: &Path, session: &Path) -> assert_cmd::assert::Assert {
-    twin()
-        .arg("score")
-        .arg(alarms)
-        .arg(rec)
-        .arg("--session")
-        .arg(session)
-        .env("HDF5_USE_FILE_LOCKING", "FALSE")
-        .assert()
-        .success()
+    twin().arg("score").arg(alarms).arg(rec).arg("--session").arg(session).assert().success()
 }
 
 /// A live session joined the rig late: its clock starts at its first frame.

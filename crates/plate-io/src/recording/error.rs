@@ -41,9 +41,8 @@ pub enum RecordingError {
         detail: String,
     },
     /// Another process holds the file's HDF5 lock: a writer still has it
-    /// open, or a process inherited the writer's file descriptor (the HDF5
-    /// library does not set close-on-exec, so children spawned while a file
-    /// is open keep its lock until they exit).
+    /// open, or a process inherited a writer's file descriptor (this crate
+    /// marks its descriptors close-on-exec; other programs may not).
     #[error(
         "`{}` is locked by another process that has it open (a writer still running, or a child process that inherited its descriptor); the HDF5 library says: {detail}",
         path.display()

@@ -84,39 +84,66 @@ pub(crate) fn file_id(_path: &Path) -> std::io::Result<FileId> {
     Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "no file identity on this platform"))
 }
 
-/// Replaces every descriptor of this process open on the file `id` (the
-/// HDF5 library's) by a read-only descriptor of the same file, so that no
-/// later write, flush or close of the library reaches the disk. The file
-/// is found by identity, so a rename or unlink meanwhile does not matter.
-/// Call it under the library's lock (no other thread opens or closes an
-/// HDF5 file meanwhile). Returns how many descriptors were sealed.
+/// The descriptors of this process open on the file `id` (the HDF5
+/// library's), found through `/proc/self/fd` by identity, so a rename or
+/// unlink meanwhile does not matter.
 #[cfg(target_os = "linux")]
-pub(crate) fn seal(id: FileId) -> std::io::Result<usize> {
-    use std::os::fd::AsRawFd;
+fn descriptors_on(id: FileId) -> std::io::Result<Vec<i32>> {
     use std::os::unix::fs::MetadataExt;
-    let mut ro: Option<std::fs::File> = None;
-    let mut sealed = 0;
+    let mut fds = Vec::new();
     for entry in std::fs::read_dir("/proc/self/fd")? {
         let entry = entry?;
         let Some(fd) = entry.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else { continue };
-        if ro.as_ref().is_some_and(|f| f.as_raw_fd() == fd) {
-            continue;
-        }
         // The descriptor's file (following the /proc link), by identity.
-        let Ok(m) = std::fs::metadata(entry.path()) else { continue };
-        if (m.dev(), m.ino()) != id {
-            continue;
-        }
-        if ro.is_none() {
-            // Opening the /proc link reopens the very file, whatever its name now.
-            ro = Some(std::fs::File::open(entry.path())?);
-        }
-        if let Some(f) = &ro {
-            nix::unistd::dup2(f.as_raw_fd(), fd).map_err(std::io::Error::from)?;
-            sealed += 1;
+        if std::fs::metadata(entry.path()).is_ok_and(|m| (m.dev(), m.ino()) == id) {
+            fds.push(fd);
         }
     }
-    Ok(sealed)
+    Ok(fds)
+}
+
+/// Replaces every descriptor of this process open on the file `id` by a
+/// read-only descriptor of the same file, so that no later write, flush or
+/// close of the library reaches the disk. Call it under the library's lock
+/// (no other thread opens or closes an HDF5 file meanwhile). Returns how
+/// many descriptors were sealed.
+#[cfg(target_os = "linux")]
+pub(crate) fn seal(id: FileId) -> std::io::Result<usize> {
+    use std::os::fd::AsRawFd;
+    let fds = descriptors_on(id)?;
+    let Some(first) = fds.first() else { return Ok(0) };
+    // Opening the /proc link reopens the very file, whatever its name now.
+    let ro = std::fs::File::open(format!("/proc/self/fd/{first}"))?;
+    for &fd in &fds {
+        // dup3, not dup2: the replacement stays close-on-exec.
+        nix::unistd::dup3(ro.as_raw_fd(), fd, nix::fcntl::OFlag::O_CLOEXEC).map_err(std::io::Error::from)?;
+    }
+    Ok(fds.len())
+}
+
+/// Marks every descriptor of this process open on the file at `path`
+/// close-on-exec. The HDF5 library opens files without `O_CLOEXEC`, so a
+/// process started while a recording is open (`twin score` from a script,
+/// a shell) inherited the descriptor and with it the file's lock: a later
+/// open of the file failed as locked while the child lived. Best effort
+/// (the file works either way); a child started in the instant between
+/// the library's open and this call still inherits it.
+#[cfg(target_os = "linux")]
+pub(crate) fn close_on_exec(path: &Path) -> std::io::Result<usize> {
+    use nix::fcntl::{F_GETFD, F_SETFD, FdFlag, fcntl};
+    let fds = descriptors_on(file_id(path)?)?;
+    for &fd in &fds {
+        let flags = fcntl(fd, F_GETFD).map_err(std::io::Error::from)?;
+        let flags = FdFlag::from_bits_truncate(flags) | FdFlag::FD_CLOEXEC;
+        fcntl(fd, F_SETFD(flags)).map_err(std::io::Error::from)?;
+    }
+    Ok(fds.len())
+}
+
+/// Without `/proc/self/fd` the descriptors cannot be found.
+#[cfg(not(target_os = "linux"))]
+pub(crate) fn close_on_exec(_path: &Path) -> std::io::Result<usize> {
+    Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "needs Linux's /proc/self/fd"))
 }
 
 /// Without `/proc/self/fd` the descriptors cannot be found.

@@ -7,5 +7,6 @@
 mod common;
 mod errors;
 mod foreign;
+mod inherit;
 mod other_types;
 mod roundtrip;

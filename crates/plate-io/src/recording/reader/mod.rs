@@ -128,6 +128,7 @@ impl RecordingReader {
                 RecordingError::Corrupt { path: path.to_owned(), size, detail }
             }
         })?;
+        let _ = crate::recording::space::close_on_exec(path); // best effort, see there
         let ctx = Ctx::new(path);
         let root: &Group = &file;
 

@@ -12,6 +12,7 @@ impl RecordingWriter {
         options: &WriterOptions,
     ) -> hdf5::Result<Inner> {
         let file = hdf5::File::create(path)?;
+        let _ = space::close_on_exec(path); // best effort, see there
         str_attr(&file, "format", FORMAT_NAME)?;
         file.new_attr::<i64>().create("format_version")?.write_scalar(&FORMAT_VERSION)?;
         str_attr(&file, "source", &meta.source)?;
