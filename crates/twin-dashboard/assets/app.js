@@ -264,9 +264,10 @@ function onText(msg) {
     if (st.session.mode === "emulate") emulateLabels();
     renderAlarms();
     renderText();
-  } else if (msg.type === "frame") {
+  } else if (msg.type === "frames") {
+    // Every frame's row since the last update, and the latest frame's figures.
     const f = msg.f; st.last = f;
-    st.rows.push({ t: f.t, m: f.m, p: f.p, sd: f.sd, rg: f.rg });
+    for (const r of msg.rows) st.rows.push(r);
     const t0 = f.t - 1800;
     if (st.rows.length > 20000 || st.rows[0].t < t0) { let i = 0; while (i < st.rows.length && st.rows[i].t < t0) i++; st.rows.splice(0, Math.max(i, st.rows.length - 20000)); }
   } else if (msg.type === "alarm") {

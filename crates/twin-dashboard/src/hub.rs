@@ -2,7 +2,8 @@
 //! channel, keeps what the page and the JSON API need (status, alarms, the
 //! recent history for late joiners, the latest images), computes the twin's
 //! whole frame when someone watches, and fans messages out to the viewers'
-//! bounded queues.
+//! bounded queues, at most [`UPDATE_EVERY`]: every frame's row, the latest
+//! frame's figures and its images go out together.
 
 use crate::SessionFacts;
 use crate::viewer::{Out, ViewerQueue};
@@ -22,8 +23,13 @@ use std::time::{Duration, Instant};
 pub const HISTORY_S: f64 = 1800.0;
 /// Rows the greeting sends at most (the history is thinned evenly to fit).
 pub const GREETING_ROWS: usize = 3000;
-/// Shortest wall time between two image pairs sent to viewers (25 per second).
-pub const IMAGE_EVERY: Duration = Duration::from_millis(40);
+/// Shortest wall time between two updates sent to viewers (25 per second):
+/// one `frames` message with the rows of every frame since the last update
+/// and the latest frame's figures, then that frame's image pair. A replay
+/// at 40x brings ~350 frames a second; one message each kept the hub, the
+/// server and every viewer busy beside the detector (its p99 rose 17 % with
+/// one viewer), for updates no screen shows.
+pub const UPDATE_EVERY: Duration = Duration::from_millis(40);
 
 /// How often the hub looks at the sink's channel when it found it empty.
 /// Waiting in `recv` instead has every `try_send` of the runner wake the
@@ -105,7 +111,12 @@ pub struct Hub {
     pub sink_dropped: Arc<AtomicU64>,
     predictor: Option<FramePredictor>,
     plate_mask: Vec<bool>,
-    last_image: Option<Instant>,
+    /// When the last update went out.
+    last_update: Option<Instant>,
+    /// Rows of the frames since the last update.
+    pending_rows: Vec<Row>,
+    /// The latest frame not yet sent, with its uniformity (sd, range).
+    pending: Option<(Box<FrameSnapshot>, f64, f64)>,
     /// (wall, camera time) of recent frames, for the frame rates.
     recent: VecDeque<(Instant, f64)>,
     twin_buf: Vec<f64>,
@@ -131,7 +142,9 @@ impl Hub {
             sink_dropped,
             predictor,
             plate_mask,
-            last_image: None,
+            last_update: None,
+            pending_rows: Vec::new(),
+            pending: None,
             recent: VecDeque::new(),
             twin_buf: Vec::new(),
             truth: None,
@@ -144,10 +157,14 @@ impl Hub {
             match rx.try_recv() {
                 Ok(Feed::Observed(ev)) => self.handle(ev),
                 Ok(Feed::Truth { t_s, image_ck }) => self.truth = Some((t_s, image_ck)),
-                Err(TryRecvError::Empty) => std::thread::sleep(POLL),
+                Err(TryRecvError::Empty) => {
+                    self.update_if_due();
+                    std::thread::sleep(POLL);
+                }
                 Err(TryRecvError::Disconnected) => break,
             }
         }
+        self.update();
         self.lock().ended = true;
         self.broadcast(&Out::Text { json: json!({"type": "end"}).to_string(), droppable: false });
     }
@@ -189,11 +206,15 @@ impl Hub {
                 let json = json!({"type": "command", "t": t_s, "counts": counts}).to_string();
                 self.broadcast(&Out::Text { json, droppable: false });
             }
-            Observed::Frame(f) => self.frame(*f),
+            Observed::Frame(f) => {
+                self.frame(f);
+                self.update_if_due();
+            }
         }
     }
 
-    fn frame(&mut self, f: FrameSnapshot) {
+    /// Takes in one frame: its row of the history, and it becomes the latest.
+    fn frame(&mut self, f: Box<FrameSnapshot>) {
         let now = Instant::now();
         self.recent.push_back((now, f.t_s));
         while self.recent.front().is_some_and(|(w, _)| now.duration_since(*w) > Duration::from_secs(3)) {
@@ -208,27 +229,44 @@ impl Hub {
             sd: sd as f32,
             rg: rg as f32,
         };
-        let figures = self.figures(&f, sd, rg);
-        let watched = {
+        {
             let mut s = self.lock();
             s.frames += 1;
-            s.history.push_back(row);
+            s.history.push_back(row.clone());
             while s.history.front().is_some_and(|r| r.t < f.t_s - HISTORY_S) {
                 s.history.pop_front();
             }
+        }
+        self.pending_rows.push(row);
+        self.pending = Some((f, sd, rg));
+    }
+
+    fn update_if_due(&mut self) {
+        if self.last_update.is_none_or(|t| t.elapsed() >= UPDATE_EVERY) {
+            self.update();
+        }
+    }
+
+    /// Sends what came since the last update: the rows, the latest frame's
+    /// figures (also kept for `/api/status` and late joiners) and images.
+    fn update(&mut self) {
+        let Some((f, sd, rg)) = self.pending.take() else { return };
+        self.last_update = Some(Instant::now());
+        let rows = std::mem::take(&mut self.pending_rows);
+        let figures = self.figures(&f, sd, rg);
+        let images = self.images(&f);
+        let watched = {
+            let mut s = self.lock();
             s.last = Some(figures.clone());
+            if images.is_some() {
+                s.images.clone_from(&images);
+            }
             s.viewers.retain(|v| !v.is_closed());
             !s.viewers.is_empty()
         };
-        let due = self.last_image.is_none_or(|t| now.duration_since(t) >= IMAGE_EVERY);
-        let images = if due { self.images(&f) } else { None };
-        if images.is_some() {
-            self.last_image = Some(now);
-            self.lock().images.clone_from(&images);
-        }
         if watched {
             self.broadcast(&Out::Text {
-                json: json!({"type": "frame", "f": figures}).to_string(),
+                json: json!({"type": "frames", "rows": rows, "f": figures}).to_string(),
                 droppable: true,
             });
             if let Some((cam, twin)) = images {
@@ -238,6 +276,8 @@ impl Hub {
                 }
             }
         }
+        self.pending_rows = rows;
+        self.pending_rows.clear();
     }
 
     /// The frame's figures: what the page's status, strip charts and CUSUM bars show.
