@@ -1,9 +1,11 @@
 //! What several of the binary's test files share: the repository root,
-//! the short faulty closed-loop scenario they replay, and `twin emulate`
-//! started on loopback for active mode.
+//! the short faulty closed-loop scenario they replay, `twin emulate`
+//! started on loopback for active mode, and the session and checks of the
+//! designed controllers (LQI, MPC) in active mode.
 
 #![allow(dead_code)] // each test file uses its own part
 
+use plate_io::RecordingReader;
 pub use plate_test_kit::root;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -98,4 +100,75 @@ pub fn active_session(plant: &Path, session: &Path, rec: &Path) -> String {
     let _ = emu.child.wait();
     assert!(status.success(), "twin live: {status}\n{log}");
     log
+}
+
+/// The setpoint of [`designed_session`]: ambient + 5 K, deg C.
+pub const SETPOINT_C: f64 = 25.0 + 5.0;
+
+/// A session of the controller tests of active mode: designs a controller
+/// with `twin control DESIGN` (run in the test's directory: `plant.toml`
+/// is there, the design writes `KIND.toml`) for a `KIND-plant` (the default
+/// rig on a 12 x 12 grid, 0.05 K camera noise, no FFC), then drives `twin
+/// emulate` of that plant through [`active_session`] for 120 s of camera
+/// time (12 s of wall time at 10x) to ambient + 5 K under the controller.
+/// Returns the directory (it holds the recording), the session's recording
+/// and its log.
+pub fn designed_session(kind: &str, design: &[&str]) -> (tempfile::TempDir, RecordingReader, String) {
+    // The emulator's plant runs long enough never to end.
+    let plant_toml =
+        |duration_s: f64| plate_test_kit::small_plate_toml(&format!("{kind}-plant"), 12, duration_s, "");
+    let dir = tempfile::tempdir().unwrap();
+    let plant = dir.path().join("plant.toml");
+    std::fs::write(&plant, plant_toml(100000.0)).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_twin")).current_dir(dir.path()).args(design).output().unwrap();
+    assert!(out.status.success(), "design: {}", String::from_utf8_lossy(&out.stderr));
+    // The session: the same rig (the controller file is checked against it).
+    let session = dir.path().join("session.toml");
+    let controller = format!(
+        r#"
+[controller]
+kind = "{kind}"
+file = "{kind}.toml"
+setpoints = [{{ t_s = 0.0, offset_k = 5.0 }}]
+"#
+    );
+    std::fs::write(&session, plant_toml(120.0) + &controller).unwrap();
+    let rec = dir.path().join("session.h5");
+    let log = active_session(&plant, &session, &rec);
+    let r = RecordingReader::open(&rec).unwrap_or_else(|e| panic!("{e}\n{log}"));
+    (dir, r, log)
+}
+
+/// What a designed controller's session must show in its commands: within
+/// the limits (limit_percent 100: +-4000 counts), at full power in the rise
+/// (the controller, `name`, really drives), and the STOP last.
+pub fn assert_commands_within_limits(r: &RecordingReader, name: &str, log: &str) {
+    let (times, rows) = r.commands();
+    let peak = rows.iter().flatten().map(|c| c.unsigned_abs()).max().unwrap_or(0);
+    assert!(peak <= 4000, "a command of {peak} counts\n{log}");
+    assert!(peak >= 3000, "the {name} never drove hard: peak {peak} counts\n{log}");
+    assert!(rows.last().is_some_and(|row| row.iter().all(|&c| c == 0)), "no STOP last\n{log}");
+    assert!(times.len() > 100, "only {} command rows\n{log}", times.len());
+}
+
+/// Settled: the noise-free twin of the LQI's loop is within 2 % of the step
+/// by ~26 s (`twin control compare`), so over the last 30 s of a designed
+/// session every point's mean must sit on [`SETPOINT_C`]. Tolerance 0.05 K:
+/// the camera's one-frame noise (0.05 K) averaged over ~260 frames leaves
+/// 0.003 K, and the noise-free steady error is 0.003 K; 0.05 K is the
+/// issue's "within the noise", and it is 1 % of the 5 K step.
+pub fn assert_settled_on_the_setpoint(r: &RecordingReader, log: &str) {
+    let ft = r.frame_times();
+    let t_end = *ft.last().unwrap();
+    assert!(t_end > 100.0, "the session ended at {t_end} s of camera time\n{log}");
+    let series = r.read_pixel_series(&r.meta().camera.point_pixels()).unwrap();
+    let last: Vec<usize> = (0..ft.len()).filter(|&k| ft[k] >= t_end - 30.0).collect();
+    assert!(last.len() > 150, "{} frames in the last 30 s", last.len());
+    for p in 0..16 {
+        let mean = last.iter().map(|&k| series[[k, p]]).sum::<f64>() / last.len() as f64;
+        assert!(
+            (mean - SETPOINT_C).abs() < 0.05,
+            "point {p}: mean {mean:.3} deg C over the last 30 s\n{log}"
+        );
+    }
 }
