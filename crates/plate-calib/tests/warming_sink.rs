@@ -7,28 +7,23 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::path::Path;
 
+use common::calibration::{uniform_draws, validation_gap};
 use plate_calib::calibrate::{
     CalibrateOptions, CalibrationReport, Evaluation, FitParam, calibrate, evaluate,
 };
 use plate_io::recording::rfc3339_utc;
-use plate_io::{RecordingMeta, RecordingWriter};
-use plate_model::{InputSpec, Method, N_PATCHES, PerPatch, RigParams, Scenario, Sink};
-use plate_sim::Simulation;
+use plate_model::{N_PATCHES, PerPatch, RigParams, Sink};
 
 /// A rig drawn as validation/calibration/study.py's `--dynamic --joule`
 /// draws them (k 120..200, h 5..20, gains 0.5..1.5 W, g_p 100..400, cooling
 /// 0.7..0.9 of heating, G_sa 1..3 W/K, tau 100..300 s, Joule 0.3..1 W) from
 /// `seed` (a xorshift).
 fn drawn(seed: u64) -> RigParams {
-    let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut u = move |lo: f64, hi: f64| {
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        lo + (hi - lo) * (x >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut u = uniform_draws(seed);
     let mut rig = RigParams::default();
     rig.material.conductivity_w_per_m_k = u(120.0, 200.0);
     rig.losses.loss_w_per_m2_k = u(5.0, 20.0);
@@ -50,36 +45,9 @@ fn drawn(seed: u64) -> RigParams {
 /// `rig` on an `n` x `n` grid, integrated exactly, driven by a +/-4000 PRBS
 /// of 3 s bits on every channel, 0.05 K noise, FFC every 180 s.
 fn record(rig: &RigParams, n: usize, duration_s: f64, seed: u64, path: &Path) {
-    let mut s = Scenario {
-        name: "warming-sink".into(),
-        plate: rig.plate,
-        material: rig.material.clone(),
-        losses: rig.losses,
-        sink: rig.sink,
-        patches: rig.patches.clone(),
-        ..Scenario::default()
-    };
-    s.grid.nx = n;
-    s.grid.ny = n;
-    s.solver.method = Method::Reduced;
-    s.camera.noise_std_k = 0.05;
-    s.camera.ffc_interval_s = 180.0;
-    s.run.duration_s = duration_s;
-    s.run.seed = seed;
-    s.inputs = vec![InputSpec::Prbs {
-        channels: None,
-        amplitude_counts: 4000.0,
-        offset_counts: 0.0,
-        bit_period_s: 3.0,
-        t_start_s: 2.0,
-        t_end_s: f64::INFINITY,
-        seed: seed + 100,
-    }];
+    let s = plate_test_kit::prbs_scenario("warming-sink", rig, n, duration_s, seed, 4000.0, 0.0);
     let created = rfc3339_utc(std::time::SystemTime::now());
-    let meta = RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "warming-sink test", &created);
-    let mut rec = plate_test_kit::WriteFrames(RecordingWriter::create(path, &meta).unwrap());
-    Simulation::new(&s, None).unwrap().run(&mut rec).unwrap();
-    rec.0.finish().unwrap();
+    plate_test_kit::record_frames(&s, path, "warming-sink test", &created);
 }
 
 fn options() -> CalibrateOptions {
@@ -95,12 +63,6 @@ fn options() -> CalibrateOptions {
         grid_error: false,
         ..CalibrateOptions::default()
     }
-}
-
-/// The worst validation FIT % of a point minus the ceiling's.
-fn validation_gap(r: &CalibrationReport, ceiling: &Evaluation) -> f64 {
-    let (v, c) = (r.validation.as_ref().unwrap(), ceiling.validation.as_ref().unwrap());
-    (0..N_PATCHES).map(|i| v.fit_percent[i] - c.fit_percent[i]).fold(f64::INFINITY, f64::min)
 }
 
 fn summary(what: &str, r: &CalibrationReport, ceiling: &Evaluation, t: &RigParams) -> String {

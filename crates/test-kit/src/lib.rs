@@ -1,14 +1,16 @@
 //! What the workspace's tests share (a dev-dependency only): the
 //! repository root and its shipped scenarios, a recorder that keeps what a
-//! run produced, and the small (closed-loop) scenario several tests run.
+//! run produced, the small (closed-loop) scenario several tests run, and the
+//! PRBS recordings the calibration tests fit.
 //!
 //! Tests panic on a broken fixture; so does this crate, with the path.
 
 #![allow(clippy::unwrap_used)]
 
-use plate_model::{N_PATCHES, Scenario};
+use plate_io::RecordingMeta;
+use plate_model::{InputSpec, Method, N_PATCHES, RigParams, Scenario};
 use plate_sim::camera::Frame;
-use plate_sim::{Recorder, RecorderError};
+use plate_sim::{Recorder, RecorderError, Simulation};
 use std::path::{Path, PathBuf};
 
 /// The repository root (scenarios/, validation/, benches/ are under it).
@@ -102,6 +104,68 @@ pub fn fault_toml(kind: &str, channel: i32, t_start_s: f64, t_end_s: f64) -> Str
     format!(
         "[[faults]]\nkind = \"{kind}\"\nchannel = {channel}\nt_start_s = {t_start_s:?}\nt_end_s = {t_end_s:?}\n"
     )
+}
+
+/// A PRBS on every channel, `amplitude_counts` about `offset_counts`, 3 s
+/// bits from t = 2 s, seeded `seed`: what the calibration tests drive.
+pub fn prbs(amplitude_counts: f64, offset_counts: f64, seed: u64) -> InputSpec {
+    InputSpec::Prbs {
+        channels: None,
+        amplitude_counts,
+        offset_counts,
+        bit_period_s: 3.0,
+        t_start_s: 2.0,
+        t_end_s: f64::INFINITY,
+        seed,
+    }
+}
+
+/// `rig` as the calibration tests record it: an `n` x `n` grid integrated
+/// exactly in time (the reduced method), 0.05 K camera noise, FFC every
+/// 180 s, `duration_s` long from `seed`, driven by
+/// [`prbs`]`(amplitude_counts, offset_counts, seed + 100)`.
+pub fn prbs_scenario(
+    name: &str,
+    rig: &RigParams,
+    n: usize,
+    duration_s: f64,
+    seed: u64,
+    amplitude_counts: f64,
+    offset_counts: f64,
+) -> Scenario {
+    let mut s = Scenario {
+        name: name.into(),
+        plate: rig.plate,
+        material: rig.material.clone(),
+        losses: rig.losses,
+        sink: rig.sink,
+        patches: rig.patches.clone(),
+        ..Scenario::default()
+    };
+    s.grid.nx = n;
+    s.grid.ny = n;
+    s.solver.method = Method::Reduced;
+    s.camera.noise_std_k = 0.05;
+    s.camera.ffc_interval_s = 180.0;
+    s.run.duration_s = duration_s;
+    s.run.seed = seed;
+    s.inputs = vec![prbs(amplitude_counts, offset_counts, seed + 100)];
+    s
+}
+
+/// A recording's metadata for a run of `s`: its rig and camera mapping.
+pub fn rig_meta(s: &Scenario, source: &str, created: &str) -> RecordingMeta {
+    RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), source, created)
+}
+
+/// Runs `s` into a recording at `path` ([`rig_meta`], [`WriteFrames`]): the
+/// recording a calibration test fits.
+pub fn record_frames(s: &Scenario, path: &Path, source: &str, created: &str) {
+    let w = plate_io::RecordingWriter::create(path, &rig_meta(s, source, created))
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut rec = WriteFrames(w);
+    Simulation::new(s, None).unwrap().run(&mut rec).unwrap();
+    rec.0.finish().unwrap();
 }
 
 #[cfg(test)]

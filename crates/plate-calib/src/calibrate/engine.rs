@@ -507,9 +507,7 @@ pub(crate) fn excited(data: &Data, wanted: &[Column]) -> (Vec<Column>, Vec<Colum
 #[allow(clippy::unwrap_used)]
 mod tests {
 
-    use plate_io::{RecordingMeta, RecordingWriter};
     use plate_model::{InputSpec, Method, Scenario};
-    use plate_sim::Simulation;
 
     use super::*;
     use crate::calibrate::solve::WARM_STRIDE;
@@ -540,10 +538,7 @@ mod tests {
             t_end_s: f64::INFINITY,
             seed: 5,
         }];
-        let meta = RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "thin test", "2026-01-01T00:00:00Z");
-        let mut rec = plate_test_kit::WriteFrames(RecordingWriter::create(&path, &meta).unwrap());
-        Simulation::new(&s, None).unwrap().run(&mut rec).unwrap();
-        rec.0.finish().unwrap();
+        plate_test_kit::record_frames(&s, &path, "thin test", "2026-01-01T00:00:00Z");
 
         let o = CalibrateOptions { grid: [16, 16], ..CalibrateOptions::default() };
         let data = load(&path, &o).unwrap();

@@ -234,9 +234,7 @@ pub(crate) fn levenberg_marquardt(
 #[allow(clippy::unwrap_used)]
 mod tests {
 
-    use plate_io::{RecordingMeta, RecordingWriter};
-    use plate_model::{InputSpec, Method, PerPatch, Scenario, Sink};
-    use plate_sim::Simulation;
+    use plate_model::{Method, PerPatch, Scenario, Sink};
 
     use super::*;
     use crate::calibrate::{CalibrateOptions, FitParam, base_rig, load, problem, setup};
@@ -260,20 +258,8 @@ mod tests {
         s.sink =
             Sink::Lumped { capacity_j_per_k: 200.0, conductance_to_ambient_w_per_k: 1.5, initial_c: None };
         s.patches.joule_w_at_full_duty = PerPatch::All(0.8);
-        s.inputs = vec![InputSpec::Prbs {
-            channels: None,
-            amplitude_counts: 4000.0,
-            offset_counts: 0.0,
-            bit_period_s: 3.0,
-            t_start_s: 2.0,
-            t_end_s: f64::INFINITY,
-            seed: 9,
-        }];
-        let meta =
-            RecordingMeta::for_rig(&s.rig(), &s.camera.mapping(), "joule test", "2026-01-01T00:00:00Z");
-        let mut rec = plate_test_kit::WriteFrames(RecordingWriter::create(&path, &meta).unwrap());
-        Simulation::new(&s, None).unwrap().run(&mut rec).unwrap();
-        rec.0.finish().unwrap();
+        s.inputs = vec![plate_test_kit::prbs(4000.0, 0.0, 9)];
+        plate_test_kit::record_frames(&s, &path, "joule test", "2026-01-01T00:00:00Z");
 
         let fit = vec![
             FitParam::Conductivity,

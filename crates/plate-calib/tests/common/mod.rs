@@ -1,8 +1,11 @@
 //! Shared by the identification tests: an independent generator of
 //! recordings of the step protocol (exact Mittag-Leffler responses, camera
-//! noise, quantization and FFC), written with `plate_io::RecordingWriter`.
+//! noise, quantization and FFC), written with `plate_io::RecordingWriter`;
+//! and by the calibration tests, in [`calibration`].
 
 #![allow(clippy::unwrap_used, dead_code)]
+
+pub mod calibration;
 
 use std::path::Path;
 
