@@ -5,12 +5,14 @@
 
 #![allow(clippy::unwrap_used)]
 
-use plate_live::{Control, Counters, LiveOptions, Pipeline, StatusLine};
+mod common;
+
+use common::passive_runner;
+use plate_live::Counters;
 use rig_link::actuator_wire::RigLine;
 use rig_link::camera_wire::WireFrame;
 use rig_link::server::{CameraServer, TapServer};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 /// The Lepton's frame period, us.
@@ -50,25 +52,7 @@ fn session(script: impl FnOnce(&CameraServer, (u32, u32)) -> u64) -> (Counters, 
     let tap =
         TapServer::bind("127.0.0.1:0", RigLine::Hello { firmware: "test".into(), n_channels: 16 }).unwrap();
     tap.broadcast(&RigLine::Applied { rig_ms: 1, counts: [0; 16] });
-    let opts = LiveOptions {
-        camera_addr: cam.local_addr().to_string(),
-        image_size: size,
-        point_pixels: det.shadow().point_pixels(),
-        camera_timeout: Duration::from_secs(3),
-        max_temp_c: 80.0,
-        rig_gone_after: None,
-    };
-    let tap_addr = tap.local_addr().to_string();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let runner = std::thread::spawn(move || {
-        let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), None);
-        let mut on_status = |_: &StatusLine| {};
-        let mut ctl =
-            Control { stop: &flag, duration_s: None, status_every: None, on_status: &mut on_status };
-        plate_live::run_passive(&opts, &tap_addr, &mut pipe, &mut ctl).unwrap();
-        pipe.finish().unwrap()
-    });
+    let (stop, runner) = passive_runner(&cam, &tap, size, det, None);
     wait("the runner's connections", || cam.n_clients() == 1 && tap.n_clients() == 1);
     // The tap's greeting (HELLO, last APPLIED) needs a moment to be read.
     std::thread::sleep(Duration::from_millis(200));

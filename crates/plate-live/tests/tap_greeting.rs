@@ -8,8 +8,11 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
+use common::passive_runner;
 use plate_io::recording::RecordingReader;
-use plate_live::{Control, LiveOptions, Pipeline, SessionRecorder, StatusLine};
+use plate_live::SessionRecorder;
 use rig_link::actuator_wire::RigLine;
 use rig_link::camera_wire::WireFrame;
 use rig_link::server::{CameraServer, TapServer};
@@ -75,24 +78,7 @@ fn frames_before_the_greeting_are_not_used_and_no_broadcast_is_lost() {
     let session = dir.path().join("greeting.h5");
     let meta = plate_live::session_meta(&rig, &mapping, "rig", "2026-12-17T00:00:00Z", "passive", (8, 8));
     let recorder = SessionRecorder::create(&session, &meta, true).unwrap();
-    let opts = LiveOptions {
-        camera_addr: cam.local_addr().to_string(),
-        image_size: size,
-        point_pixels: det.shadow().point_pixels(),
-        camera_timeout: Duration::from_secs(3),
-        max_temp_c: 80.0,
-        rig_gone_after: None,
-    };
-    let tap_addr = tap.local_addr().to_string();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let runner = std::thread::spawn(move || {
-        let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), Some(recorder));
-        let mut quiet = |_: &StatusLine| {};
-        let mut ctl = Control { stop: &flag, duration_s: None, status_every: None, on_status: &mut quiet };
-        plate_live::run_passive(&opts, &tap_addr, &mut pipe, &mut ctl).unwrap();
-        pipe.finish().unwrap()
-    });
+    let (stop, runner) = passive_runner(&cam, &tap, size, det, Some(recorder));
     broadcaster.join().unwrap();
     // Frames after the last change, so that it is handed over.
     std::thread::sleep(Duration::from_millis(500));

@@ -1,14 +1,16 @@
 //! What the loopback tests share: the kit's small plate as a scenario, the
-//! rig emulator on a thread, and a live session on a thread of its own.
+//! rig emulator on a thread, and a live session on a thread of its own
+//! (against the emulator, or a hand-driven camera server and tap).
 
 #![allow(clippy::unwrap_used, dead_code)]
 
-use plate_fdi::{Alarm, AlarmEvent, parse_alarm_lines};
+use plate_fdi::{Alarm, AlarmEvent, Detector, parse_alarm_lines};
 use plate_live::{Control, Counters, LiveOptions, Outcome, Pipeline, SessionRecorder, StatusLine};
 use plate_model::Scenario;
 use plate_sim::{NullRecorder, Simulation};
 use rig_emulator::{Emulator, EmulatorOptions};
 use rig_link::actuator_client::Transport;
+use rig_link::server::{CameraServer, TapServer};
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -177,6 +179,39 @@ pub fn run(
         (outcome.unwrap(), pipe.finish().unwrap())
     });
     Runner { alarms, stop, thread }
+}
+
+/// A passive session of `det` on a hand-driven camera server and tap, on a
+/// thread until the returned flag is raised (no duration, alarms dropped,
+/// a 3 s camera timeout, 80 deg C at most), recording into `recorder` if
+/// given: the runner the camera-host tests feed frame by frame. The thread
+/// gives the session's counters.
+pub fn passive_runner(
+    cam: &CameraServer,
+    tap: &TapServer,
+    image_size: (u32, u32),
+    det: Detector,
+    recorder: Option<SessionRecorder>,
+) -> (Arc<AtomicBool>, JoinHandle<Counters>) {
+    let opts = LiveOptions {
+        camera_addr: cam.local_addr().to_string(),
+        image_size,
+        point_pixels: det.shadow().point_pixels(),
+        camera_timeout: Duration::from_secs(3),
+        max_temp_c: 80.0,
+        rig_gone_after: None,
+    };
+    let tap_addr = tap.local_addr().to_string();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let runner = std::thread::spawn(move || {
+        let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), recorder);
+        let mut quiet = |_: &StatusLine| {};
+        let mut ctl = Control { stop: &flag, duration_s: None, status_every: None, on_status: &mut quiet };
+        plate_live::run_passive(&opts, &tap_addr, &mut pipe, &mut ctl).unwrap();
+        pipe.finish().unwrap()
+    });
+    (stop, runner)
 }
 
 /// Waits for the runner to end by itself (its duration), within `limit`.
