@@ -15,8 +15,11 @@
 #[path = "recording/common.rs"]
 #[allow(dead_code)]
 mod common;
+#[allow(dead_code)]
+mod pattern;
 
-use common::{frame, pixel, sample_meta};
+use common::{frame, sample_meta};
+use pattern::{assert_rows_pushed, command_row};
 use plate_io::{RecordingReader, RecordingWriter};
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
@@ -28,10 +31,6 @@ const MODE_ENV: &str = "PLATE_IO_CRASH_MODE";
 const TEST_NAME: &str = "streaming_kill9_keeps_everything_flushed";
 /// The child gives up by itself after this long, should the parent vanish.
 const CHILD_LIFETIME: Duration = Duration::from_secs(30);
-
-fn command_row(i: usize) -> [i16; 16] {
-    std::array::from_fn(|ch| if ch == i % 16 { 4000 } else { 0 })
-}
 
 /// The writer process: pushes frames, a command every 9 frames, flushes
 /// every 9 frames and reports `FLUSHED <frames> <commands>` after each
@@ -125,23 +124,10 @@ fn check_file(path: &Path, flushed_frames: usize, flushed_commands: usize) -> (u
         RecordingReader::open(path).unwrap_or_else(|e| panic!("the file of a killed writer must open: {e}"));
     let n = rec.n_frames();
     assert!(n >= flushed_frames, "{n} frames on disk, {flushed_frames} flushed");
-    // Every frame on disk, flushed or not, is the one pushed.
-    let frames = rec.read_frames(0..n).unwrap();
-    for k in 0..n {
-        assert_eq!(rec.frame_ids()[k], k as u32);
-        assert_eq!(rec.frame_times()[k], k as f64 / 9.0);
-        assert_eq!(rec.frame_flags()[k], (k % 16) as u16);
-        for (r, c) in [(0, 0), (33, 47), (59, 79)] {
-            assert_eq!(frames[[k, r, c]], pixel(k, r, c), "frame {k} ({r}, {c})");
-        }
-    }
-    let (t, rows) = rec.commands();
-    assert!(rows.len() >= flushed_commands, "{} commands on disk, {flushed_commands} flushed", rows.len());
-    for (i, row) in rows.iter().enumerate() {
-        assert_eq!(*row, command_row(i));
-        assert_eq!(t[i], (9 * i) as f64 / 9.0);
-    }
-    (n, rows.len())
+    let m = rec.commands().1.len();
+    assert!(m >= flushed_commands, "{m} commands on disk, {flushed_commands} flushed");
+    // Every row on disk, flushed or not, is the one pushed.
+    assert_rows_pushed(&rec)
 }
 
 #[test]

@@ -11,62 +11,23 @@
 #[path = "recording/common.rs"]
 #[allow(dead_code)]
 mod common;
+mod pattern;
 
-use common::{frame, pixel, sample_meta};
+use common::{frame, sample_meta};
+use pattern::{assert_rows_pushed, push_row};
 use plate_io::{RecordingError, RecordingReader, RecordingWriter};
+use plate_test_kit::Tmpfs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Mutex;
 
 /// One mount at a time (and no child inheriting another test's file).
 static SERIAL: Mutex<()> = Mutex::new(());
 
-/// A tmpfs of a given size, unmounted on drop.
-struct Tmpfs {
-    dir: tempfile::TempDir,
-}
-
-impl Tmpfs {
-    /// Mounts a tmpfs of `size` (e.g. "2m"), or says why not and gives None.
-    fn mount(size: &str) -> Option<Tmpfs> {
-        let uid = Command::new("id")
-            .arg("-u")
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-        if uid.as_deref().ok() != Some("0") {
-            eprintln!("skipped: mounting a tmpfs needs root (uid {uid:?})");
-            return None;
-        }
-        let dir = tempfile::tempdir().unwrap();
-        let status = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(dir.path())
-            .status()
-            .unwrap();
-        assert!(status.success(), "mount -t tmpfs failed as root: {status}");
-        Some(Tmpfs { dir })
-    }
-
-    fn path(&self) -> &Path {
-        self.dir.path()
-    }
-
-    /// Bytes free on the tmpfs.
-    fn free(&self) -> u64 {
-        let s = nix::sys::statvfs::statvfs(self.path()).unwrap();
-        s.blocks_available() as u64 * s.fragment_size() as u64
-    }
-}
-
-impl Drop for Tmpfs {
-    fn drop(&mut self) {
-        let _ = Command::new("umount").arg("-l").arg(self.dir.path()).status();
-    }
-}
-
-fn command_row(i: usize) -> [i16; 16] {
-    std::array::from_fn(|ch| if ch == i % 16 { 4000 } else { 0 })
+/// Bytes free on the file system of `dir`.
+fn free(dir: &Path) -> u64 {
+    let s = nix::sys::statvfs::statvfs(dir).unwrap();
+    s.blocks_available() as u64 * s.fragment_size() as u64
 }
 
 /// Pushes frames (a command every 9, a flush every `flush_every`) until
@@ -79,10 +40,7 @@ fn write_until_error(
 ) -> (RecordingError, usize, usize) {
     let mut flushed = start;
     for k in start..limit {
-        let res = w.push_frame(k as f64 / 9.0, k as u32, (k % 16) as u16, &frame(k)).and_then(|()| {
-            if k % 9 == 0 { w.push_command(k as f64 / 9.0, &command_row(k / 9)) } else { Ok(()) }
-        });
-        let res = res.and_then(|()| if (k + 1) % flush_every == 0 { w.flush() } else { Ok(()) });
+        let res = push_row(w, k).and_then(|()| if (k + 1) % flush_every == 0 { w.flush() } else { Ok(()) });
         match res {
             Ok(()) if (k + 1) % flush_every == 0 => flushed = k + 1,
             Ok(()) => {}
@@ -97,22 +55,25 @@ fn write_until_error(
 fn check_rows(path: &Path) -> (usize, usize) {
     let rec =
         RecordingReader::open(path).unwrap_or_else(|e| panic!("the file on a full disk must open: {e}"));
-    let n = rec.n_frames();
-    let frames = rec.read_frames(0..n).unwrap();
-    for k in 0..n {
-        assert_eq!(rec.frame_ids()[k], k as u32);
-        assert_eq!(rec.frame_times()[k], k as f64 / 9.0);
-        assert_eq!(rec.frame_flags()[k], (k % 16) as u16);
-        for (r, c) in [(0, 0), (33, 47), (59, 79)] {
-            assert_eq!(frames[[k, r, c]], pixel(k, r, c), "frame {k} ({r}, {c})");
-        }
+    assert_rows_pushed(&rec)
+}
+
+/// A recording at `path` holding `frames` frames (and their commands),
+/// flushed.
+fn flushed_writer(path: &Path, frames: usize) -> RecordingWriter {
+    let mut w = RecordingWriter::create(path, &sample_meta()).unwrap();
+    for k in 0..frames {
+        push_row(&mut w, k).unwrap();
     }
-    let (t, rows) = rec.commands();
-    for (i, row) in rows.iter().enumerate() {
-        assert_eq!(*row, command_row(i));
-        assert_eq!(t[i], (9 * i) as f64 / 9.0);
-    }
-    (n, rows.len())
+    w.flush().unwrap();
+    w
+}
+
+/// Another process takes every byte left on the file system of `dir`.
+fn fill(dir: &Path) {
+    let mut filler = std::fs::File::create(dir.join("filler")).unwrap();
+    let block = vec![0u8; 4096];
+    while filler.write_all(&block).is_ok() {}
 }
 
 #[test]
@@ -122,7 +83,7 @@ fn a_full_tmpfs_stops_the_writer_with_a_readable_file() {
     let path: PathBuf = fs.path().join("session.h5");
     let mut w = RecordingWriter::create(&path, &sample_meta()).unwrap();
     let (err, pushed, flushed) = write_until_error(&mut w, 0, 27, 10_000);
-    let free_after = fs.free();
+    let free_after = free(fs.path());
     let msg = err.to_string();
     let RecordingError::DiskFull { available_bytes, needed_bytes, .. } = &err else {
         panic!("expected DiskFull, got {err:?}")
@@ -150,20 +111,10 @@ fn a_disk_filled_by_another_process_leaves_the_last_flush() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let Some(fs) = Tmpfs::mount("4m") else { return };
     let path = fs.path().join("session.h5");
-    let mut w = RecordingWriter::create(&path, &sample_meta()).unwrap();
     let flushed = 90;
-    for k in 0..flushed {
-        w.push_frame(k as f64 / 9.0, k as u32, (k % 16) as u16, &frame(k)).unwrap();
-        if k % 9 == 0 {
-            w.push_command(k as f64 / 9.0, &command_row(k / 9)).unwrap();
-        }
-    }
-    w.flush().unwrap();
+    let mut w = flushed_writer(&path, flushed);
     // Another process takes every byte left.
-    let mut filler = std::fs::File::create(fs.path().join("filler")).unwrap();
-    let block = vec![0u8; 4096];
-    while filler.write_all(&block).is_ok() {}
-    drop(filler);
+    fill(fs.path());
     let (err, _, _) = write_until_error(&mut w, flushed, 1_000_000, 10_000);
     let msg = err.to_string();
     assert!(matches!(err, RecordingError::DiskFull { .. }), "{err:?}");
@@ -184,23 +135,13 @@ fn an_hdf5_write_error_seals_the_file_as_of_its_last_flush() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let Some(fs) = Tmpfs::mount("4m") else { return };
     let path = fs.path().join("session.h5");
-    let mut w = RecordingWriter::create(&path, &sample_meta()).unwrap();
     let flushed = 90;
-    for k in 0..flushed {
-        w.push_frame(k as f64 / 9.0, k as u32, (k % 16) as u16, &frame(k)).unwrap();
-        if k % 9 == 0 {
-            w.push_command(k as f64 / 9.0, &command_row(k / 9)).unwrap();
-        }
-    }
-    w.flush().unwrap();
+    let mut w = flushed_writer(&path, flushed);
     // Renamed away, the writer's path shows no file system to measure: the
     // free-space guard is blind, and the disk fills under the library.
     let moved = fs.path().join("moved.h5");
     std::fs::rename(&path, &moved).unwrap();
-    let mut filler = std::fs::File::create(fs.path().join("filler")).unwrap();
-    let block = vec![0u8; 4096];
-    while filler.write_all(&block).is_ok() {}
-    drop(filler);
+    fill(fs.path());
     let (err, _, _) = write_until_error(&mut w, flushed, 1_000_000, 10_000);
     let msg = err.to_string();
     assert!(matches!(err, RecordingError::Hdf5 { .. }), "{err:?}");

@@ -1,7 +1,8 @@
 //! What the workspace's tests share (a dev-dependency only): the
 //! repository root and its shipped scenarios, a recorder that keeps what a
-//! run produced, the small (closed-loop) scenario several tests run, and the
-//! PRBS recordings the calibration tests fit.
+//! run produced, the small (closed-loop) scenario several tests run, the
+//! PRBS recordings the calibration tests fit, and the small file system
+//! the full-disk tests fill.
 //!
 //! Tests panic on a broken fixture; so does this crate, with the path.
 
@@ -12,6 +13,7 @@ use plate_model::{InputSpec, Method, N_PATCHES, RigParams, Scenario};
 use plate_sim::camera::Frame;
 use plate_sim::{Recorder, RecorderError, Simulation};
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
 /// The repository root (scenarios/, validation/, benches/ are under it).
 pub fn root() -> PathBuf {
@@ -166,6 +168,45 @@ pub fn record_frames(s: &Scenario, path: &Path, source: &str, created: &str) {
     let mut rec = WriteFrames(w);
     Simulation::new(s, None).unwrap().run(&mut rec).unwrap();
     rec.0.finish().unwrap();
+}
+
+/// A tmpfs of a given size, unmounted on drop: the small file system the
+/// full-disk tests fill. Mounting needs root (CI runs as root).
+pub struct Tmpfs {
+    dir: tempfile::TempDir,
+}
+
+impl Tmpfs {
+    /// Mounts a tmpfs of `size` (e.g. "3m"), or says why not and gives None.
+    pub fn mount(size: &str) -> Option<Tmpfs> {
+        let uid = Command::new("id")
+            .arg("-u")
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+        if uid.as_deref().ok() != Some("0") {
+            eprintln!("skipped: mounting a tmpfs needs root (uid {uid:?})");
+            return None;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let status = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir.path())
+            .status()
+            .unwrap();
+        assert!(status.success(), "mount -t tmpfs failed as root: {status}");
+        Some(Tmpfs { dir })
+    }
+
+    /// Where it is mounted.
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(self.dir.path()).status();
+    }
 }
 
 #[cfg(test)]

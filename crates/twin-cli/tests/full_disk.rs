@@ -12,7 +12,7 @@
 
 use assert_cmd::Command;
 use plate_io::RecordingReader;
-use plate_test_kit::root;
+use plate_test_kit::{Tmpfs, root};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -49,39 +49,6 @@ duration_s = 600.0
 [controller]
 setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
 "#;
-
-/// A tmpfs of a given size, unmounted on drop.
-struct Tmpfs {
-    dir: tempfile::TempDir,
-}
-
-impl Tmpfs {
-    /// Mounts a tmpfs of `size` (e.g. "3m"), or says why not and gives None.
-    fn mount(size: &str) -> Option<Tmpfs> {
-        let uid = std::process::Command::new("id")
-            .arg("-u")
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-        if uid.as_deref().ok() != Some("0") {
-            eprintln!("skipped: mounting a tmpfs needs root (uid {uid:?})");
-            return None;
-        }
-        let dir = tempfile::tempdir().unwrap();
-        let status = std::process::Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(dir.path())
-            .status()
-            .unwrap();
-        assert!(status.success(), "mount -t tmpfs failed as root: {status}");
-        Some(Tmpfs { dir })
-    }
-}
-
-impl Drop for Tmpfs {
-    fn drop(&mut self) {
-        let _ = std::process::Command::new("umount").arg("-l").arg(self.dir.path()).status();
-    }
-}
 
 /// The scenario file and its run on a roomy disk (the reference).
 fn reference(dir: &Path) -> (PathBuf, PathBuf) {
@@ -145,7 +112,7 @@ fn twin_run_on_a_full_tmpfs_keeps_a_readable_prefix() {
     let Some(fs) = Tmpfs::mount("3m") else { return };
     let dir = tempfile::tempdir().unwrap();
     let (sc, reference) = reference(dir.path());
-    let out = fs.dir.path().join("run.h5");
+    let out = fs.path().join("run.h5");
     let a = twin().args(["run", "-q"]).arg(&sc).arg("-o").arg(&out).assert().failure();
     let err = check_error(&a.get_output().stderr, &out, "free on its file system");
     let n = check_prefix(&out, &reference);
@@ -171,7 +138,7 @@ fn twin_live_record_on_a_full_tmpfs_keeps_a_readable_prefix() {
     let Some(fs) = Tmpfs::mount("3m") else { return };
     let dir = tempfile::tempdir().unwrap();
     let (_, reference) = reference(dir.path());
-    let out = fs.dir.path().join("session.h5");
+    let out = fs.path().join("session.h5");
     let a = twin()
         .args(["live", "--grid", "12x12", "--alarms", "/dev/null", "--replay"])
         .arg(&reference)
