@@ -67,6 +67,29 @@ fn small_sweep(dir: &Path, name: &str, runs: usize, duration_s: f64) -> PathBuf 
     path
 }
 
+/// A Slurm test's start: `None` (said why, or panics when Slurm is
+/// required) without a Slurm, else a temporary directory with a
+/// [`small_sweep`] in it and the sweep's output directory `out` beside it.
+fn slurm_sweep(
+    test: &str,
+    name: &str,
+    runs: usize,
+    duration_s: f64,
+) -> Option<(tempfile::TempDir, PathBuf, PathBuf)> {
+    if !slurm_up(test) {
+        return None;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let sweep = small_sweep(tmp.path(), name, runs, duration_s);
+    let out = tmp.path().join("out");
+    Some((tmp, sweep, out))
+}
+
+/// The submitted array's record, `slurm/jobs.toml` under `out`.
+fn read_jobs(out: &Path) -> toml::Value {
+    toml::from_str(&std::fs::read_to_string(out.join("slurm/jobs.toml")).expect("jobs.toml")).expect("toml")
+}
+
 fn rows_in(path: &Path) -> usize {
     std::fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
 }
@@ -109,12 +132,11 @@ fn sweep64_through_slurm_equals_the_local_sweep() {
 
 #[test]
 fn a_task_killed_mid_run_is_resumed_without_redoing_finished_runs() {
-    if !slurm_up("a_task_killed_mid_run_is_resumed_without_redoing_finished_runs") {
+    let Some((_tmp, sweep, out)) =
+        slurm_sweep("a_task_killed_mid_run_is_resumed_without_redoing_finished_runs", "kill", 6, 600.0)
+    else {
         return;
-    }
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let sweep = small_sweep(tmp.path(), "kill", 6, 600.0);
-    let out = tmp.path().join("out");
+    };
     twin()
         .arg("sweep")
         .arg(&sweep)
@@ -122,9 +144,7 @@ fn a_task_killed_mid_run_is_resumed_without_redoing_finished_runs() {
         .arg(&out)
         .assert()
         .success();
-    let jobs: toml::Value =
-        toml::from_str(&std::fs::read_to_string(out.join("slurm/jobs.toml")).expect("jobs.toml"))
-            .expect("toml");
+    let jobs = read_jobs(&out);
     let array = jobs["array_job"].as_integer().expect("array id");
     let (shard1, shard2) = (out.join("summary-shard-1-of-2.csv"), out.join("summary-shard-2-of-2.csv"));
     // Kill task 1 once it has finished one of its three runs.
@@ -151,9 +171,7 @@ fn a_task_killed_mid_run_is_resumed_without_redoing_finished_runs() {
         .arg(&out)
         .assert()
         .success();
-    let jobs: toml::Value =
-        toml::from_str(&std::fs::read_to_string(out.join("slurm/jobs.toml")).expect("jobs.toml"))
-            .expect("toml");
+    let jobs = read_jobs(&out);
     assert_eq!(jobs["indices"].as_array().map(Vec::len), Some(1), "only task 1 resubmitted: {jobs}");
     let rows = comparable(&out.join("summary.csv"));
     assert_eq!(rows.len(), 7);
@@ -168,12 +186,11 @@ fn a_task_killed_mid_run_is_resumed_without_redoing_finished_runs() {
 
 #[test]
 fn a_failing_task_makes_wait_fail_naming_its_log() {
-    if !slurm_up("a_failing_task_makes_wait_fail_naming_its_log") {
+    let Some((_tmp, sweep, out)) =
+        slurm_sweep("a_failing_task_makes_wait_fail_naming_its_log", "fail", 4, 20.0)
+    else {
         return;
-    }
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let sweep = small_sweep(tmp.path(), "fail", 4, 20.0);
-    let out = tmp.path().join("out");
+    };
     // Run 1 (shard 2, array task 1) cannot create its recording: a directory is in the way.
     std::fs::create_dir_all(out.join("fail-0001.h5")).expect("mkdir");
     let assert = twin()
