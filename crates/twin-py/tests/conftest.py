@@ -1,10 +1,12 @@
 """Shared fixtures: small recordings made once per session by plate_twin.run."""
 
+import contextlib
 import os
 import pathlib
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -29,6 +31,24 @@ def python_child(code: str) -> subprocess.Popen:
         text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
+
+
+@contextlib.contextmanager
+def interrupted_child(code: str, ready: str):
+    """Ctrl-C in the middle of a long call: runs `code` in a `python_child`,
+    waits for its `ready` line, then 1.5 s more (the call under way:
+    imports can take seconds on a busy machine), sends SIGINT and yields
+    (the child, the signal's `time.perf_counter()`). Kills the child on the
+    way out: one that ignored the signal must not outlive the test."""
+    proc = python_child(code)
+    try:
+        assert proc.stdout.readline().strip() == ready
+        time.sleep(1.5)
+        t_sig = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        yield proc, t_sig
+    finally:
+        proc.kill()
 
 
 def twin_cli() -> pathlib.Path:

@@ -1,6 +1,5 @@
 """calibrate, identify, replay, score: reports as dicts, bad input as exceptions."""
 
-import signal
 import sys
 import time
 import tomllib
@@ -9,7 +8,7 @@ import numpy as np
 import pytest
 
 import plate_twin
-from conftest import ROOT, SCENARIOS, SMALL, python_child
+from conftest import ROOT, SCENARIOS, SMALL, interrupted_child
 
 
 @pytest.fixture(scope="session")
@@ -104,17 +103,10 @@ except KeyboardInterrupt:
     print(f"interrupted cpu_after_s={{time.process_time() - t:.3f}}", flush=True)
     sys.exit(3)
 """
-    proc = python_child(code)
-    try:
-        assert proc.stdout.readline().strip() == "calibrating"
-        time.sleep(1.5)
-        t_sig = time.perf_counter()
-        proc.send_signal(signal.SIGINT)
+    with interrupted_child(code, "calibrating") as (proc, t_sig):
         line = proc.stdout.readline()
         waited_s = time.perf_counter() - t_sig
         proc.wait(timeout=30)
-    finally:
-        proc.kill()  # a child that ignored the signal must not outlive the test
     assert proc.returncode == 3 and line.startswith("interrupted"), (proc.returncode, line)
     # The line comes 1 s after the interrupt (the child's CPU measurement).
     assert waited_s < 1.0 + 2.0, waited_s

@@ -2,7 +2,6 @@
 the same recording as the CLI's `twin run`."""
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -11,7 +10,7 @@ import numpy as np
 import pytest
 
 import plate_twin
-from conftest import SCENARIOS, SMALL, python_child, twin_cli
+from conftest import SCENARIOS, SMALL, interrupted_child, twin_cli
 
 
 def test_run_writes_output_and_returns_it(tmp_path):
@@ -113,16 +112,8 @@ except KeyboardInterrupt:
     print("interrupted", flush=True)
     sys.exit(3)
 """
-    proc = python_child(code)
-    try:
-        # Signal once the run is under way (imports can take seconds on a busy machine).
-        assert proc.stdout.readline().strip() == "running"
-        time.sleep(1.5)
-        t_sig = time.perf_counter()
-        proc.send_signal(signal.SIGINT)
+    with interrupted_child(code, "running") as (proc, t_sig):
         stdout, _ = proc.communicate(timeout=30)
-    finally:
-        proc.kill()
     assert proc.returncode == 3 and "interrupted" in stdout, (proc.returncode, stdout)
     assert time.perf_counter() - t_sig < 5.0
     rec = plate_twin.open(out)
