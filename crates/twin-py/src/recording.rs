@@ -52,6 +52,19 @@ impl Recording {
     }
 }
 
+/// A label (a fault or a flat-field correction) as a dict with kind,
+/// channel, t_start, t_end, magnitude: one shape for `Recording.labels`
+/// and `Twin.labels`.
+pub(crate) fn label_dict<'py>(py: Python<'py>, f: &plate_model::Fault) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("kind", f.kind.as_str())?;
+    d.set_item("channel", f.channel)?;
+    d.set_item("t_start", f.t_start_s)?;
+    d.set_item("t_end", f.t_end_s)?;
+    d.set_item("magnitude", f.magnitude)?;
+    Ok(d)
+}
+
 fn array2<'py, T: numpy::Element>(py: Python<'py>, data: Vec<T>, cols: usize) -> PyResult<Bound<'py, PyAny>> {
     let rows = data.len().checked_div(cols).unwrap_or(0);
     Ok(PyArray1::from_vec(py, data).reshape([rows, cols])?.into_any())
@@ -115,13 +128,7 @@ impl Recording {
     fn labels<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let list = PyList::empty(py);
         for f in self.reader.labels().unwrap_or(&[]) {
-            let d = PyDict::new(py);
-            d.set_item("kind", f.kind.as_str())?;
-            d.set_item("channel", f.channel)?;
-            d.set_item("t_start", f.t_start_s)?;
-            d.set_item("t_end", f.t_end_s)?;
-            d.set_item("magnitude", f.magnitude)?;
-            list.append(d)?;
+            list.append(label_dict(py, f)?)?;
         }
         Ok(list)
     }

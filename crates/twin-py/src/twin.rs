@@ -309,19 +309,7 @@ impl Twin {
     /// flat-field corrections, as ``Recording.labels``.
     #[getter]
     fn labels<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
-        self.sim
-            .labels()
-            .iter()
-            .map(|f| {
-                let d = PyDict::new(py);
-                d.set_item("kind", f.kind.as_str())?;
-                d.set_item("channel", f.channel)?;
-                d.set_item("t_start", f.t_start_s)?;
-                d.set_item("t_end", f.t_end_s)?;
-                d.set_item("magnitude", f.magnitude)?;
-                Ok(d)
-            })
-            .collect()
+        self.sim.labels().iter().map(|f| crate::recording::label_dict(py, f)).collect()
     }
 
     /// Camera frames taken so far.
