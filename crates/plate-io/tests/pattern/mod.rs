@@ -14,7 +14,7 @@ pub fn command_row(i: usize) -> [i16; 16] {
 /// Pushes frame `k`, and its command when `k` is a multiple of 9.
 pub fn push_row(w: &mut RecordingWriter, k: usize) -> Result<(), RecordingError> {
     w.push_frame(k as f64 / 9.0, k as u32, (k % 16) as u16, &frame(k))?;
-    if k % 9 == 0 { w.push_command(k as f64 / 9.0, &command_row(k / 9)) } else { Ok(()) }
+    if k.is_multiple_of(9) { w.push_command(k as f64 / 9.0, &command_row(k / 9)) } else { Ok(()) }
 }
 
 /// Checks that every frame and command row of `rec` is the one pushed;
