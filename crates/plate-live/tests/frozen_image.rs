@@ -11,7 +11,7 @@
 mod common;
 
 use common::*;
-use plate_live::{Control, LiveOptions, Pipeline, StatusLine};
+use plate_live::{Control, Pipeline, StatusLine};
 use plate_model::frame_flags::FFC_IN_PROGRESS;
 use rig_link::actuator_client::{RigEvent, TapClient, Transport};
 use rig_link::actuator_wire::RigLine;
@@ -79,14 +79,7 @@ fn a_frozen_image_stops_the_rig_and_a_live_one_resumes_it() {
     let size = (mapping.width, mapping.height);
     let det = plate_live::build_detector(&rig, &mapping, 16, 16).unwrap();
     let timeout = Duration::from_millis(800);
-    let opts = LiveOptions {
-        camera_addr: cam.local_addr().to_string(),
-        image_size: size,
-        point_pixels: det.shadow().point_pixels(),
-        camera_timeout: timeout,
-        max_temp_c: 80.0,
-        rig_gone_after: None,
-    };
+    let opts = camera_options(&cam, size, &det, timeout);
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let actuator = emu.actuator.to_string();

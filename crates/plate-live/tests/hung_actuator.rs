@@ -9,9 +9,9 @@
 
 mod common;
 
-use common::scenario;
+use common::{camera_options, scenario};
 use plate_live::live::LINK_SILENCE;
-use plate_live::{Control, LiveOptions, Pipeline, StatusLine};
+use plate_live::{Control, Pipeline, StatusLine};
 use rig_link::actuator_client::Transport;
 use rig_link::server::CameraServer;
 use std::io::{BufRead, BufReader, Write};
@@ -65,14 +65,7 @@ fn an_actuator_peer_that_only_answers_pings_is_declared_lost_and_reconnected() {
     let cam = CameraServer::bind("127.0.0.1:0").unwrap();
     let (rig, mapping) = (s.rig(), s.camera.mapping());
     let det = plate_live::build_detector(&rig, &mapping, 16, 16).unwrap();
-    let opts = LiveOptions {
-        camera_addr: cam.local_addr().to_string(),
-        image_size: (mapping.width, mapping.height),
-        point_pixels: det.shadow().point_pixels(),
-        camera_timeout: Duration::from_secs(30),
-        max_temp_c: 80.0,
-        rig_gone_after: None,
-    };
+    let opts = camera_options(&cam, (mapping.width, mapping.height), &det, Duration::from_secs(30));
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let runner = std::thread::spawn(move || {

@@ -181,6 +181,24 @@ pub fn run(
     Runner { alarms, stop, thread }
 }
 
+/// A session's options on a hand-driven camera server: `det`'s points in
+/// an image of `image_size`, 80 deg C at most, no rig-gone bound.
+pub fn camera_options(
+    cam: &CameraServer,
+    image_size: (u32, u32),
+    det: &Detector,
+    camera_timeout: Duration,
+) -> LiveOptions {
+    LiveOptions {
+        camera_addr: cam.local_addr().to_string(),
+        image_size,
+        point_pixels: det.shadow().point_pixels(),
+        camera_timeout,
+        max_temp_c: 80.0,
+        rig_gone_after: None,
+    }
+}
+
 /// A passive session of `det` on a hand-driven camera server and tap, on a
 /// thread until the returned flag is raised (no duration, alarms dropped,
 /// a 3 s camera timeout, 80 deg C at most), recording into `recorder` if
@@ -193,14 +211,7 @@ pub fn passive_runner(
     det: Detector,
     recorder: Option<SessionRecorder>,
 ) -> (Arc<AtomicBool>, JoinHandle<Counters>) {
-    let opts = LiveOptions {
-        camera_addr: cam.local_addr().to_string(),
-        image_size,
-        point_pixels: det.shadow().point_pixels(),
-        camera_timeout: Duration::from_secs(3),
-        max_temp_c: 80.0,
-        rig_gone_after: None,
-    };
+    let opts = camera_options(cam, image_size, &det, Duration::from_secs(3));
     let tap_addr = tap.local_addr().to_string();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
