@@ -69,10 +69,38 @@ pub enum Observed {
     Alarm(Alarm),
 }
 
+impl FrameSnapshot {
+    /// A snapshot with nothing in it yet, to be filled.
+    pub fn blank() -> Self {
+        Self {
+            t_s: 0.0,
+            frame_id: 0,
+            flags: 0,
+            points_c: [0.0; N_PATCHES],
+            predicted_c: [0.0; N_PATCHES],
+            residual_k: [0.0; N_PATCHES],
+            cusum: [0.0; N_PATCHES],
+            cusum_threshold: 0.0,
+            twin_coords: None,
+            pixels: None,
+            phase: DetectorPhase::Warmup,
+            noise_k: 0.0,
+            counters: Counters::default(),
+            link: None,
+        }
+    }
+}
+
 /// A viewer of the session. Called on the pipeline's thread: never block.
 pub trait Observer: Send {
     /// Whether frames should carry their whole image (the sources then read it).
     fn wants_pixels(&self) -> bool;
     /// One event; must return at once.
     fn observe(&mut self, ev: Observed);
+    /// A snapshot the observer is done with, handed back to be filled
+    /// again: the pipeline's thread then allocates nothing per frame for
+    /// the observer. None (the default): the pipeline allocates one.
+    fn spare_snapshot(&mut self) -> Option<Box<FrameSnapshot>> {
+        None
+    }
 }

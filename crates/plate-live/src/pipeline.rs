@@ -302,11 +302,19 @@ impl Pipeline {
         Ok(alarms)
     }
 
-    /// Hands the frame just processed to the observer (the pixels moved, not copied).
+    /// Hands the frame just processed to the observer (the pixels moved,
+    /// not copied; the snapshot one the observer handed back, if any).
     fn observe_frame(&mut self, f: FrameInput) {
         let Some(o) = &mut self.observer else { return };
         let s = self.det.status();
-        let snap = FrameSnapshot {
+        let mut snap = o.spare_snapshot().unwrap_or_else(|| Box::new(FrameSnapshot::blank()));
+        let twin_coords = self.det.twin_coords().map(|z| {
+            let mut v = snap.twin_coords.take().unwrap_or_default();
+            v.clear();
+            v.extend_from_slice(z);
+            v
+        });
+        *snap = FrameSnapshot {
             t_s: f.t_s,
             frame_id: f.frame_id,
             flags: f.flags,
@@ -315,14 +323,14 @@ impl Pipeline {
             residual_k: self.det.residual_k(),
             cusum: self.det.cusum_by_point(),
             cusum_threshold: self.det.config().cusum_threshold,
-            twin_coords: self.det.twin_coords().map(<[f64]>::to_vec),
+            twin_coords,
             pixels: f.pixels,
             phase: s.phase,
             noise_k: s.noise_k,
             counters: self.counters.clone(),
             link: self.link,
         };
-        o.observe(Observed::Frame(Box::new(snap)));
+        o.observe(Observed::Frame(snap));
     }
 
     fn emit(&mut self, a: &Alarm) -> Result<(), LiveError> {

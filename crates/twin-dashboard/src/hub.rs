@@ -15,7 +15,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -117,6 +117,8 @@ pub struct Hub {
     pending_rows: Vec<Row>,
     /// The latest frame not yet sent, with its uniformity (sd, range).
     pending: Option<(Box<FrameSnapshot>, f64, f64)>,
+    /// Where snapshots go when done with, for the runner to fill again.
+    spares: SyncSender<Box<FrameSnapshot>>,
     /// (wall, camera time) of recent frames, for the frame rates.
     recent: VecDeque<(Instant, f64)>,
     twin_buf: Vec<f64>,
@@ -131,6 +133,7 @@ impl Hub {
         facts: Arc<SessionFacts>,
         sink_dropped: Arc<AtomicU64>,
         predictor: Option<FramePredictor>,
+        spares: SyncSender<Box<FrameSnapshot>>,
     ) -> Self {
         let plate_mask = match &predictor {
             Some(p) => p.background().iter().map(|b| *b < 1e-9).collect(),
@@ -145,6 +148,7 @@ impl Hub {
             last_update: None,
             pending_rows: Vec::new(),
             pending: None,
+            spares,
             recent: VecDeque::new(),
             twin_buf: Vec::new(),
             truth: None,
@@ -238,7 +242,16 @@ impl Hub {
             }
         }
         self.pending_rows.push(row);
-        self.pending = Some((f, sd, rg));
+        if let Some((old, ..)) = self.pending.replace((f, sd, rg)) {
+            self.give_back(old);
+        }
+    }
+
+    /// Hands a snapshot back to the runner (its pixels freed here); when
+    /// the runner has enough spares it is simply dropped.
+    fn give_back(&self, mut f: Box<FrameSnapshot>) {
+        f.pixels = None;
+        let _ = self.spares.try_send(f);
     }
 
     fn update_if_due(&mut self) {
@@ -278,6 +291,7 @@ impl Hub {
         }
         self.pending_rows = rows;
         self.pending_rows.clear();
+        self.give_back(f);
     }
 
     /// The frame's figures: what the page's status, strip charts and CUSUM bars show.

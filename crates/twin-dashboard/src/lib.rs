@@ -26,11 +26,11 @@ pub mod viewer;
 
 use hub::Feed;
 use plate_fdi::FramePredictor;
-use plate_live::{Observed, Observer};
+use plate_live::{FrameSnapshot, Observed, Observer};
 use serde::Serialize;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 
 /// Events the sink's channel holds before it drops.
@@ -90,10 +90,16 @@ pub struct Dashboard {
     shared: Arc<Mutex<hub::Shared>>,
 }
 
+/// Snapshots the hub hands back to the sink for reuse (a few: the hub
+/// sends at most one per frame, and the runner takes one per frame).
+const SPARE_SNAPSHOTS: usize = 4;
+
 /// The runner's side: an [`Observer`] that never blocks.
 pub struct DashboardSink {
     tx: SyncSender<Feed>,
     dropped: Arc<AtomicU64>,
+    /// Snapshots the hub is done with (their buffers reused).
+    spares: Receiver<Box<FrameSnapshot>>,
 }
 
 impl DashboardSink {
@@ -128,6 +134,10 @@ impl Observer for DashboardSink {
     fn observe(&mut self, ev: Observed) {
         self.send(Feed::Observed(ev));
     }
+
+    fn spare_snapshot(&mut self) -> Option<Box<FrameSnapshot>> {
+        self.spares.try_recv().ok()
+    }
 }
 
 impl Dashboard {
@@ -146,7 +156,9 @@ impl Dashboard {
         let facts = Arc::new(facts);
         let dropped = Arc::new(AtomicU64::new(0));
         let (tx, rx) = std::sync::mpsc::sync_channel(SINK_CAPACITY);
-        let hub = hub::Hub::new(Arc::clone(&shared), Arc::clone(&facts), Arc::clone(&dropped), predictor);
+        let (spare_tx, spares) = std::sync::mpsc::sync_channel(SPARE_SNAPSHOTS);
+        let hub =
+            hub::Hub::new(Arc::clone(&shared), Arc::clone(&facts), Arc::clone(&dropped), predictor, spare_tx);
         std::thread::Builder::new()
             .name("twin-dashboard-hub".into())
             .spawn(move || {
@@ -166,7 +178,7 @@ impl Dashboard {
                 runtime.block_on(server::serve(listener, state))
             })
             .map_err(DashboardError::Start)?;
-        Ok((Dashboard { addr: local, shared }, DashboardSink { tx, dropped }))
+        Ok((Dashboard { addr: local, shared }, DashboardSink { tx, dropped, spares }))
     }
 
     /// The address it listens on (the port the system chose for `:0`).

@@ -134,3 +134,31 @@ fn a_viewer_that_never_reads_does_not_block_the_sink() {
     assert_eq!(dash.viewers(), 1);
     drop(stalled);
 }
+
+/// The hub hands the snapshots it is done with back to the sink (without
+/// their pixels), so the runner's thread reuses them instead of allocating
+/// one per frame: 50 frames taken in, the 4 the return channel holds come back.
+#[test]
+fn the_hub_hands_spent_snapshots_back_to_the_sink() {
+    let (dash, mut sink) = Dashboard::start("127.0.0.1:0", facts(), None).unwrap();
+    assert!(sink.spare_snapshot().is_none(), "a spare before any frame");
+    for k in 0..50 {
+        sink.observe(frame(f64::from(k) * 0.115));
+    }
+    let t0 = Instant::now();
+    while dash.frames() < 50 {
+        assert!(t0.elapsed() < Duration::from_secs(10), "hub stuck at {} frames", dash.frames());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // Superseded frames come back at once, the last after its update.
+    let mut spares = Vec::new();
+    let t0 = Instant::now();
+    while spares.len() < 4 && t0.elapsed() < Duration::from_secs(5) {
+        match sink.spare_snapshot() {
+            Some(s) => spares.push(s),
+            None => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+    assert_eq!(spares.len(), 4, "snapshots that came back");
+    assert!(spares.iter().all(|s| s.pixels.is_none()), "a spare still holds its image");
+}
