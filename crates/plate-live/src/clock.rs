@@ -14,7 +14,12 @@
 //!   noise on `r` about its mean, so the slope is unbiased (up to the
 //!   regression dilution of a jitter that is tiny against the window's span:
 //!   1 ms against 15 s). It follows drift and a changed speed-up within one
-//!   window.
+//!   window. Only the faster half of the window (by the latency the current
+//!   map gives each pair) enters the slope: frames a stalled camera host
+//!   held and then sent in a burst are late, and through them the slope
+//!   bent the map by up to the stall (1 s off after a 2.5 s stall at 1x);
+//!   once the window is full, a slope more than doubling or halving the
+//!   rate at one frame is refused.
 //! - **Offset** `a`: the upper envelope of the window, `a = max (c_i - b r_i)`,
 //!   i.e. a min-filter on the latency: the map is anchored on the frame that
 //!   came through fastest, so latency spikes never pull it, and the camera
@@ -67,18 +72,35 @@ impl ClockSync {
             self.pairs.pop_front();
         }
         self.pairs.push_back((receive_s, camera_s));
-        let n = self.pairs.len() as f64;
         if self.pairs.len() >= 2 {
-            let (mr, mc) = self.pairs.iter().fold((0.0, 0.0), |(a, b), &(r, c)| (a + r, b + c));
-            let (mr, mc) = (mr / n, mc / n);
+            // The slope through the faster half of the window only (by the
+            // latency the current map gives each pair): after a stall the
+            // camera host sends its held frames in a burst, all received at
+            // once, and a slope through them bent the map by up to the
+            // stall's length (1 s off after a 2.5 s stall at 1x).
+            let b0 = self.rate;
+            let mut lag: Vec<f64> = self.pairs.iter().map(|&(r, c)| c - b0 * r).collect();
+            lag.sort_unstable_by(f64::total_cmp);
+            let cut = lag[lag.len() / 2];
+            let fast = || self.pairs.iter().filter(|&&(r, c)| c - b0 * r >= cut);
+            let n = fast().count() as f64;
+            let (mr, mc) = fast().fold((0.0, 0.0), |(a, b), &(r, c)| (a + r / n, b + c / n));
             let (mut srr, mut src) = (0.0, 0.0);
-            for &(r, c) in &self.pairs {
+            for &(r, c) in fast() {
                 srr += (r - mr) * (r - mr);
                 src += (r - mr) * (c - mc);
             }
-            // A degenerate window (all received at once) keeps the last rate.
+            // A degenerate window (all received at once) keeps the last rate;
+            // so, once the window is full, does a slope that more than
+            // doubles or halves it (what a burst longer than half the window
+            // leaves). Until then any slope goes: the prior (1) must reach an
+            // emulator's 40x.
+            let settled = self.pairs.len() == self.window;
             if srr > 1e-12 && src > 0.0 {
-                self.rate = src / srr;
+                let b = src / srr;
+                if !settled || (0.5 * b0..=2.0 * b0).contains(&b) {
+                    self.rate = b;
+                }
             }
         }
         let b = self.rate;
@@ -146,6 +168,48 @@ mod tests {
         cs.add(64.0 * 0.115 + 0.5, 64.0 * 0.115); // 500 ms late
         let after = cs.to_camera(10.0).expect("frames are in");
         assert!((after - before).abs() < 0.02, "moved by {}", after - before);
+    }
+
+    /// A camera host that stalls (a Wi-Fi pause) holds its frames and then
+    /// sends them in a burst: `stall_s` of frames received within a few ms.
+    /// Returns the largest error of "now" on the camera clock, s, over the
+    /// 30 s after the stall, at `speed` (20x: receive = capture / 20).
+    fn worst_error_after_a_burst(speed: f64, stall_s: f64) -> f64 {
+        let mut cs = ClockSync::default();
+        let period = 0.115;
+        let wall = |c: f64| c / speed;
+        let mut worst = 0.0f64;
+        let stall_from = 60.0;
+        for k in 0..2000 {
+            let c = k as f64 * period;
+            let latency = 0.002 + 0.003 * jitter(k);
+            let r = if c >= stall_from && c < stall_from + stall_s {
+                // Held, then all sent at the stall's end.
+                wall(stall_from + stall_s) + latency + 1e-4 * (c - stall_from)
+            } else {
+                wall(c) + latency
+            };
+            cs.add(r, c);
+            if c >= stall_from + stall_s && c < stall_from + stall_s + 30.0 {
+                // What a command received now (no latency) would be placed at.
+                let now = cs.to_camera(wall(c) + latency).expect("frames are in");
+                worst = worst.max((now - c).abs());
+            }
+        }
+        worst
+    }
+
+    /// Stalls of 2.5 s at 1x (22 held frames) and at 10x (217: more than
+    /// the window). Before the faster-half slope: 1.0 s off at 1x. Not yet
+    /// held: a burst several windows long (a 2.5 s stall at 40x, 870 frames)
+    /// still leaves the map 3.2 s off for a while.
+    #[test]
+    fn a_burst_after_a_stall_does_not_bend_the_map() {
+        for (speed, stall_s) in [(1.0, 2.5), (10.0, 25.0)] {
+            let worst = worst_error_after_a_burst(speed, stall_s);
+            // Within the latency's own spread (5 ms of wall time), in camera time.
+            assert!(worst < 0.006 * speed, "at {speed}x after a {stall_s} s stall: {worst} s off");
+        }
     }
 
     #[test]
