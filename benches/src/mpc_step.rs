@@ -94,10 +94,15 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
         let times = run_loop(&mut mpc, file, frames, dt)?;
         let (m50, m99) = summary(name, times);
         let s = mpc.stats();
+        let pct = |k: usize| 100.0 * k as f64 / s.solves.max(1) as f64;
         println!(
-            "  {} QPs solved ({} by the interior-point fallback), {} frames without a plan; ADMM iterations mean {:.1}, max {}; vs LQI p50 {:.0}x, p99 {:.0}x",
+            "  {} QPs solved ({} polished; {} = {:.1} % by the dense interior point, {} = {:.1} % by Clarabel), {} frames without a plan; ADMM iterations mean {:.1}, max {}; vs LQI p50 {:.0}x, p99 {:.0}x",
             s.solves,
+            s.polished_solves,
+            s.dense_interior_point_solves,
+            pct(s.dense_interior_point_solves),
             s.interior_point_solves,
+            pct(s.interior_point_solves),
             s.failures,
             s.iterations_total as f64 / s.solves.max(1) as f64,
             s.iterations_max,

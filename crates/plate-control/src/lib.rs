@@ -22,6 +22,7 @@ pub mod metrics;
 pub mod mpc;
 pub mod mpc_admm;
 pub mod mpc_cells;
+pub mod mpc_dense_ipm;
 pub mod mpc_file;
 pub mod mpc_ipm;
 pub mod mpc_qp;

@@ -194,7 +194,11 @@ pub struct MpcStats {
     pub iterations_total: u64,
     /// See `iterations_total`.
     pub iterations_max: u32,
-    /// Frames the ADMM did not finish, planned by the interior point.
+    /// Frames the ADMM solved by polishing.
+    pub polished_solves: usize,
+    /// Frames the ADMM did not finish, planned by the dense interior point.
+    pub dense_interior_point_solves: usize,
+    /// Frames neither finished, planned by Clarabel.
     pub interior_point_solves: usize,
 }
 
@@ -391,6 +395,8 @@ impl MpcController {
         self.stats.solves += 1;
         self.stats.iterations_total += u64::from(info.iterations);
         self.stats.iterations_max = self.stats.iterations_max.max(info.iterations);
+        self.stats.polished_solves += usize::from(info.polished);
+        self.stats.dense_interior_point_solves += usize::from(info.dense_interior_point);
         self.stats.interior_point_solves += usize::from(info.interior_point);
         self.stats.last_solve = Some(info);
         // The solver's tolerance may leave u0 a hair outside a limit.

@@ -12,75 +12,17 @@
 //! steps are over-relaxed (alpha 1.6), termination is on the unscaled
 //! primal and dual residuals (absolute + relative), primal infeasibility
 //! is detected from the duals' change (a Farkas certificate), and rho
-//! follows the ratio of the residuals.
+//! follows the ratio of the residuals. A solve that is not done after
+//! `polish_after` iterations is polished (OSQP's polishing, in
+//! [`polish`]): one KKT solve on the guessed active set, kept only when it
+//! passes the same termination test.
+
+mod polish;
+mod rows;
 
 use faer::{Mat, Side};
 
-/// A row-compressed sparse matrix (the constraint rows).
-#[derive(Debug, Clone, PartialEq)]
-pub struct RowMatrix {
-    /// Columns.
-    pub n_cols: usize,
-    /// Start of each row in `col`/`val`, rows + 1 entries.
-    pub row_ptr: Vec<usize>,
-    /// Column of each entry.
-    pub col: Vec<usize>,
-    /// Value of each entry.
-    pub val: Vec<f64>,
-}
-
-impl RowMatrix {
-    /// From (row, column, value) entries; repeated entries are summed.
-    pub fn from_triplets(n_rows: usize, n_cols: usize, entries: &[(usize, usize, f64)]) -> Self {
-        let mut sorted = entries.to_vec();
-        sorted.sort_by_key(|&(i, j, _)| (i, j));
-        let mut row_ptr = vec![0; n_rows + 1];
-        let (mut col, mut val): (Vec<usize>, Vec<f64>) = (Vec::new(), Vec::new());
-        let mut last: Option<(usize, usize)> = None;
-        for (i, j, v) in sorted {
-            if last == Some((i, j)) {
-                if let Some(x) = val.last_mut() {
-                    *x += v;
-                }
-                continue;
-            }
-            last = Some((i, j));
-            row_ptr[i + 1] += 1;
-            col.push(j);
-            val.push(v);
-        }
-        for i in 0..n_rows {
-            row_ptr[i + 1] += row_ptr[i];
-        }
-        Self { n_cols, row_ptr, col, val }
-    }
-
-    /// Rows.
-    pub fn n_rows(&self) -> usize {
-        self.row_ptr.len() - 1
-    }
-
-    /// y = A x.
-    pub fn mul(&self, x: &[f64], y: &mut [f64]) {
-        for (i, yi) in y.iter_mut().enumerate() {
-            let (s, e) = (self.row_ptr[i], self.row_ptr[i + 1]);
-            *yi = self.col[s..e].iter().zip(&self.val[s..e]).map(|(&j, v)| v * x[j]).sum();
-        }
-    }
-
-    /// x = A' y.
-    pub fn mul_t(&self, y: &[f64], x: &mut [f64]) {
-        x.fill(0.0);
-        for (i, yi) in y.iter().enumerate() {
-            if *yi == 0.0 {
-                continue;
-            }
-            for k in self.row_ptr[i]..self.row_ptr[i + 1] {
-                x[self.col[k]] += self.val[k] * yi;
-            }
-        }
-    }
-}
+pub use rows::{GroupedRows, RowGroup, RowMatrix};
 
 /// The solver's parameters (OSQP's names and defaults where they apply).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -106,6 +48,11 @@ pub struct AdmmSettings {
     pub adapt_every: u32,
     /// See `adapt_every`.
     pub adapt_rho_factor: f64,
+    /// A solve not done after this many iterations is polished (0: never),
+    /// and again every `polish_every` iterations and at `max_iter`.
+    pub polish_after: u32,
+    /// See `polish_after`.
+    pub polish_every: u32,
 }
 
 impl Default for AdmmSettings {
@@ -121,6 +68,8 @@ impl Default for AdmmSettings {
             check_every: 5,
             adapt_every: 25,
             adapt_rho_factor: 5.0,
+            polish_after: 50,
+            polish_every: 100,
         }
     }
 }
@@ -145,10 +94,11 @@ pub struct AdmmOutcome {
     pub iterations: u32,
     /// Times rho was changed (each a refactorization).
     pub rho_updates: u32,
-    /// At the last check: the primal residual was above its tolerance
-    /// while the dual one was within (on a stop at `max_iter`: the rows
-    /// are infeasible or nearly so, the cost is not the trouble).
-    pub only_primal_open: bool,
+    /// Solved by polishing (the active set's KKT solution) rather than by
+    /// the iterates alone.
+    pub polished: bool,
+    /// Polishing attempts (each a dense KKT factorization), kept or not.
+    pub polish_attempts: u32,
 }
 
 /// The solver, kept across frames with its scaling, factor and iterates.
@@ -157,8 +107,8 @@ pub struct Admm {
     s: AdmmSettings,
     /// Scaled P (c D P D), dense row-major n x n.
     p: Vec<f64>,
-    /// Scaled A (E A D).
-    a: RowMatrix,
+    /// Scaled A (E A D), its dense runs of rows as blocks.
+    a: GroupedRows,
     /// A'A of the scaled A, row-major n x n.
     ata: Vec<f64>,
     /// Column scaling D, row scaling E, cost scaling c.
@@ -166,6 +116,8 @@ pub struct Admm {
     e: Vec<f64>,
     c: f64,
     rho: f64,
+    /// Polishing allowed (see [`Admm::set_budget`]).
+    polish_on: bool,
     /// Cholesky factor of P + sigma I + rho A'A: L row-major, and L' row-major.
     l: Vec<f64>,
     lt: Vec<f64>,
@@ -249,12 +201,13 @@ impl Admm {
         let mut solver = Self {
             s,
             p: ps,
-            a: asc,
+            a: GroupedRows::new(asc),
             ata,
             d,
             e,
             c,
             rho: s.rho,
+            polish_on: true,
             l: vec![0.0; n * n],
             lt: vec![0.0; n * n],
             x: vec![0.0; n],
@@ -343,6 +296,13 @@ impl Admm {
         Ok(())
     }
 
+    /// Changes the iteration budget of the next solves, and whether they
+    /// polish.
+    pub fn set_budget(&mut self, max_iter: u32, polish: bool) {
+        self.s.max_iter = max_iter.max(1);
+        self.polish_on = polish;
+    }
+
     /// The scaled step size now in use.
     pub fn rho(&self) -> f64 {
         self.rho
@@ -367,7 +327,7 @@ impl Admm {
             self.z[i] = self.ax[i].min(self.b_s[i]);
         }
         let (alpha, sigma) = (self.s.alpha, self.s.sigma);
-        let (mut rho_updates, mut only_primal_open) = (0, false);
+        let (mut rho_updates, mut polish_attempts) = (0, 0);
         for it in 1..=self.s.max_iter {
             let rho = self.rho;
             // x-update: (P + sigma I + rho A'A) xt = sigma x - q + A'(rho z - y).
@@ -400,22 +360,24 @@ impl Admm {
                 continue;
             }
             let res = self.residuals();
-            only_primal_open = !res.primal_ok(&self.s) && res.dual_ok(&self.s);
+            let outcome = |status, polished, polish_attempts| AdmmOutcome {
+                status,
+                iterations: it,
+                rho_updates,
+                polished,
+                polish_attempts,
+            };
             if res.converged(&self.s) {
-                return Ok(AdmmOutcome {
-                    status: AdmmStatus::Solved,
-                    iterations: it,
-                    rho_updates,
-                    only_primal_open,
-                });
+                return Ok(outcome(AdmmStatus::Solved, false, polish_attempts));
             }
             if self.primal_infeasible() {
-                return Ok(AdmmOutcome {
-                    status: AdmmStatus::PrimalInfeasible,
-                    iterations: it,
-                    rho_updates,
-                    only_primal_open,
-                });
+                return Ok(outcome(AdmmStatus::PrimalInfeasible, false, polish_attempts));
+            }
+            if self.polish_due(it) {
+                polish_attempts += 1;
+                if self.polish() {
+                    return Ok(outcome(AdmmStatus::Solved, true, polish_attempts));
+                }
             }
             if it % self.s.adapt_every == 0 {
                 let est = res.rho_estimate(rho);
@@ -430,8 +392,18 @@ impl Admm {
             status: AdmmStatus::MaxIterations,
             iterations: self.s.max_iter,
             rho_updates,
-            only_primal_open,
+            polished: false,
+            polish_attempts,
         })
+    }
+
+    /// Whether iteration `it` (a check) is one to polish at.
+    fn polish_due(&self, it: u32) -> bool {
+        let (first, every) = (self.s.polish_after, self.s.polish_every.max(1));
+        self.polish_on
+            && first > 0
+            && it >= first
+            && ((it - first).is_multiple_of(every) || it == self.s.max_iter)
     }
 
     /// The residuals of the present iterates (unscaled), and their scales.

@@ -7,16 +7,22 @@
 //! replaced Clarabel (interior point: no warm start, a KKT factorization
 //! every iteration), which took 12-35 ms a frame on the plain MPC and
 //! 50-400 ms with the band (benches/results.md). Every solve's status is
-//! checked: only Solved with finite values is a plan. A frame the ADMM does
-//! not finish within its budget (400 iterations) goes to the interior point
-//! ([`crate::mpc_ipm`], Clarabel as before, its status checked the same
-//! way: Solved / AlmostSolved is a plan, PrimalInfeasible with a hard band
-//! the band's error, anything else no plan, and the controller's fallback
-//! runs).
+//! checked: only Solved with finite values is a plan.
+//!
+//! A frame the ADMM does not finish within its budget (400 iterations,
+//! polishing included; 25 without polishing on the frame after one it did
+//! not finish: in the closed loop these come in runs, the frames where a
+//! soft band's slack is active) goes to the dense interior point
+//! ([`crate::mpc_dense_ipm`], ~15-30 Cholesky factorizations of the
+//! reduced system), and a frame that does not finish either to Clarabel
+//! ([`crate::mpc_ipm`]), its status checked the same way: Solved /
+//! AlmostSolved is a plan, PrimalInfeasible with a hard band the band's
+//! error, anything else no plan, and the controller's fallback runs.
 
 use std::time::Instant;
 
 use crate::mpc_admm::{Admm, AdmmSettings, AdmmStatus};
+use crate::mpc_dense_ipm::DenseIpm;
 use crate::mpc_ipm::IpmSolver;
 use crate::mpc_qp::MpcQp;
 use plate_model::N_PATCHES;
@@ -59,8 +65,13 @@ pub struct SolveInfo {
     pub rho_updates: u32,
     /// The solve's wall time, s.
     pub solve_time_s: f64,
-    /// The ADMM did not finish within its budget and the interior point
-    /// (Clarabel) gave this frame's plan.
+    /// The ADMM's plan came from polishing (the KKT solution on its guessed
+    /// active set, checked by the same residual test).
+    pub polished: bool,
+    /// The ADMM did not finish within its budget and the dense interior
+    /// point ([`crate::mpc_dense_ipm`]) gave this frame's plan.
+    pub dense_interior_point: bool,
+    /// Neither finished and Clarabel gave this frame's plan.
     pub interior_point: bool,
 }
 
@@ -68,7 +79,11 @@ pub struct SolveInfo {
 #[derive(Debug)]
 pub struct QpSolver {
     admm: Admm,
+    dense: DenseIpm,
     ipm: IpmSolver,
+    /// The last frame needed an interior point (the next one likely does
+    /// too: the ADMM gets a short budget).
+    last_hard: bool,
     band_k: Option<f64>,
     n_moves: usize,
     /// Whether the next solve may start from the last solution.
@@ -85,6 +100,9 @@ fn settings() -> AdmmSettings {
 /// release on the banded design).
 const ADMM_BUDGET: u32 = 400;
 
+/// The ADMM's budget on a frame after one it did not finish.
+const ADMM_SHORT_BUDGET: u32 = 25;
+
 impl QpSolver {
     /// Sets the solver up on `qp`'s fixed P and A.
     pub fn new(qp: &MpcQp) -> Result<Self, MpcError> {
@@ -96,7 +114,8 @@ impl QpSolver {
         let admm = Admm::new(&qp.p, qp.a.clone(), &q_rest, settings()).map_err(MpcError::Setup)?;
         let band_k = qp.spec().band.as_ref().filter(|b| b.hard).map(|b| b.band_k);
         let ipm = IpmSolver::new(qp).map_err(MpcError::Setup)?;
-        Ok(Self { admm, ipm, band_k, n_moves: qp.n_moves(), warm: false })
+        let dense = DenseIpm::new(&qp.p, &qp.a);
+        Ok(Self { admm, dense, ipm, last_hard: false, band_k, n_moves: qp.n_moves(), warm: false })
     }
 
     /// Solves with new q and b; the primal solution, checked.
@@ -111,11 +130,17 @@ impl QpSolver {
         } else if !self.warm {
             self.admm.reset().map_err(MpcError::Setup)?;
         }
+        // After a frame the ADMM did not finish, a short budget and no
+        // polishing (its guesses fail there: the band's rows are degenerate).
+        self.admm.set_budget(if self.last_hard { ADMM_SHORT_BUDGET } else { ADMM_BUDGET }, !self.last_hard);
         let out = self.admm.solve(q, b).map_err(MpcError::Setup)?;
+        self.last_hard = out.status == AdmmStatus::MaxIterations;
         let mut info = SolveInfo {
             iterations: out.iterations,
             rho_updates: out.rho_updates,
             solve_time_s: t0.elapsed().as_secs_f64(),
+            polished: out.polished,
+            dense_interior_point: false,
             interior_point: false,
         };
         match out.status {
@@ -128,8 +153,17 @@ impl QpSolver {
                 });
             }
             AdmmStatus::MaxIterations => {
-                // The interior point, checked the same way; its solution
-                // and duals seed the next frame's ADMM.
+                // The dense interior point, then Clarabel, each checked the
+                // same way; the solution and duals seed the next frame's ADMM.
+                if let Ok((x, y, _)) = self.dense.solve(q, b)
+                    && x.iter().all(|v| v.is_finite())
+                {
+                    self.admm.warm_start(&x, &y);
+                    self.warm = true;
+                    info.dense_interior_point = true;
+                    info.solve_time_s = t0.elapsed().as_secs_f64();
+                    return Ok((x, info));
+                }
                 return match self.ipm.solve(q, b) {
                     Ok((x, y, _)) if x.iter().all(|v| v.is_finite()) => {
                         self.admm.warm_start(&x, &y);

@@ -1,0 +1,155 @@
+//! The MPC's QP stages behind the warm ADMM, against Clarabel solved to
+//! 1e-9: the dense interior point (the stage for a soft band's frames) on
+//! the study's band penalty (1e5 per K on the slack, 1e4 per K^2) and on a
+//! milder one, for random states where the band is active; and the ADMM's
+//! polishing, which when it is kept is the optimum itself.
+
+mod common;
+
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use common::scenario;
+use faer::Mat;
+use plate_control::mpc_admm::{Admm, AdmmSettings, AdmmStatus};
+use plate_control::mpc_dense_ipm::DenseIpm;
+use plate_control::mpc_ipm::clarabel_matrices;
+use plate_control::mpc_qp::{BandSpec, MpcQp, QpSpec};
+use plate_control::{DiscretePlant, PlantOptions};
+use plate_model::N_PATCHES;
+
+fn lcg(seed: &mut u64) -> f64 {
+    *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    (*seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+}
+
+/// Clarabel at 1e-9: the solution and the objective.
+fn reference(qp: &MpcQp, q: &[f64], b: &[f64]) -> (Vec<f64>, f64) {
+    let (p, a) = clarabel_matrices(qp);
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .tol_gap_abs(1e-9)
+        .tol_gap_rel(1e-9)
+        .tol_feas(1e-9)
+        .build()
+        .expect("settings");
+    let cones = [SupportedConeT::NonnegativeConeT(qp.n_rows())];
+    let mut s = DefaultSolver::new(&p, q, &a, b, &cones, settings).expect("clarabel");
+    s.solve();
+    assert_eq!(s.solution.status, SolverStatus::Solved);
+    (s.solution.x.clone(), s.solution.obj_val)
+}
+
+fn objective(qp: &MpcQp, q: &[f64], z: &[f64]) -> f64 {
+    let n = qp.n_vars();
+    let quad: f64 = (0..n).map(|i| (0..n).map(|j| z[i] * qp.p[(i, j)] * z[j]).sum::<f64>()).sum();
+    0.5 * quad + q.iter().zip(z).map(|(a, b)| a * b).sum::<f64>()
+}
+
+fn max_violation(qp: &MpcQp, z: &[f64], b: &[f64]) -> f64 {
+    let mut az = vec![0.0; qp.n_rows()];
+    qp.a.mul(z, &mut az);
+    az.iter().zip(b).map(|(a, b)| a - b).fold(0.0, f64::max)
+}
+
+/// A 20 x 20 plate16-like plant, 20 modes, horizon 10 x 5 frames, 4 moves,
+/// limits +-1 W, a rate limit, and optionally a soft 0.05 K band on 4
+/// cells over steps 1..3 with the slack penalties given.
+fn problem(band_penalty: Option<(f64, f64)>) -> (usize, MpcQp) {
+    let s = scenario();
+    let cells: Vec<usize> = vec![0, 105, 210, 399];
+    let (plant, cr) =
+        DiscretePlant::from_scenario_with_cells(&s, &PlantOptions { n_modes: 20 }, &cells).expect("plant");
+    let r = plant.n_states();
+    let spec = QpSpec {
+        horizon: 10,
+        block_frames: 5,
+        move_blocks: 4,
+        q_points_per_k2: 1.0,
+        q_uniformity_per_k2: 20.0,
+        r_per_w2: 0.02,
+        r_rate_per_w2: 0.0,
+        terminal: Mat::<f64>::identity(r, r),
+        limits_w: [(-1.0, 1.0); N_PATCHES],
+        rate_w_per_frame: Some([0.2; N_PATCHES]),
+        band: band_penalty.map(|(per_k, per_k2)| BandSpec {
+            band_k: 0.05,
+            hard: false,
+            penalty_per_k: per_k,
+            penalty_per_k2: per_k2,
+            every_blocks: 1,
+            until_step: Some(3),
+            rows: cr.rows.clone(),
+            rest_c: cr.rest_c.clone(),
+        }),
+    };
+    (r, MpcQp::new(&plant, spec))
+}
+
+/// q and b for a random state near a +6 K target.
+fn data(qp: &MpcQp, r: usize, seed: &mut u64) -> (Vec<f64>, Vec<f64>) {
+    let x0: Vec<f64> = (0..r).map(|_| 2.0 * lcg(seed)).collect();
+    let x_ss: Vec<f64> = (0..r).map(|_| 3.0 * lcg(seed)).collect();
+    let d: [f64; N_PATCHES] = std::array::from_fn(|_| 0.1 * lcg(seed));
+    let u_ss: [f64; N_PATCHES] = std::array::from_fn(|_| 0.5 + 0.2 * lcg(seed));
+    let u_prev: [f64; N_PATCHES] = std::array::from_fn(|_| 0.5 * lcg(seed));
+    (qp.linear_cost(&x0, &d, &x_ss, &u_ss, &u_prev), qp.rhs(&x0, &d, &u_prev))
+}
+
+#[test]
+fn the_dense_interior_point_reaches_clarabels_optimum_where_the_soft_band_is_active() {
+    for penalty in [(1e5, 1e4), (1e3, 1e4)] {
+        let (r, qp) = problem(Some(penalty));
+        let ipm = DenseIpm::new(&qp.p, &qp.a);
+        let nv = 16 * 4;
+        let mut seed = 11;
+        for case in 0..6 {
+            let (q, b) = data(&qp, r, &mut seed);
+            let (z_ref, obj_ref) = reference(&qp, &q, &b);
+            // The band is active here: the first band step's slack is positive.
+            assert!(
+                z_ref[nv + 2] > 1e-3,
+                "{penalty:?} case {case}: slack {} (band not active)",
+                z_ref[nv + 2]
+            );
+            let (z, y, it) = ipm.solve(&q, &b).unwrap_or_else(|e| panic!("{penalty:?} case {case}: {e}"));
+            assert!(it <= 40, "{penalty:?} case {case}: {it} iterations");
+            assert!(y.iter().all(|v| *v >= 0.0), "{penalty:?} case {case}: a negative dual");
+            let obj = objective(&qp, &q, &z);
+            assert!(
+                (obj - obj_ref).abs() <= 1e-7 * obj_ref.abs().max(1.0),
+                "{penalty:?} case {case}: objective {obj} vs {obj_ref}"
+            );
+            assert!(max_violation(&qp, &z, &b) <= 1e-7, "{penalty:?} case {case}: violates the rows");
+            let du = (0..N_PATCHES).map(|p| (z[p] - z_ref[p]).abs()).fold(0.0, f64::max);
+            assert!(du <= 1e-6, "{penalty:?} case {case}: first move off by {du} W");
+        }
+    }
+}
+
+#[test]
+fn a_polished_admm_solution_is_the_interior_point_optimum() {
+    // The plain QP with the MPC's budget: solves that polishing finished
+    // must be the optimum to 2e-5 W in every move (the ADMM's own stop is
+    // at ~1e-3 W, tests/mpc_admm.rs).
+    let (r, qp) = problem(None);
+    let zero = [0.0; N_PATCHES];
+    let q_setup = qp.linear_cost(&vec![0.0; r], &zero, &vec![0.0; r], &zero, &zero);
+    let settings = AdmmSettings { max_iter: 400, ..AdmmSettings::default() };
+    let mut seed = 3;
+    let mut polished = 0;
+    for case in 0..12 {
+        let mut admm = Admm::new(&qp.p, qp.a.clone(), &q_setup, settings).expect("setup");
+        let (q, b) = data(&qp, r, &mut seed);
+        let out = admm.solve(&q, &b).expect("runs");
+        if !out.polished {
+            continue;
+        }
+        polished += 1;
+        assert_eq!(out.status, AdmmStatus::Solved, "case {case}: {out:?}");
+        let (z_ref, _) = reference(&qp, &q, &b);
+        let z = admm.x();
+        assert!(max_violation(&qp, &z, &b) <= 1e-7, "case {case}: violates the rows");
+        let dz = z.iter().zip(&z_ref).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(dz <= 2e-5, "case {case}: polished solution off by {dz} W");
+    }
+    assert!(polished >= 3, "only {polished} of 12 cold solves were polished");
+}
