@@ -7,8 +7,9 @@
 //! diag(y / s)) and two solves with it; A'WA is formed row group by row
 //! group: consecutive rows on the same columns (a band step's cell rows,
 //! dense in its moves) as one matrix product, the rest (limits, rates: one
-//! or two entries) entry by entry. Clarabel, general and sparse, took 20-80
-//! ms on these frames (benches/results.md); it stays behind this one for a
+//! or two entries) entry by entry. With Clarabel (general, sparse) on these
+//! frames the banded designs' p99 was 22-88 ms a frame, with this 2.5-6.2
+//! ms (validation/control/README.md); Clarabel stays behind this one for a
 //! frame this does not finish (and to name an infeasible hard band).
 //!
 //! Termination (unscaled): primal residual ||Az + s - b||_inf <= eps (1 +

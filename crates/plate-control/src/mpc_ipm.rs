@@ -1,9 +1,9 @@
-//! The interior-point fallback of the MPC's QP (Clarabel): for the frames
-//! where the warm ADMM does not converge within its iteration budget (in
-//! the closed loop, frames where a soft band's exact penalty becomes
-//! active: the slack's large linear cost makes the ADMM crawl). Built once
-//! per controller, re-solved with new q and b; Clarabel takes no warm
-//! start, and its solution seeds the ADMM's next frame.
+//! The last fallback of the MPC's QP (Clarabel): for the frames that
+//! neither the warm ADMM within its iteration budget nor the dense interior
+//! point ([`crate::mpc_dense_ipm`]) finishes, and to name an infeasible
+//! hard band (its PrimalInfeasible status). Built once per controller,
+//! re-solved with new q and b; Clarabel takes no warm start, and its
+//! solution seeds the ADMM's next frame.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{

@@ -13,10 +13,14 @@
 //! (rows with a negative dual leave, violated rows join); a result that
 //! still fails is rejected and the ADMM goes on from where it was.
 //!
-//! Why it is needed: a soft band's slack carries a large linear penalty
-//! (1e5 per K in the study's designs), so on a frame where the band is
-//! active the duals of the band rows must climb to ~1e5 (unscaled), which
-//! the ADMM does at a crawl while its active set is right long before.
+//! Where it helps: on the plain MPC it ends 466 of the quick bench's 2609
+//! frames early (the ADMM's residuals slow, its active set already
+//! right). On the frames where a soft band's slack is active it does not
+//! (none of ~8,500 attempts in the bench's two banded designs): the
+//! guesses had a median of 114 and 300 active rows against 102 and 114
+//! variables, and tens of violated rows after the solve. A guess with more
+//! active rows than variables is skipped without a factorization; those
+//! frames go to the dense interior point ([`crate::mpc_dense_ipm`]).
 
 use faer::Mat;
 use faer::linalg::solvers::Solve;
