@@ -20,7 +20,7 @@
 mod polish;
 mod rows;
 
-use faer::{Mat, Side};
+use faer::Mat;
 
 pub use rows::{GroupedRows, RowGroup, RowMatrix};
 
@@ -97,8 +97,6 @@ pub struct AdmmOutcome {
     /// Solved by polishing (the active set's KKT solution) rather than by
     /// the iterates alone.
     pub polished: bool,
-    /// Polishing attempts (each a dense KKT factorization), kept or not.
-    pub polish_attempts: u32,
 }
 
 /// The solver, kept across frames with its scaling, factor and iterates.
@@ -228,12 +226,13 @@ impl Admm {
     /// Factors P + sigma I + rho A'A (scaled).
     fn factor(&mut self) -> Result<(), String> {
         let n = self.x.len();
-        let k = Mat::from_fn(n, n, |i, j| {
+        let mut l = Mat::from_fn(n, n, |i, j| {
             self.p[i * n + j] + self.rho * self.ata[i * n + j] + if i == j { self.s.sigma } else { 0.0 }
         });
-        let llt =
-            k.llt(Side::Lower).map_err(|e| format!("the ADMM system is not positive definite: {e:?}"))?;
-        let l = llt.L();
+        // Sequential: faer's default (rayon) woke threads for a 100 x 100
+        // factor on the control loop's thread.
+        crate::mpc_dense_ipm::cholesky(&mut l)
+            .map_err(|e| format!("the ADMM system is not positive definite: {e}"))?;
         for i in 0..n {
             for j in 0..n {
                 let v = if j <= i { l[(i, j)] } else { 0.0 };
@@ -327,7 +326,7 @@ impl Admm {
             self.z[i] = self.ax[i].min(self.b_s[i]);
         }
         let (alpha, sigma) = (self.s.alpha, self.s.sigma);
-        let (mut rho_updates, mut polish_attempts) = (0, 0);
+        let mut rho_updates = 0;
         for it in 1..=self.s.max_iter {
             let rho = self.rho;
             // x-update: (P + sigma I + rho A'A) xt = sigma x - q + A'(rho z - y).
@@ -360,24 +359,15 @@ impl Admm {
                 continue;
             }
             let res = self.residuals();
-            let outcome = |status, polished, polish_attempts| AdmmOutcome {
-                status,
-                iterations: it,
-                rho_updates,
-                polished,
-                polish_attempts,
-            };
+            let outcome = |status, polished| AdmmOutcome { status, iterations: it, rho_updates, polished };
             if res.converged(&self.s) {
-                return Ok(outcome(AdmmStatus::Solved, false, polish_attempts));
+                return Ok(outcome(AdmmStatus::Solved, false));
             }
             if self.primal_infeasible() {
-                return Ok(outcome(AdmmStatus::PrimalInfeasible, false, polish_attempts));
+                return Ok(outcome(AdmmStatus::PrimalInfeasible, false));
             }
-            if self.polish_due(it) {
-                polish_attempts += 1;
-                if self.polish() {
-                    return Ok(outcome(AdmmStatus::Solved, true, polish_attempts));
-                }
+            if self.polish_due(it) && self.polish() {
+                return Ok(outcome(AdmmStatus::Solved, true));
             }
             if it % self.s.adapt_every == 0 {
                 let est = res.rho_estimate(rho);
@@ -393,7 +383,6 @@ impl Admm {
             iterations: self.s.max_iter,
             rho_updates,
             polished: false,
-            polish_attempts,
         })
     }
 

@@ -197,8 +197,9 @@ impl DenseIpm {
     }
 }
 
-/// Cholesky factor of `k` in place (lower triangle), sequential.
-fn cholesky(k: &mut Mat<f64>) -> Result<(), String> {
+/// Cholesky factor of `k` in place (lower triangle; the upper is left as
+/// it was), sequential.
+pub(crate) fn cholesky(k: &mut Mat<f64>) -> Result<(), String> {
     let n = k.nrows();
     let mut mem =
         MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default()));

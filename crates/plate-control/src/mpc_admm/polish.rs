@@ -22,8 +22,9 @@
 //! active rows than variables is skipped without a factorization; those
 //! frames go to the dense interior point ([`crate::mpc_dense_ipm`]).
 
-use faer::Mat;
-use faer::linalg::solvers::Solve;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::lu::partial_pivoting::{factor, solve};
+use faer::{Conj, Mat, Par};
 
 use super::Admm;
 
@@ -103,7 +104,32 @@ impl Admm {
             }
             kkt[(n + r, n + r)] = -DELTA;
         }
-        let lu = kkt.partial_piv_lu();
+        // Sequential LU with partial pivoting (the system is indefinite).
+        let mut lu = kkt.clone();
+        let (mut perm, mut perm_inv) = (vec![0usize; dim], vec![0usize; dim]);
+        let mut mem =
+            MemBuffer::new(factor::lu_in_place_scratch::<usize, f64>(dim, dim, Par::Seq, Default::default()));
+        let (_, row_perm) = factor::lu_in_place(
+            lu.as_mut(),
+            &mut perm,
+            &mut perm_inv,
+            Par::Seq,
+            MemStack::new(&mut mem),
+            Default::default(),
+        );
+        let mut mem = MemBuffer::new(solve::solve_in_place_scratch::<usize, f64>(dim, 1, Par::Seq));
+        let mut lu_solve = |v: &mut Mat<f64>| {
+            let (l, u) = (lu.as_ref(), lu.as_ref());
+            solve::solve_in_place_with_conj(
+                l,
+                u,
+                row_perm,
+                Conj::No,
+                v.as_mut(),
+                Par::Seq,
+                MemStack::new(&mut mem),
+            );
+        };
         let mut rhs = Mat::<f64>::zeros(dim, 1);
         for j in 0..n {
             rhs[(j, 0)] = -self.q_s[j];
@@ -112,7 +138,7 @@ impl Admm {
             rhs[(n + r, 0)] = self.b_s[i];
         }
         let mut sol = rhs.clone();
-        lu.solve_in_place(sol.as_mut());
+        lu_solve(&mut sol);
         let mut res = Mat::<f64>::zeros(dim, 1);
         for _ in 0..REFINE {
             // res = rhs - K0 sol, K0 the matrix without the +-delta.
@@ -121,7 +147,7 @@ impl Admm {
                 let row: f64 = (0..dim).map(|j| kkt[(i, j)] * sol[(j, 0)]).sum();
                 res[(i, 0)] = rhs[(i, 0)] - (row - delta * sol[(i, 0)]);
             }
-            lu.solve_in_place(res.as_mut());
+            lu_solve(&mut res);
             for i in 0..dim {
                 sol[(i, 0)] += res[(i, 0)];
             }
