@@ -14,8 +14,9 @@
 //! is detected from the duals' change (a Farkas certificate), and rho
 //! follows the ratio of the residuals. A solve that is not done after
 //! `polish_after` iterations is polished (OSQP's polishing, in
-//! [`polish`]): one KKT solve on the guessed active set, kept only when it
-//! passes the same termination test.
+//! [`polish`]): a KKT solve on the guessed active set (and up to two
+//! corrections of the guess), kept only when it passes the same
+//! termination test.
 
 mod polish;
 mod rows;
