@@ -27,8 +27,9 @@ use crate::mpc_admm::{GroupedRows, RowMatrix};
 #[derive(Debug)]
 pub struct DenseIpm {
     n: usize,
-    /// P, row-major n x n.
+    /// P, row-major n x n, and as a matrix.
     p: Vec<f64>,
+    p_mat: Mat<f64>,
     a: GroupedRows,
     /// Tolerance (see the module's doc).
     pub eps: f64,
@@ -41,19 +42,34 @@ impl DenseIpm {
     pub fn new(p: &Mat<f64>, a: &RowMatrix) -> Self {
         let n = p.nrows();
         let a = GroupedRows::new(a.clone());
-        Self { n, p: (0..n * n).map(|k| p[(k / n, k % n)]).collect(), a, eps: 1e-8, max_iter: 60 }
+        Self {
+            n,
+            p: (0..n * n).map(|k| p[(k / n, k % n)]).collect(),
+            p_mat: p.clone(),
+            a,
+            eps: 1e-8,
+            max_iter: 60,
+        }
     }
 
     /// K = P + A' diag(w) A + reg I (sequential: a frame's solve runs on
     /// the control thread, next to the rest of the loop).
     fn reduced(&self, w: &[f64], reg: f64) -> Mat<f64> {
         let n = self.n;
-        let mut k = Mat::from_fn(n, n, |i, j| self.p[i * n + j] + if i == j { reg } else { 0.0 });
+        let mut k = self.p_mat.clone();
+        for j in 0..n {
+            k[(j, j)] += reg;
+        }
         let sw: Vec<f64> = w.iter().map(|v| v.sqrt()).collect();
         for g in &self.a.groups {
             let nc = g.cols.len();
             let rows = g.block.nrows();
-            let b = Mat::from_fn(rows, nc, |r, c| g.block[(r, c)] * sw[g.first_row + r]);
+            // The block with its rows scaled by sqrt(w), column by column.
+            let mut b = g.block.clone();
+            let sw_g = &sw[g.first_row..g.first_row + rows];
+            for c in 0..nc {
+                b.col_as_slice_mut(c).iter_mut().zip(sw_g).for_each(|(v, s)| *v *= s);
+            }
             let mut btb = Mat::<f64>::zeros(nc, nc);
             matmul(btb.as_mut(), Accum::Replace, b.transpose(), b.as_ref(), 1.0, Par::Seq);
             for (c1, &j1) in g.cols.iter().enumerate() {
