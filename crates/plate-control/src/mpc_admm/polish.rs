@@ -3,8 +3,10 @@
 //! (row i when b_i - z_i < y_i, scaled), solve the equality-constrained
 //! QP on them, one regularized KKT system
 //!
-//!     [P + delta I   A_act'  ] [x]   [-q   ]
-//!     [A_act        -delta I ] [y] = [b_act]
+//! ```text
+//! [P + delta I   A_act'  ] [x]   [-q   ]
+//! [A_act        -delta I ] [y] = [b_act]
+//! ```
 //!
 //! refined against the unregularized one, and accept the result only when
 //! it passes the solver's own termination test (primal and dual residuals
