@@ -3,6 +3,8 @@
 
 #![allow(dead_code)] // each test file uses its own part
 
+pub mod qp;
+
 use plate_control::{ControllerFile, TruePlant};
 use plate_model::{PerPatch, Scenario, Setpoint};
 
