@@ -82,11 +82,12 @@ impl ClockSync {
             let mut lag: Vec<f64> = self.pairs.iter().map(|&(r, c)| c - b0 * r).collect();
             lag.sort_unstable_by(f64::total_cmp);
             let cut = lag[lag.len() / 2];
-            let fast = || self.pairs.iter().filter(|&&(r, c)| c - b0 * r >= cut);
-            let n = fast().count() as f64;
-            let (mr, mc) = fast().fold((0.0, 0.0), |(a, b), &(r, c)| (a + r / n, b + c / n));
+            let fast: Vec<(f64, f64)> =
+                self.pairs.iter().copied().filter(|&(r, c)| c - b0 * r >= cut).collect();
+            let n = fast.len() as f64;
+            let (mr, mc) = fast.iter().fold((0.0, 0.0), |(a, b), &(r, c)| (a + r / n, b + c / n));
             let (mut srr, mut src) = (0.0, 0.0);
-            for &(r, c) in fast() {
+            for &(r, c) in &fast {
                 srr += (r - mr) * (r - mr);
                 src += (r - mr) * (c - mc);
             }

@@ -265,7 +265,6 @@ impl Hub {
     fn update(&mut self) {
         let Some((f, sd, rg)) = self.pending.take() else { return };
         self.last_update = Some(Instant::now());
-        let rows = std::mem::take(&mut self.pending_rows);
         let figures = self.figures(&f, sd, rg);
         let images = self.images(&f);
         let watched = {
@@ -279,7 +278,7 @@ impl Hub {
         };
         if watched {
             self.broadcast(&Out::Text {
-                json: json!({"type": "frames", "rows": rows, "f": figures}).to_string(),
+                json: json!({"type": "frames", "rows": self.pending_rows, "f": figures}).to_string(),
                 droppable: true,
             });
             if let Some((cam, twin)) = images {
@@ -289,7 +288,6 @@ impl Hub {
                 }
             }
         }
-        self.pending_rows = rows;
         self.pending_rows.clear();
         self.give_back(f);
     }
