@@ -1,16 +1,31 @@
-//! `--dashboard`: what the live page costs the detector. A faulty 600-s
-//! recording (`twin run`) is replayed in process at 40x through the
-//! pipeline with whole frames, with no dashboard, and with the dashboard
-//! and 0, 1 and 5 viewers (threads that upgrade to the WebSocket and read
-//! everything), and with 5 reading viewers plus a stalled one (it upgrades
-//! and never reads), rounds interleaved; the pipeline's own per-frame
-//! times (detector + observer hand-off, `Pipeline::frame_times`) give p50
-//! and p99. Each round's p99 is divided by the no-dashboard p99 of the
-//! same round (the machine's load drifts between rounds); the table gives
-//! the median ratio over the rounds and its range.
+//! `--dashboard`: what the live page costs the detector. A 1200-s
+//! recording (`twin run`: a +8 K step, no fault) is replayed in process at
+//! 40x through the pipeline with whole frames, with the dashboard and 0, 1
+//! or 5 viewers (threads that upgrade to the WebSocket and read
+//! everything), or 5 reading viewers plus a stalled one (it upgrades and
+//! never reads), and with 1 viewer and every frame handed over whole (as
+//! before the page took most frames as rows: `Observer::wants_snapshot`).
+//!
+//! Within each replay the frames go in blocks of [`BLOCK`]: in an "on"
+//! block the pipeline hands every frame to the page, in an "off" block it
+//! has no observer (the page's threads and the viewers then idle); the
+//! order of the two blocks of each pair is drawn per pair, and the first
+//! [`SETTLE`] frames of every block (while the page's last update drains)
+//! are not counted. The pipeline's own per-frame times (detector +
+//! observer hand-off, `Pipeline::frame_times`) are pooled per arm. Why
+//! pairs of blocks a third of a second long rather than whole replays with
+//! and without the page: on this machine a replay's median frame time
+//! moves by a factor of up to 4 from one replay to the next, seconds
+//! apart, with nothing else running (the host's other guests), far more
+//! than the 10 % to be judged; within a pair both arms see the same
+//! host. The first configuration, "no dashboard", runs the same blocks
+//! with no page at all in either arm: its ratio is what the method gives
+//! when there is nothing to find. No fault in the recording: an alarm's
+//! isolation makes a few dozen frames 10-100 times slower, all within a
+//! block or two, and which arm draws those blocks would set its p99.
 
 use crate::Res;
-use plate_live::{Control, Pipeline, ReplaySource, Speed};
+use plate_live::{Event, FrameTimes, Observer, Pipeline, ReplaySource};
 use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::path::Path;
@@ -30,14 +45,9 @@ dt_s = 0.25
 [camera]
 noise_std_k = 0.05
 [run]
-duration_s = 600.0
+duration_s = 1200.0
 [controller]
 setpoints = [{ t_s = 0.0, offset_k = 8.0 }]
-[[faults]]
-kind = "peltier_open"
-channel = 10
-t_start_s = 200.0
-t_end_s = 320.0
 "#;
 
 /// A viewer reading (and discarding) everything the server sends.
@@ -77,9 +87,52 @@ fn stalled_viewer(addr: &str) -> Res<TcpStream> {
     Ok(s)
 }
 
-/// One replay; viewers None: no dashboard; `stalled`: one more viewer that
-/// never reads. Returns (p50 s, p99 s, bytes the reading viewers read).
-fn round(rec_path: &Path, viewers: Option<usize>, stalled: bool, speed: f64) -> Res<(f64, f64, u64)> {
+/// Frames per block.
+pub const BLOCK: usize = 96;
+/// Frames at the start of each block not counted: at 40x (2.9 ms a frame)
+/// 69 ms, longer than the hub's update period and poll together (50 ms).
+pub const SETTLE: usize = 24;
+
+/// Whether block `b` is an "on" block: the pair's order drawn from its
+/// number (SplitMix64's finalizer).
+fn block_on(b: usize, seed: u64) -> bool {
+    let mut z = (b as u64 / 2).wrapping_add(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z & 1 == 0) == b.is_multiple_of(2)
+}
+
+/// The dashboard's sink asked for every frame whole: the hand-off as it
+/// was before rows.
+struct EveryFrameWhole(twin_dashboard::DashboardSink);
+
+impl Observer for EveryFrameWhole {
+    fn wants_pixels(&self) -> bool {
+        self.0.wants_pixels()
+    }
+    fn observe(&mut self, ev: plate_live::Observed) {
+        self.0.observe(ev);
+    }
+    fn spare_snapshot(&mut self) -> Option<Box<plate_live::FrameSnapshot>> {
+        self.0.spare_snapshot()
+    }
+}
+
+/// One configuration: viewers (None: no dashboard), a stalled viewer too,
+/// every frame whole.
+struct Config {
+    name: &'static str,
+    viewers: Option<usize>,
+    stalled: bool,
+    whole: bool,
+}
+
+/// One replay with the page on in half the blocks; viewers None: no
+/// dashboard in either arm. Returns the on and off frame times and the
+/// bytes the reading viewers read.
+fn paired(rec_path: &Path, c: &Config, speed: f64, seed: u64) -> Res<([FrameTimes; 2], u64)> {
+    let (viewers, stalled) = (c.viewers, c.stalled);
     let rec = plate_io::RecordingReader::open(rec_path)?;
     let mapping = plate_live::mapping_from_meta(&rec.meta().camera);
     let rig = plate_model::RigParams::default();
@@ -88,7 +141,7 @@ fn round(rec_path: &Path, viewers: Option<usize>, stalled: bool, speed: f64) -> 
     let stop = Arc::new(AtomicBool::new(false));
     let bytes = Arc::new(AtomicU64::new(0));
     let mut threads = Vec::new();
-    let mut sink = None;
+    let mut observer: Option<Box<dyn Observer>> = None;
     // The stalled viewer's socket lives (unread) until the replay ends.
     let mut keep: Option<TcpStream> = None;
     if let Some(n) = viewers {
@@ -122,26 +175,54 @@ fn round(rec_path: &Path, viewers: Option<usize>, stalled: bool, speed: f64) -> 
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        sink = Some(s);
+        observer = Some(if c.whole { Box::new(EveryFrameWhole(s)) } else { Box::new(s) });
         keep = stalled;
     }
     let mut src = ReplaySource::new(rec, pixels, true, dropout_s)?;
     let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), None);
-    if let Some(s) = sink {
-        pipe.set_observer(Box::new(s));
+    let mut arms: [FrameTimes; 2] = Default::default(); // [on, off]
+    let (mut block, mut in_block) = (0usize, 0usize);
+    let mut on = block_on(0, seed);
+    if on && let Some(o) = observer.take() {
+        pipe.set_observer(o);
     }
-    let flag = AtomicBool::new(false);
-    let mut quiet = |_: &plate_live::StatusLine| {};
-    let mut ctl = Control { stop: &flag, duration_s: None, status_every: None, on_status: &mut quiet };
-    plate_live::run_replay(&mut src, &mut pipe, Speed::Factor(speed), &mut ctl)?;
-    let ft = pipe.frame_times().clone();
+    let (wall0, mut t0) = (Instant::now(), None);
+    while let Some(ev) = src.next_event()? {
+        let t = ev.t_s();
+        let due = plate_live::replay::paced_due(wall0, t, *t0.get_or_insert(t), speed)?;
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+        let frame = matches!(ev, Event::Frame(_));
+        pipe.handle(ev)?;
+        if !frame {
+            continue;
+        }
+        in_block += 1;
+        if in_block == SETTLE {
+            drop(pipe.take_frame_times());
+        } else if in_block == BLOCK {
+            arms[usize::from(!on)].merge(&pipe.take_frame_times());
+            (block, in_block) = (block + 1, 0);
+            on = block_on(block, seed);
+            if on {
+                if let Some(o) = observer.take() {
+                    pipe.set_observer(o);
+                }
+            } else if let Some(o) = pipe.take_observer() {
+                observer = Some(o);
+            }
+        }
+    }
     drop(pipe);
+    drop(observer);
     drop(keep);
     stop.store(true, Ordering::Relaxed);
     for t in threads {
         let _ = t.join();
     }
-    Ok((ft.quantile_s(0.5), ft.quantile_s(0.99), bytes.load(Ordering::Relaxed)))
+    Ok((arms, bytes.load(Ordering::Relaxed)))
 }
 
 /// Runs the comparison and prints a markdown table.
@@ -163,55 +244,66 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         return Err(format!("{} run failed", twin.display()).into());
     }
     let speed = 40.0;
-    let configs: [(&str, Option<usize>, bool); 5] = [
-        ("no dashboard", None, false),
-        ("dashboard, 0 viewers", Some(0), false),
-        ("1 viewer", Some(1), false),
-        ("5 viewers", Some(5), false),
-        ("5 viewers + 1 stalled", Some(5), true),
+    let cfg = |name, viewers, stalled, whole| Config { name, viewers, stalled, whole };
+    let configs = [
+        cfg("no dashboard (both arms)", None, false, false),
+        cfg("dashboard, 0 viewers", Some(0), false, false),
+        cfg("1 viewer", Some(1), false, false),
+        cfg("5 viewers", Some(5), false, false),
+        cfg("5 viewers + 1 stalled", Some(5), true, false),
+        cfg("1 viewer, every frame whole (before)", Some(1), false, true),
     ];
-    let reps = std::env::var("PLATE_BENCH_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(if quick {
-        1
-    } else {
-        5
-    });
-    let mut results: Vec<Vec<(f64, f64, u64)>> = vec![Vec::new(); configs.len()];
-    for rep in 0..reps {
-        for (i, (name, v, stalled)) in configs.iter().enumerate() {
-            let r = round(&rec, *v, *stalled, speed)?;
+    let rounds: usize = std::env::var("PLATE_BENCH_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(if quick { 1 } else { 5 });
+    let n = configs.len();
+    let mut pooled: Vec<[FrameTimes; 2]> = (0..n).map(|_| Default::default()).collect();
+    let mut per_run: Vec<Vec<f64>> = vec![Vec::new(); n];
+    let mut mb = vec![0u64; n];
+    for round in 0..rounds {
+        for j in 0..n {
+            let i = (round + j) % n;
+            let name = configs[i].name;
+            let ([a_on, a_off], bytes) = paired(&rec, &configs[i], speed, (round * n + i) as u64)?;
+            let r = a_on.quantile_s(0.99) / a_off.quantile_s(0.99);
             eprintln!(
-                "round {rep} {name}: p50 {:.1} us, p99 {:.1} us, viewers read {} MB",
-                r.0 * 1e6,
-                r.1 * 1e6,
-                r.2 / 1_000_000
+                "round {round} {name}: on p50 {:.2} p99 {:.2} us, off p50 {:.2} p99 {:.2} us, p99 on/off {r:.3}, viewers read {} MB",
+                a_on.quantile_s(0.5) * 1e6,
+                a_on.quantile_s(0.99) * 1e6,
+                a_off.quantile_s(0.5) * 1e6,
+                a_off.quantile_s(0.99) * 1e6,
+                bytes / 1_000_000
             );
-            results[i].push(r);
+            per_run[i].push(r);
+            pooled[i][0].merge(&a_on);
+            pooled[i][1].merge(&a_off);
+            mb[i] = mb[i].max(bytes);
         }
     }
-    // Median over rounds of each figure.
-    let med = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     println!(
-        "| configuration | per-frame p50, us | per-frame p99, us | p99 / no dashboard (same round): median [min, max] | MB read by viewers |"
+        "| configuration | page on: p50, us | p99, us | page off: p50, us | p99, us | p99 on / off, pooled | per replay: min .. max | MB read by viewers |"
     );
-    println!("|---|---|---|---|---|");
-    for (i, (name, _, _)) in configs.iter().enumerate() {
-        let p50 = med(&mut results[i].iter().map(|r| r.0).collect());
-        let p99 = med(&mut results[i].iter().map(|r| r.1).collect());
-        let mut ratios: Vec<f64> = results[i].iter().zip(&results[0]).map(|(r, b)| r.1 / b.1).collect();
-        let ratio = med(&mut ratios);
-        let (lo, hi) = (ratios[0], ratios[ratios.len() - 1]);
-        let mb = results[i].iter().map(|r| r.2).max().unwrap_or(0) as f64 / 1e6;
+    println!("|---|---|---|---|---|---|---|---|");
+    for (i, Config { name, .. }) in configs.iter().enumerate() {
+        let [on, off] = &pooled[i];
+        let mut per = per_run[i].clone();
+        per.sort_by(f64::total_cmp);
         println!(
-            "| {name} | {:.1} | {:.1} | {ratio:.3} [{lo:.3}, {hi:.3}] | {mb:.0} |",
-            p50 * 1e6,
-            p99 * 1e6
+            "| {name} | {:.2} | {:.2} | {:.2} | {:.2} | {:.3} | {:.3} .. {:.3} | {:.0} |",
+            on.quantile_s(0.5) * 1e6,
+            on.quantile_s(0.99) * 1e6,
+            off.quantile_s(0.5) * 1e6,
+            off.quantile_s(0.99) * 1e6,
+            on.quantile_s(0.99) / off.quantile_s(0.99),
+            per[0],
+            per[per.len() - 1],
+            mb[i] as f64 / 1e6
         );
     }
     println!(
-        "\n(600 s recording, 5220 frames, replayed at {speed}x, 12x12 shadow grid; median of {reps} interleaved rounds; times are the pipeline's frame times, buckets at most 1.6 % wide)"
+        "\n({} frames counted per arm and configuration from {rounds} replays of a 1200-s recording at {speed}x, 12x12 shadow grid, in blocks of {BLOCK} frames with the first {SETTLE} of each not counted; times are the pipeline's frame times, buckets at most 1.6 % wide)",
+        pooled[0][0].count()
     );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())

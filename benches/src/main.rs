@@ -65,8 +65,9 @@ usage: plate-benches [--quick] [--cases 1,2,3,4,5] [--out FILE] [--no-build]
   --solver-timing  only the solver's own timings (Crank-Nicolson 80x80 next to a plain faer
                Cholesky solve; the reduced model's 30-minute loop on 40x40 and 80x80), printed
 
-  --dashboard  only the live page's cost to the detector: per-frame p50/p99 with no dashboard
-               and with 0, 1 and 5 viewers (needs target/release/twin), printed
+  --dashboard  only the live page's cost to the detector: per-frame p50/p99 with the page on
+               and off in alternate blocks of each replay, 0, 1 and 5 viewers, and a null
+               (no page in either arm) (needs target/release/twin), printed
   --mpc        only the MPC's step time (filter + QP) p50/p99 over a 30-minute closed loop,
                next to the LQI's in the same run, printed (--quick: 5 minutes)
   --calib      only `twin calibrate`'s time on a 20-minute recording (defaults, and --pixels

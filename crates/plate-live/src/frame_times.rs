@@ -91,6 +91,16 @@ impl FrameTimes {
     pub fn max_s(&self) -> f64 {
         self.max_s
     }
+
+    /// Adds `other`'s times to these (as if every frame had been timed here):
+    /// for pooling runs interleaved with others.
+    pub fn merge(&mut self, other: &FrameTimes) {
+        for (a, b) in self.buckets.iter_mut().zip(&other.buckets) {
+            *a += b;
+        }
+        self.n += other.n;
+        self.max_s = self.max_s.max(other.max_s);
+    }
 }
 
 #[cfg(test)]
@@ -147,6 +157,26 @@ mod tests {
         }
         let r = b.quantile_s(0.99) / a.quantile_s(0.99);
         assert!((r - 1.1).abs() < 0.02, "ratio {r}");
+    }
+
+    #[test]
+    fn merged_times_give_the_quantiles_of_the_pooled_times() {
+        let (mut a, mut b, mut all) = (FrameTimes::default(), FrameTimes::default(), FrameTimes::default());
+        for k in 0..3000u64 {
+            let t = 1e-6 * (1.0 + (k.wrapping_mul(2_654_435_761) % 997) as f64);
+            if k % 3 == 0 {
+                a.add(t)
+            } else {
+                b.add(t)
+            }
+            all.add(t);
+        }
+        a.merge(&b);
+        assert_eq!(a.count(), 3000);
+        assert_eq!(a.max_s(), all.max_s());
+        for q in [0.1, 0.5, 0.99] {
+            assert_eq!(a.quantile_s(q), all.quantile_s(q), "q {q}");
+        }
     }
 
     #[test]

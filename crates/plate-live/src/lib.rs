@@ -48,7 +48,7 @@ pub mod session;
 pub use clock::ClockSync;
 pub use frame_times::FrameTimes;
 pub use live::{LiveOptions, ScenarioDriver, run_active, run_passive};
-pub use observe::{FrameSnapshot, LinkState, Observed, Observer};
+pub use observe::{FrameRow, FrameSnapshot, LinkState, Observed, Observer};
 pub use pipeline::{Counters, Event, FrameInput, Pipeline, StatusLine};
 pub use replay::{ReplaySource, Speed, run_replay};
 pub use session::{ExitStop, SessionRecorder};

@@ -67,6 +67,25 @@ pub enum Observed {
     },
     /// An alarm line (the same object as the JSON line).
     Alarm(Alarm),
+    /// A frame the observer did not want whole ([`Observer::wants_snapshot`]).
+    Row(FrameRow),
+}
+
+/// A frame in brief: what a history row needs (the points, the prediction
+/// and the image for the plate's uniformity), a third of a snapshot's
+/// bytes and nothing copied on the heap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRow {
+    /// Camera time, s.
+    pub t_s: f64,
+    /// Frames handed to the detector so far, this one included (`Counters::frames`).
+    pub frames: u64,
+    /// Measured at the 16 points, deg C.
+    pub points_c: [f32; N_PATCHES],
+    /// The twin's prediction at the points, deg C.
+    pub predicted_c: [f32; N_PATCHES],
+    /// The whole image, row-major counts (when the observer asked for pixels).
+    pub pixels: Option<Vec<u16>>,
 }
 
 impl FrameSnapshot {
@@ -102,5 +121,14 @@ pub trait Observer: Send {
     /// the observer. None (the default): the pipeline allocates one.
     fn spare_snapshot(&mut self) -> Option<Box<FrameSnapshot>> {
         None
+    }
+    /// Whether the frame being handed over should come whole
+    /// ([`Observed::Frame`]) rather than as an [`Observed::Row`]. Every
+    /// snapshot is written on the pipeline's thread and read on the
+    /// observer's, so its cache lines cross between cores: an observer
+    /// that shows the latest frame only now and then (the dashboard, 25
+    /// times a second) asks for few. Default: every frame.
+    fn wants_snapshot(&mut self) -> bool {
+        true
     }
 }

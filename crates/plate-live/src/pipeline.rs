@@ -4,7 +4,7 @@
 
 use crate::LiveError;
 use crate::frame_times::FrameTimes;
-use crate::observe::{FrameSnapshot, LinkState, Observed, Observer};
+use crate::observe::{FrameRow, FrameSnapshot, LinkState, Observed, Observer};
 use crate::session::SessionRecorder;
 use plate_fdi::{Alarm, AlarmEvent, Detector};
 use plate_model::N_PATCHES;
@@ -160,6 +160,12 @@ impl Pipeline {
         self.observer = Some(observer);
     }
 
+    /// Takes the observer off: the frames after are handed to nobody (the
+    /// dashboard's cost bench alternates blocks of frames with and without it).
+    pub fn take_observer(&mut self) -> Option<Box<dyn Observer>> {
+        self.observer.take()
+    }
+
     /// Whether the sources should pass whole frames (a recording or a viewer wants them).
     pub fn wants_pixels(&self) -> bool {
         self.recorder.is_some() || self.observer.as_ref().is_some_and(|o| o.wants_pixels())
@@ -216,6 +222,11 @@ impl Pipeline {
     /// Per-frame processing times so far.
     pub fn frame_times(&self) -> &FrameTimes {
         &self.frame_times
+    }
+
+    /// The per-frame processing times so far, leaving none (to time blocks of frames apart).
+    pub fn take_frame_times(&mut self) -> FrameTimes {
+        std::mem::take(&mut self.frame_times)
     }
 
     /// The counters.
@@ -306,6 +317,16 @@ impl Pipeline {
     /// not copied; the snapshot one the observer handed back, if any).
     fn observe_frame(&mut self, f: FrameInput) {
         let Some(o) = &mut self.observer else { return };
+        if !o.wants_snapshot() {
+            o.observe(Observed::Row(FrameRow {
+                t_s: f.t_s,
+                frames: self.counters.frames,
+                points_c: f.points_c.map(|v| v as f32),
+                predicted_c: self.det.predicted_c().map(|v| v as f32),
+                pixels: f.pixels,
+            }));
+            return;
+        }
         let s = self.det.status();
         let mut snap = o.spare_snapshot().unwrap_or_else(|| Box::new(FrameSnapshot::blank()));
         let twin_coords = self.det.twin_coords().map(|z| {

@@ -115,8 +115,11 @@ pub struct Hub {
     last_update: Option<Instant>,
     /// Rows of the frames since the last update.
     pending_rows: Vec<Row>,
-    /// The latest frame not yet sent, with its uniformity (sd, range).
+    /// The latest frame that came whole and is not yet sent, with its uniformity (sd, range).
     pending: Option<(Box<FrameSnapshot>, f64, f64)>,
+    /// The latest frame's camera time and the runner's frame count then
+    /// (whole or a row): the figures' `t` and `frames` are kept to it.
+    latest: (f64, u64),
     /// Where snapshots go when done with, for the runner to fill again.
     spares: SyncSender<Box<FrameSnapshot>>,
     /// (wall, camera time) of recent frames, for the frame rates.
@@ -148,6 +151,7 @@ impl Hub {
             last_update: None,
             pending_rows: Vec::new(),
             pending: None,
+            latest: (f64::NAN, 0),
             spares,
             recent: VecDeque::new(),
             twin_buf: Vec::new(),
@@ -214,37 +218,50 @@ impl Hub {
                 self.frame(f);
                 self.update_if_due();
             }
+            Observed::Row(r) => {
+                self.latest = (r.t_s, r.frames);
+                self.row(r.t_s, r.points_c, r.predicted_c, r.pixels.as_deref());
+                self.update_if_due();
+            }
         }
     }
 
-    /// Takes in one frame: its row of the history, and it becomes the latest.
+    /// Takes in one frame whole: its row of the history, and it becomes the latest.
     fn frame(&mut self, f: Box<FrameSnapshot>) {
+        self.latest = (f.t_s, f.counters.frames);
+        let (m, p) = (f.points_c.map(|v| v as f32), f.predicted_c.map(|v| v as f32));
+        let (sd, rg) = self.row(f.t_s, m, p, f.pixels.as_deref());
+        if let Some((old, ..)) = self.pending.replace((f, sd, rg)) {
+            self.give_back(old);
+        }
+    }
+
+    /// One frame's row of the history (every frame, whole or in brief);
+    /// returns the plate's uniformity (sd, max - min), K.
+    fn row(
+        &mut self,
+        t: f64,
+        m: [f32; N_PATCHES],
+        p: [f32; N_PATCHES],
+        pixels: Option<&[u16]>,
+    ) -> (f64, f64) {
         let now = Instant::now();
-        self.recent.push_back((now, f.t_s));
+        self.recent.push_back((now, t));
         while self.recent.front().is_some_and(|(w, _)| now.duration_since(*w) > Duration::from_secs(3)) {
             self.recent.pop_front();
         }
-        let (sd, rg) =
-            f.pixels.as_deref().map_or((f64::NAN, f64::NAN), |px| uniformity(px, &self.plate_mask));
-        let row = Row {
-            t: f.t_s,
-            m: f.points_c.map(|v| v as f32),
-            p: f.predicted_c.map(|v| v as f32),
-            sd: sd as f32,
-            rg: rg as f32,
-        };
+        let (sd, rg) = pixels.map_or((f64::NAN, f64::NAN), |px| uniformity(px, &self.plate_mask));
+        let row = Row { t, m, p, sd: sd as f32, rg: rg as f32 };
         {
             let mut s = self.lock();
             s.frames += 1;
             s.history.push_back(row.clone());
-            while s.history.front().is_some_and(|r| r.t < f.t_s - HISTORY_S) {
+            while s.history.front().is_some_and(|r| r.t < t - HISTORY_S) {
                 s.history.pop_front();
             }
         }
         self.pending_rows.push(row);
-        if let Some((old, ..)) = self.pending.replace((f, sd, rg)) {
-            self.give_back(old);
-        }
+        (sd, rg)
     }
 
     /// Hands a snapshot back to the runner (its pixels freed here); when
@@ -263,10 +280,24 @@ impl Hub {
     /// Sends what came since the last update: the rows, the latest frame's
     /// figures (also kept for `/api/status` and late joiners) and images.
     fn update(&mut self) {
-        let Some((f, sd, rg)) = self.pending.take() else { return };
+        let latest = self.pending.take();
+        if latest.is_none() && self.pending_rows.is_empty() {
+            return;
+        }
+        let (mut figures, images) = match &latest {
+            Some((f, sd, rg)) => (self.figures(f, *sd, *rg), self.images(f)),
+            // Only rows since the last update (the runner sends a frame
+            // whole at most every UPDATE_EVERY): the last figures again.
+            None => match self.lock().last.clone() {
+                Some(last) => (last, None),
+                None => return,
+            },
+        };
+        // The status's time and frame count are the latest frame's, whole
+        // or not (the rest is the last whole frame's, at most an update old).
+        figures["t"] = json!(self.latest.0);
+        figures["frames"] = json!(self.latest.1);
         self.last_update = Some(Instant::now());
-        let figures = self.figures(&f, sd, rg);
-        let images = self.images(&f);
         let watched = {
             let mut s = self.lock();
             s.last = Some(figures.clone());
@@ -289,7 +320,9 @@ impl Hub {
             }
         }
         self.pending_rows.clear();
-        self.give_back(f);
+        if let Some((f, ..)) = latest {
+            self.give_back(f);
+        }
     }
 
     /// The frame's figures: what the page's status, strip charts and CUSUM bars show.
@@ -434,6 +467,72 @@ mod tests {
         assert!((rg - 0.2).abs() < 1e-9, "{rg}");
         assert!((sd - (0.02f64 / 3.0).sqrt() * 1.0).abs() < 1e-9, "{sd}");
         assert!(uniformity(&px, &[false; 4]).0.is_nan());
+    }
+
+    /// Rows (frames in brief) fill the history like whole frames; an
+    /// update with only rows since the last sends them with the last
+    /// figures, so the page's charts miss no frame.
+    #[test]
+    fn rows_fill_the_history_and_go_out_with_the_last_figures() {
+        use crate::{Geometry, SessionFacts};
+        use plate_live::FrameRow;
+        let facts = SessionFacts {
+            mode: "replay".into(),
+            source: "test".into(),
+            params: None,
+            speed: None,
+            grid: "8x8".into(),
+            geometry: Geometry {
+                width: 80,
+                height: 60,
+                plate_corners_px: [[14.0, 58.0], [66.0, 6.0]],
+                points_px: vec![[20.5, 51.5]; 16],
+            },
+            setpoints_c: None,
+        };
+        let shared = Arc::new(Mutex::new(Shared::default()));
+        let viewer = Arc::new(ViewerQueue::default());
+        shared.lock().unwrap_or_else(|e| e.into_inner()).viewers.push(Arc::clone(&viewer));
+        let (spare_tx, _spares) = std::sync::mpsc::sync_channel(4);
+        let mut hub = Hub::new(Arc::clone(&shared), Arc::new(facts), Arc::default(), None, spare_tx);
+        let whole = FrameSnapshot { t_s: 0.0, pixels: Some(vec![30_315; 4800]), ..FrameSnapshot::blank() };
+        hub.handle(Observed::Frame(Box::new(whole)));
+        for k in 1..=10 {
+            hub.handle(Observed::Row(FrameRow {
+                t_s: f64::from(k) * 0.115,
+                frames: 1 + k as u64,
+                points_c: [31.0; N_PATCHES],
+                predicted_c: [30.5; N_PATCHES],
+                pixels: Some(vec![30_415; 4800]),
+            }));
+        }
+        hub.update();
+        {
+            let s = shared.lock().unwrap_or_else(|e| e.into_inner());
+            assert_eq!((s.frames, s.history.len()), (11, 11));
+            assert_eq!((s.history[10].m, s.history[10].p), ([31.0; N_PATCHES], [30.5; N_PATCHES]));
+            assert!(s.history[10].rg.abs() < 1e-6, "a uniform image: {}", s.history[10].rg);
+        }
+        let (mut rows, mut texts, mut last) = (0, 0, Value::Null);
+        while let Some(m) = viewer.pop() {
+            if let Out::Text { json, .. } = m {
+                let v: Value = serde_json::from_str(&json).unwrap_or_default();
+                assert_eq!(v["type"], "frames", "{v}");
+                rows += v["rows"].as_array().map_or(0, Vec::len);
+                // The figures are the last whole frame's (its phase), with the
+                // latest row's time and frame count.
+                assert_eq!(v["f"]["phase"], "warmup", "{v}");
+                last = v;
+                texts += 1;
+            }
+        }
+        assert_eq!(
+            (last["f"]["t"].as_f64(), last["f"]["frames"].as_u64()),
+            (Some(10.0 * 0.115), Some(11)),
+            "{last}"
+        );
+        assert_eq!(rows, 11, "every frame's row went out ({texts} updates)");
+        assert!(texts >= 2, "the rows after the whole frame went in an update of their own");
     }
 
     #[test]

@@ -5,6 +5,9 @@
 //! [`DashboardSink`], the [`plate_live::Observer`] the pipeline is given.
 //! The sink only `try_send`s into a bounded channel: when the hub falls
 //! behind, events are dropped and counted, and the detector never waits.
+//! It takes one frame whole per update period and the others in brief
+//! (rows: points, prediction, image), so that the detector's thread writes
+//! little for the page ([`DashboardSink`]'s `wants_snapshot`).
 //! Each viewer has its own bounded queue that drops the oldest frame
 //! ([`viewer`]); a viewer joining late gets the session facts, every alarm,
 //! the last 30 min of point history and the latest images ([`hub`]).
@@ -100,6 +103,8 @@ pub struct DashboardSink {
     dropped: Arc<AtomicU64>,
     /// Snapshots the hub is done with (their buffers reused).
     spares: Receiver<Box<FrameSnapshot>>,
+    /// When the last frame went whole (the others go as rows).
+    last_whole: Option<std::time::Instant>,
 }
 
 impl DashboardSink {
@@ -137,6 +142,19 @@ impl Observer for DashboardSink {
 
     fn spare_snapshot(&mut self) -> Option<Box<FrameSnapshot>> {
         self.spares.try_recv().ok()
+    }
+
+    /// A frame whole when the page's next update may show it (one every
+    /// [`hub::UPDATE_EVERY`] at most); the frames between go as rows, for
+    /// the history: at the camera's 8.7 Hz every frame goes whole, in a
+    /// 40x replay (350 frames a second) one in 14.
+    fn wants_snapshot(&mut self) -> bool {
+        let now = std::time::Instant::now();
+        let due = self.last_whole.is_none_or(|t| now.duration_since(t) >= hub::UPDATE_EVERY);
+        if due {
+            self.last_whole = Some(now);
+        }
+        due
     }
 }
 
@@ -178,7 +196,7 @@ impl Dashboard {
                 runtime.block_on(server::serve(listener, state))
             })
             .map_err(DashboardError::Start)?;
-        Ok((Dashboard { addr: local, shared }, DashboardSink { tx, dropped, spares }))
+        Ok((Dashboard { addr: local, shared }, DashboardSink { tx, dropped, spares, last_whole: None }))
     }
 
     /// The address it listens on (the port the system chose for `:0`).
