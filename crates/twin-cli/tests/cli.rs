@@ -210,3 +210,36 @@ fn calibrate_recovers_conductivity_from_a_recording_and_run_accepts_the_fit() {
         .failure()
         .stderr(predicate::str::contains("wobble"));
 }
+
+/// `twin control design --disturbance` reaches the filter's design (the
+/// file's [design] says it, and the gain differs from the default's), and a
+/// drift the filter cannot use is refused with the key named.
+#[test]
+fn control_design_takes_the_disturbance_drift_and_refuses_a_bad_one() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let design = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        twin()
+            .args(["control", "design", "--scenario", "scenarios/paper-step.toml"])
+            .args(extra)
+            .arg("-o")
+            .arg(&out)
+            .assert()
+            .success();
+        std::fs::read_to_string(out).expect("controller file")
+    };
+    let fast = design("fast.toml", &["--disturbance", "0.02"]);
+    let default = design("default.toml", &[]);
+    assert!(fast.contains("disturbance_w_per_sqrt_s = 0.02"), "{fast}");
+    assert!(default.contains("disturbance_w_per_sqrt_s = 0.002"), "{default}");
+    let kalman = |f: &str| f[f.find("[kalman]").expect("[kalman]")..].to_string();
+    assert_ne!(kalman(&fast), kalman(&default), "the filter's gain ignores --disturbance");
+    twin()
+        .args(["control", "design", "--scenario", "scenarios/paper-step.toml", "--disturbance", "0", "-o"])
+        .arg(dir.path().join("bad.toml"))
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains(
+            "design.disturbance_w_per_sqrt_s` = 0; allowed: a finite value > 0",
+        ));
+}

@@ -78,6 +78,10 @@ pub struct DesignArgs {
     /// Measurement noise the filter assumes, K (default: the scenario camera's noise, at least 0.01).
     #[arg(long)]
     pub noise_k: Option<f64>,
+    /// Drift rate of the per-patch input disturbance the filter assumes, W per sqrt(s):
+    /// larger learns a module's gain error (or a local loss) faster, at more noise in the estimate.
+    #[arg(long, default_value_t = DesignOptions::default().disturbance_w_per_sqrt_s)]
+    pub disturbance: f64,
     /// MPC horizon, blocks (default 30 for --kind mpc).
     #[arg(long)]
     pub horizon: Option<usize>,
@@ -154,6 +158,7 @@ fn design(a: DesignArgs) -> Result<()> {
         q_integral_per_k2_s2: a.q_integral,
         r_per_w2: a.r_power,
         measurement_noise_k: a.noise_k.unwrap_or(scenario.camera.noise_std_k.max(0.01)),
+        disturbance_w_per_sqrt_s: a.disturbance,
         horizon: a.horizon.unwrap_or(if kind == ControllerKind::Mpc { 30 } else { 0 }),
         ..DesignOptions::default()
     };
