@@ -5,10 +5,15 @@
 #![allow(clippy::unwrap_used)]
 
 use plate_fdi::DetectorPhase;
-use plate_live::{Counters, FrameSnapshot, Observed, Observer};
+use plate_live::{Counters, FrameRow, FrameSnapshot, Observed, Observer};
+use plate_model::N_PATCHES;
+use serde_json::Value;
 use std::io::{Read, Write};
 use std::net::TcpStream;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use twin_dashboard::hub::{Hub, Shared};
+use twin_dashboard::viewer::{Out, ViewerQueue};
 use twin_dashboard::{Dashboard, Geometry, SessionFacts};
 
 fn facts() -> SessionFacts {
@@ -161,4 +166,54 @@ fn the_hub_hands_spent_snapshots_back_to_the_sink() {
     }
     assert_eq!(spares.len(), 4, "snapshots that came back");
     assert!(spares.iter().all(|s| s.pixels.is_none()), "a spare still holds its image");
+}
+
+/// Rows (frames in brief) fill the history like whole frames; an
+/// update with only rows since the last sends them with the last
+/// figures, so the page's charts miss no frame.
+#[test]
+fn rows_fill_the_history_and_go_out_with_the_last_figures() {
+    let shared = Arc::new(Mutex::new(Shared::default()));
+    let viewer = Arc::new(ViewerQueue::default());
+    shared.lock().unwrap_or_else(|e| e.into_inner()).viewers.push(Arc::clone(&viewer));
+    let (spare_tx, _spares) = std::sync::mpsc::sync_channel(4);
+    let mut hub = Hub::new(Arc::clone(&shared), Arc::new(facts()), Arc::default(), None, spare_tx);
+    let whole = FrameSnapshot { t_s: 0.0, pixels: Some(vec![30_315; 4800]), ..FrameSnapshot::blank() };
+    hub.handle(Observed::Frame(Box::new(whole)));
+    for k in 1..=10 {
+        hub.handle(Observed::Row(FrameRow {
+            t_s: f64::from(k) * 0.115,
+            frames: 1 + k as u64,
+            points_c: [31.0; N_PATCHES],
+            predicted_c: [30.5; N_PATCHES],
+            pixels: Some(vec![30_415; 4800]),
+        }));
+    }
+    hub.update();
+    {
+        let s = shared.lock().unwrap_or_else(|e| e.into_inner());
+        assert_eq!((s.frames, s.history.len()), (11, 11));
+        assert_eq!((s.history[10].m, s.history[10].p), ([31.0; N_PATCHES], [30.5; N_PATCHES]));
+        assert!(s.history[10].rg.abs() < 1e-6, "a uniform image: {}", s.history[10].rg);
+    }
+    let (mut rows, mut texts, mut last) = (0, 0, Value::Null);
+    while let Some(m) = viewer.pop() {
+        if let Out::Text { json, .. } = m {
+            let v: Value = serde_json::from_str(&json).unwrap_or_default();
+            assert_eq!(v["type"], "frames", "{v}");
+            rows += v["rows"].as_array().map_or(0, Vec::len);
+            // The figures are the last whole frame's (its phase), with the
+            // latest row's time and frame count.
+            assert_eq!(v["f"]["phase"], "warmup", "{v}");
+            last = v;
+            texts += 1;
+        }
+    }
+    assert_eq!(
+        (last["f"]["t"].as_f64(), last["f"]["frames"].as_u64()),
+        (Some(10.0 * 0.115), Some(11)),
+        "{last}"
+    );
+    assert_eq!(rows, 11, "every frame's row went out ({texts} updates)");
+    assert!(texts >= 2, "the rows after the whole frame went in an update of their own");
 }
