@@ -281,11 +281,11 @@ impl Hub {
     /// figures (also kept for `/api/status` and late joiners) and images.
     /// The hub's thread calls it every [`UPDATE_EVERY`] at most, and once at the end.
     pub fn update(&mut self) {
-        let latest = self.pending.take();
-        if latest.is_none() && self.pending_rows.is_empty() {
+        let whole = self.pending.take();
+        if whole.is_none() && self.pending_rows.is_empty() {
             return;
         }
-        let (mut figures, images) = match &latest {
+        let (mut figures, images) = match &whole {
             Some((f, sd, rg)) => (self.figures(f, *sd, *rg), self.images(f)),
             // Only rows since the last update (the runner sends a frame
             // whole at most every UPDATE_EVERY): the last figures again.
@@ -321,7 +321,7 @@ impl Hub {
             }
         }
         self.pending_rows.clear();
-        if let Some((f, ..)) = latest {
+        if let Some((f, ..)) = whole {
             self.give_back(f);
         }
     }
