@@ -126,7 +126,7 @@ pub trait Observer: Send {
     /// ([`Observed::Frame`]) rather than as an [`Observed::Row`]. Every
     /// snapshot is written on the pipeline's thread and read on the
     /// observer's, so its cache lines cross between cores: an observer
-    /// that shows the latest frame only now and then (the dashboard, 25
+    /// that shows the latest frame only now and then (the dashboard, 10
     /// times a second) asks for few. Default: every frame.
     fn wants_snapshot(&mut self) -> bool {
         true

@@ -23,13 +23,15 @@ use std::time::{Duration, Instant};
 pub const HISTORY_S: f64 = 1800.0;
 /// Rows the greeting sends at most (the history is thinned evenly to fit).
 pub const GREETING_ROWS: usize = 3000;
-/// Shortest wall time between two updates sent to viewers (25 per second):
+/// Shortest wall time between two updates sent to viewers (10 per second):
 /// one `frames` message with the rows of every frame since the last update
-/// and the latest frame's figures, then that frame's image pair. A replay
-/// at 40x brings ~350 frames a second; one message each kept the hub, the
+/// and the latest frame's figures, then that frame's image pair. At the
+/// camera's 8.7 Hz every frame still gets its own update; a replay at 40x
+/// brings ~350 frames a second, and one message each kept the hub, the
 /// server and every viewer busy beside the detector (its p99 rose 17 % with
-/// one viewer), for updates no screen shows.
-pub const UPDATE_EVERY: Duration = Duration::from_millis(40);
+/// one viewer), for updates no screen shows. 25 a second still left the
+/// page's own work measurable in the detector's p99 (benches/results.md).
+pub const UPDATE_EVERY: Duration = Duration::from_millis(100);
 
 /// How often the hub looks at the sink's channel when it found it empty.
 /// Waiting in `recv` instead has every `try_send` of the runner wake the

@@ -147,7 +147,7 @@ impl Observer for DashboardSink {
     /// A frame whole when the page's next update may show it (one every
     /// [`hub::UPDATE_EVERY`] at most); the frames between go as rows, for
     /// the history: at the camera's 8.7 Hz every frame goes whole, in a
-    /// 40x replay (350 frames a second) one in 14.
+    /// 40x replay (350 frames a second) one in 35.
     fn wants_snapshot(&mut self) -> bool {
         let now = std::time::Instant::now();
         let due = self.last_whole.is_none_or(|t| now.duration_since(t) >= hub::UPDATE_EVERY);
