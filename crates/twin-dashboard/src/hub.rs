@@ -119,9 +119,9 @@ pub struct Hub {
     pending_rows: Vec<Row>,
     /// The latest frame that came whole and is not yet sent, with its uniformity (sd, range).
     pending: Option<(Box<FrameSnapshot>, f64, f64)>,
-    /// The latest frame's camera time and the runner's frame count then
-    /// (whole or a row): the figures' `t` and `frames` are kept to it.
-    latest: (f64, u64),
+    /// The runner's frame count at the latest frame (whole or a row): the
+    /// figures' `frames` is kept to it (and `t` to the latest row's).
+    latest_frames: u64,
     /// Where snapshots go when done with, for the runner to fill again.
     spares: SyncSender<Box<FrameSnapshot>>,
     /// (wall, camera time) of recent frames, for the frame rates.
@@ -153,7 +153,7 @@ impl Hub {
             last_update: None,
             pending_rows: Vec::new(),
             pending: None,
-            latest: (f64::NAN, 0),
+            latest_frames: 0,
             spares,
             recent: VecDeque::new(),
             twin_buf: Vec::new(),
@@ -221,7 +221,7 @@ impl Hub {
                 self.update_if_due();
             }
             Observed::Row(r) => {
-                self.latest = (r.t_s, r.frames);
+                self.latest_frames = r.frames;
                 self.row(r.t_s, r.points_c, r.predicted_c, r.pixels.as_deref());
                 self.update_if_due();
             }
@@ -230,7 +230,7 @@ impl Hub {
 
     /// Takes in one frame whole: its row of the history, and it becomes the latest.
     fn frame(&mut self, f: Box<FrameSnapshot>) {
-        self.latest = (f.t_s, f.counters.frames);
+        self.latest_frames = f.counters.frames;
         let (m, p) = (f.points_c.map(|v| v as f32), f.predicted_c.map(|v| v as f32));
         let (sd, rg) = self.row(f.t_s, m, p, f.pixels.as_deref());
         if let Some((old, ..)) = self.pending.replace((f, sd, rg)) {
@@ -298,8 +298,10 @@ impl Hub {
         };
         // The status's time and frame count are the latest frame's, whole
         // or not (the rest is the last whole frame's, at most an update old).
-        figures["t"] = json!(self.latest.0);
-        figures["frames"] = json!(self.latest.1);
+        if let Some(r) = self.pending_rows.last() {
+            figures["t"] = json!(r.t);
+        }
+        figures["frames"] = json!(self.latest_frames);
         self.last_update = Some(Instant::now());
         let watched = {
             let mut s = self.lock();
