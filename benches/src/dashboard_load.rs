@@ -6,12 +6,13 @@
 //! never reads), and with 1 viewer and every frame handed over whole (as
 //! before the page took most frames as rows: `Observer::wants_snapshot`).
 //!
-//! Within each replay the frames go in blocks of [`BLOCK`]: in an "on"
+//! Within each replay the frames go in blocks: in an "on"
 //! block the pipeline hands every frame to the page, in an "off" block it
 //! has no observer (the page's threads and the viewers then idle); the
-//! order of the two blocks of each pair is drawn per pair, and the first
-//! [`SETTLE`] frames of every block (while the page's last update drains)
-//! are not counted. The pipeline's own per-frame times (detector +
+//! order of the two blocks of each pair is drawn per pair, and the frames
+//! of the first update period and poll of every block (while the page's
+//! last update may still go out: [`settle_frames`]) are not counted, then
+//! [`COUNTED`] are. The pipeline's own per-frame times (detector +
 //! observer hand-off, `Pipeline::frame_times`) are pooled per arm. Why
 //! pairs of blocks a third of a second long rather than whole replays with
 //! and without the page: on this machine a replay's median frame time
@@ -87,11 +88,17 @@ fn stalled_viewer(addr: &str) -> Res<TcpStream> {
     Ok(s)
 }
 
-/// Frames per block.
-pub const BLOCK: usize = 96;
-/// Frames at the start of each block not counted: at 40x (2.9 ms a frame)
-/// 69 ms, longer than the hub's update period and poll together (50 ms).
-pub const SETTLE: usize = 24;
+/// Frames counted in each block (after its settling frames).
+pub const COUNTED: usize = 72;
+
+/// Frames at the start of each block not counted: those within the hub's
+/// update period and poll (`hub::UPDATE_EVERY + hub::POLL`) of the block's
+/// start, while the page's last update of an "on" block may still go out;
+/// `frame_period_s` of camera time replayed at `speed`.
+fn settle_frames(frame_period_s: f64, speed: f64) -> usize {
+    let linger_s = (twin_dashboard::hub::UPDATE_EVERY + twin_dashboard::hub::POLL).as_secs_f64();
+    (linger_s * speed / frame_period_s).ceil() as usize
+}
 
 /// Whether block `b` is an "on" block: the pair's order drawn from its
 /// number (SplitMix64's finalizer).
@@ -178,6 +185,10 @@ fn paired(rec_path: &Path, c: &Config, speed: f64, seed: u64) -> Res<([FrameTime
         observer = Some(if c.whole { Box::new(EveryFrameWhole(s)) } else { Box::new(s) });
         keep = stalled;
     }
+    let ft = rec.frame_times();
+    let frame_period_s = (ft[ft.len() - 1] - ft[0]) / (ft.len() - 1) as f64;
+    let settle = settle_frames(frame_period_s, speed);
+    let block_len = settle + COUNTED;
     let mut src = ReplaySource::new(rec, pixels, true, dropout_s)?;
     let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), None);
     let mut arms: [FrameTimes; 2] = Default::default(); // [on, off]
@@ -200,9 +211,9 @@ fn paired(rec_path: &Path, c: &Config, speed: f64, seed: u64) -> Res<([FrameTime
             continue;
         }
         in_block += 1;
-        if in_block == SETTLE {
+        if in_block == settle {
             drop(pipe.take_frame_times());
-        } else if in_block == BLOCK {
+        } else if in_block == block_len {
             arms[usize::from(!on)].merge(&pipe.take_frame_times());
             (block, in_block) = (block + 1, 0);
             on = block_on(block, seed);
@@ -302,7 +313,7 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         );
     }
     println!(
-        "\n({} frames counted per arm and configuration from {rounds} replays of a 1200-s recording at {speed}x, 12x12 shadow grid, in blocks of {BLOCK} frames with the first {SETTLE} of each not counted; times are the pipeline's frame times, buckets at most 1.6 % wide)",
+        "\n({} frames counted per arm and configuration from {rounds} replays of a 1200-s recording at {speed}x, 12x12 shadow grid, in blocks of {COUNTED} counted frames after the hub's update period and poll; times are the pipeline's frame times, buckets at most 1.6 % wide)",
         pooled[0][0].count()
     );
     let _ = std::fs::remove_dir_all(&dir);
