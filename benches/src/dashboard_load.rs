@@ -9,7 +9,13 @@
 //! Within each replay the frames go in blocks: in an "on"
 //! block the pipeline hands every frame to the page, in an "off" block it
 //! has no observer (the page's threads and the viewers then idle); the
-//! order of the two blocks of each pair is drawn per pair, and the frames
+//! order of the two blocks of each pair is drawn per pair, and every round
+//! replays the recording twice with the same draw, the second time with
+//! every block's arm swapped, so that each frame of the recording counts
+//! once in each arm (some frames are slow in every replay, for what the
+//! detector does at them: ~20 frames of the step's first 300 are above
+//! the p99 in all of four replays, and a random draw that gave most of them
+//! to one arm made the null read 1.07-1.21 in three runs), and the frames
 //! of the first update period and poll of every block (while the page's
 //! last update may still go out: [`settle_frames`]) are not counted, then
 //! [`COUNTED`] are. The pipeline's own per-frame times (detector +
@@ -101,13 +107,13 @@ fn settle_frames(frame_period_s: f64, speed: f64) -> usize {
 }
 
 /// Whether block `b` is an "on" block: the pair's order drawn from its
-/// number (SplitMix64's finalizer).
-fn block_on(b: usize, seed: u64) -> bool {
+/// number (SplitMix64's finalizer); `swapped` gives the other arm.
+fn block_on(b: usize, seed: u64, swapped: bool) -> bool {
     let mut z = (b as u64 / 2).wrapping_add(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15));
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
-    (z & 1 == 0) == b.is_multiple_of(2)
+    ((z & 1 == 0) == b.is_multiple_of(2)) != swapped
 }
 
 /// The dashboard's sink asked for every frame whole: the hand-off as it
@@ -135,10 +141,11 @@ struct Config {
     whole: bool,
 }
 
-/// One replay with the page on in half the blocks; viewers None: no
-/// dashboard in either arm. Returns the on and off frame times and the
-/// bytes the reading viewers read.
-fn paired(rec_path: &Path, c: &Config, speed: f64, seed: u64) -> Res<([FrameTimes; 2], u64)> {
+/// One replay with the page on in half the blocks (drawn by `seed`, the
+/// other half if `swapped`); viewers None: no dashboard in either arm.
+/// Returns the on and off frame times and the bytes the reading viewers
+/// read.
+fn paired(rec_path: &Path, c: &Config, speed: f64, seed: u64, swapped: bool) -> Res<([FrameTimes; 2], u64)> {
     let (viewers, stalled) = (c.viewers, c.stalled);
     let rec = plate_io::RecordingReader::open(rec_path)?;
     let mapping = plate_live::mapping_from_meta(&rec.meta().camera);
@@ -193,7 +200,7 @@ fn paired(rec_path: &Path, c: &Config, speed: f64, seed: u64) -> Res<([FrameTime
     let mut pipe = Pipeline::new(det, Box::new(std::io::sink()), None);
     let mut arms: [FrameTimes; 2] = Default::default(); // [on, off]
     let (mut block, mut in_block) = (0usize, 0usize);
-    let mut on = block_on(0, seed);
+    let mut on = block_on(0, seed, swapped);
     if on && let Some(o) = observer.take() {
         pipe.set_observer(o);
     }
@@ -216,7 +223,7 @@ fn paired(rec_path: &Path, c: &Config, speed: f64, seed: u64) -> Res<([FrameTime
         } else if in_block == block_len {
             arms[usize::from(!on)].merge(&pipe.take_frame_times());
             (block, in_block) = (block + 1, 0);
-            on = block_on(block, seed);
+            on = block_on(block, seed, swapped);
             if on {
                 if let Some(o) = observer.take() {
                     pipe.set_observer(o);
@@ -264,10 +271,22 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         cfg("5 viewers + 1 stalled", Some(5), true, false),
         cfg("1 viewer, every frame whole (before)", Some(1), false, true),
     ];
+    // PLATE_BENCH_CONFIGS=0,2: only those configurations (their numbers in
+    // the list above), for a quicker look at a few.
+    let configs: Vec<Config> = match std::env::var("PLATE_BENCH_CONFIGS") {
+        Ok(v) => {
+            let pick: Vec<usize> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+            configs.into_iter().enumerate().filter(|(i, _)| pick.contains(i)).map(|(_, c)| c).collect()
+        }
+        Err(_) => configs.into(),
+    };
+    if configs.is_empty() {
+        return Err("PLATE_BENCH_CONFIGS picks no configuration: numbers 0..=5, comma-separated".into());
+    }
     let rounds: usize = std::env::var("PLATE_BENCH_ROUNDS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(if quick { 1 } else { 5 });
+        .unwrap_or(if quick { 1 } else { 4 });
     let n = configs.len();
     let mut pooled: Vec<[FrameTimes; 2]> = (0..n).map(|_| Default::default()).collect();
     let mut per_run: Vec<Vec<f64>> = vec![Vec::new(); n];
@@ -276,10 +295,17 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         for j in 0..n {
             let i = (round + j) % n;
             let name = configs[i].name;
-            let ([a_on, a_off], bytes) = paired(&rec, &configs[i], speed, (round * n + i) as u64)?;
+            let seed = (round * n + i) as u64;
+            // The swapped replay first in every other round.
+            let first = round % 2 == 1;
+            let ([mut a_on, mut a_off], b1) = paired(&rec, &configs[i], speed, seed, first)?;
+            let ([b_on, b_off], b2) = paired(&rec, &configs[i], speed, seed, !first)?;
+            a_on.merge(&b_on);
+            a_off.merge(&b_off);
+            let bytes = b1.max(b2);
             let r = a_on.quantile_s(0.99) / a_off.quantile_s(0.99);
             eprintln!(
-                "round {round} {name}: on p50 {:.2} p99 {:.2} us, off p50 {:.2} p99 {:.2} us, p99 on/off {r:.3}, viewers read {} MB",
+                "round {round} {name} (2 replays): on p50 {:.2} p99 {:.2} us, off p50 {:.2} p99 {:.2} us, p99 on/off {r:.3}, viewers read {} MB",
                 a_on.quantile_s(0.5) * 1e6,
                 a_on.quantile_s(0.99) * 1e6,
                 a_off.quantile_s(0.5) * 1e6,
@@ -293,7 +319,7 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         }
     }
     println!(
-        "| configuration | page on: p50, us | p99, us | page off: p50, us | p99, us | p99 on / off, pooled | per replay: min .. max | MB read by viewers |"
+        "| configuration | page on: p50, us | p99, us | page off: p50, us | p99, us | p99 on / off, pooled | per round (2 replays): min .. max | MB read by viewers |"
     );
     println!("|---|---|---|---|---|---|---|---|");
     for (i, Config { name, .. }) in configs.iter().enumerate() {
@@ -313,7 +339,7 @@ pub fn run(twin: &Path, quick: bool) -> Res<()> {
         );
     }
     println!(
-        "\n({} frames counted per arm and configuration from {rounds} replays of a 1200-s recording at {speed}x, 12x12 shadow grid, in blocks of {COUNTED} counted frames after the hub's update period and poll; times are the pipeline's frame times, buckets at most 1.6 % wide)",
+        "\n({} frames counted per arm and configuration from {rounds} rounds of two replays (the arms swapped in the second) of a 1200-s recording at {speed}x, 12x12 shadow grid, in blocks of {COUNTED} counted frames after the hub's update period and poll; times are the pipeline's frame times, buckets at most 1.6 % wide)",
         pooled[0][0].count()
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -5,7 +5,7 @@
 //! non-uniformity and anti-windup ([`lqi`]), the Riccati solver they
 //! share ([`dare`]), and the controller file of `twin control design`
 //! ([`file`], [`design`]), and the constrained MPC ([`mpc`], its QP
-//! [`mpc_qp`], solver [`mpc_solve`] on the ADMM of [`mpc_admm`], band cells [`mpc_cells`] and file section
+//! [`mpc_qp`], solver [`mpc_solve`] on the ADMM of [`mpc_admm`], band cells [`mpc_cells`], a band scaled to the plant [`mpc_band`] and file section
 //! [`mpc_file`]), and a noise-free plant to close them around in tests and
 //! benchmarks ([`true_plant`]). [`build_controller`] turns a scenario's
 //! `[controller]` into the [`plate_model::Controller`] the simulator, the
@@ -21,6 +21,7 @@ pub mod lqi;
 pub mod metrics;
 pub mod mpc;
 pub mod mpc_admm;
+pub mod mpc_band;
 pub mod mpc_cells;
 pub mod mpc_dense_ipm;
 pub mod mpc_file;
@@ -35,7 +36,7 @@ pub use file::ControllerFile;
 pub use kalman::{Estimator, KalmanNoise};
 pub use lqi::{LqiController, LqiGains, LqiWeights};
 pub use mpc::{BandCellSet, MpcController, MpcOptions, MpcStats};
-pub use mpc_file::{design_mpc, mpc_from_file};
+pub use mpc_file::{design_mpc, mpc_from_file, scaled_band};
 pub use mpc_solve::MpcError;
 pub use plant::{DiscretePlant, PlantOptions};
 pub use true_plant::TruePlant;

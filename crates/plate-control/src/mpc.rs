@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::ControlError;
 use crate::dare::solve_dare;
 use crate::kalman::Estimator;
+use crate::mpc_band::PlantScaledBand;
 use crate::mpc_qp::{BandSpec, MpcQp, QpSpec};
 use crate::mpc_solve::{MpcError, QpSolver, SolveInfo};
 use crate::plant::DiscretePlant;
@@ -39,8 +40,14 @@ pub struct MpcOptions {
     pub rate_limit_counts_per_s: Option<f64>,
     /// Weight on squared moves between blocks, per W^2.
     pub r_rate_per_w2: f64,
-    /// Band on the plate's max - min over the band cells, K (None: no band).
+    /// Band on the plate's max - min over the band cells, K (None: no band);
+    /// with `band_fraction`, the least band.
     pub band_k: Option<f64>,
+    /// The band as this fraction of the spread the filter's model predicts
+    /// for a full-power rise to the setpoints on the plant as it now knows
+    /// it, recomputed every frame ([`crate::mpc_band`]); None: `band_k` fixed.
+    #[serde(default)]
+    pub band_fraction: Option<f64>,
     /// The band is hard (a frame may have no plan) rather than soft.
     pub band_hard: bool,
     /// Linear penalty on the soft band's slack, per K.
@@ -87,6 +94,7 @@ impl Default for MpcOptions {
             rate_limit_counts_per_s: Some(8000.0),
             r_rate_per_w2: 0.0,
             band_k: None,
+            band_fraction: None,
             band_hard: false,
             band_penalty_per_k: 1e3,
             band_penalty_per_k2: 1e4,
@@ -133,6 +141,21 @@ impl MpcOptions {
             && !(v.is_finite() && v >= 0.0)
         {
             return Err(bad("band_k", v.to_string(), "a finite band >= 0 K, or none"));
+        }
+        if let Some(f) = self.band_fraction {
+            if !(f.is_finite() && f > 0.0 && f <= 1.0) {
+                return Err(bad("band_fraction", f.to_string(), "a fraction in (0, 1], or none"));
+            }
+            if self.band_k.is_none() {
+                return Err(bad("band_fraction", f.to_string(), "with band_k set (the least band, K)"));
+            }
+            if self.band_hard {
+                return Err(bad(
+                    "band_fraction",
+                    f.to_string(),
+                    "with a soft band (band_hard = false): a band that moves each frame may tighten past what the limits allow",
+                ));
+            }
         }
         for (key, v) in [
             ("r_rate_per_w2", self.r_rate_per_w2),
@@ -200,6 +223,11 @@ pub struct MpcStats {
     pub dense_interior_point_solves: usize,
     /// Frames neither finished, planned by Clarabel.
     pub interior_point_solves: usize,
+    /// The band of the last frame and the least and largest so far, K
+    /// (with `band_fraction`).
+    pub band_k_last: Option<f64>,
+    /// See `band_k_last`.
+    pub band_k_range: Option<(f64, f64)>,
 }
 
 /// The running MPC.
@@ -217,6 +245,7 @@ pub struct MpcController {
     applied_w: [f64; N_PATCHES],
     last_t_s: Option<f64>,
     stats: MpcStats,
+    scaled_band: Option<PlantScaledBand>,
 }
 
 /// The weights of `[design]` the MPC uses.
@@ -264,8 +293,12 @@ impl MpcController {
                 c * plant.dt_s / PWM_FULL_COUNTS as f64 * plant.gain_heat_w[p].min(plant.gain_cool_w[p])
             })
         });
+        let mut scaled_band = None;
         let band = match (opts.band_k, cells) {
             (Some(band_k), Some((rows, rest_c))) if rows.ncols() == r && rows.nrows() == rest_c.len() => {
+                scaled_band = opts
+                    .band_fraction
+                    .map(|f| PlantScaledBand::new(&plant, f, band_k, rows.clone(), rest_c.clone(), limits_w));
                 Some(BandSpec {
                     band_k,
                     hard: opts.band_hard,
@@ -316,6 +349,7 @@ impl MpcController {
             applied_w: [0.0; N_PATCHES],
             last_t_s: None,
             stats: MpcStats::default(),
+            scaled_band,
         })
     }
 
@@ -370,6 +404,15 @@ impl MpcController {
         Some((x_ss, u_ss))
     }
 
+    /// The setpoints' mean offset from the points at rest, K (over the
+    /// points that have one; 0 before any).
+    fn mean_offset_k(&self, t_s: f64, ambient_c: f64) -> f64 {
+        let rest = &self.est.plant().y_rest_c;
+        let sp = setpoints_at(&self.setpoints, t_s, ambient_c);
+        let offsets: Vec<f64> = sp.iter().zip(rest).filter_map(|(s, r)| s.map(|v| v - r)).collect();
+        if offsets.is_empty() { 0.0 } else { offsets.iter().sum::<f64>() / offsets.len() as f64 }
+    }
+
     /// Within the limits and the rate from the last applied command.
     fn clamp(&self, u: [f64; N_PATCHES]) -> [f64; N_PATCHES] {
         std::array::from_fn(|p| {
@@ -388,6 +431,13 @@ impl MpcController {
             return Ok([0.0; N_PATCHES]);
         };
         let (x0, d) = (self.est.modes(), self.est.disturbance_w());
+        if let Some(sb) = &self.scaled_band {
+            let band_k = sb.band_k(&d, self.mean_offset_k(t_s, ambient_c));
+            self.qp.set_band_k(band_k);
+            self.stats.band_k_last = Some(band_k);
+            let (lo, hi) = self.stats.band_k_range.unwrap_or((band_k, band_k));
+            self.stats.band_k_range = Some((lo.min(band_k), hi.max(band_k)));
+        }
         let q = self.qp.linear_cost(x0, &d, &x_ss, &u_ss, &self.applied_w);
         let b = self.qp.rhs(x0, &d, &self.applied_w);
         let (z, info) = self.solver.solve(&q, &b)?;

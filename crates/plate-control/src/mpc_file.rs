@@ -10,6 +10,7 @@ use crate::design::{DesignOptions, design};
 use crate::file::{ControllerFile, matrix, rows};
 use crate::kalman::Estimator;
 use crate::mpc::{BandCellSet, MpcController, MpcOptions, MpcWeights};
+use crate::mpc_band::PlantScaledBand;
 use crate::mpc_cells::extreme_cells;
 use crate::mpc_qp::{band_steps, step_end_frame};
 use crate::plant::{CellRows, DiscretePlant, PlantOptions};
@@ -137,4 +138,19 @@ pub fn mpc_from_file(
         setpoints,
         limit_percent,
     )
+}
+
+/// The file's band scaled to the plant (`mpc.options.band_fraction`) as
+/// the running MPC builds it at full duty, for a design's report; None
+/// without one.
+pub fn scaled_band(file: &ControllerFile) -> Result<Option<PlantScaledBand>, ControlError> {
+    check(file)?;
+    let Some(m) = file.mpc.as_ref() else { return Ok(None) };
+    let (Some(fraction), Some(floor_k)) = (m.options.band_fraction, m.options.band_k) else {
+        return Ok(None);
+    };
+    let plant = file.plant()?;
+    let rows = matrix("mpc.cell_rows", &m.cell_rows, m.cells.len(), plant.n_states())?;
+    let limits = std::array::from_fn(|p| (-plant.gain_cool_w[p], plant.gain_heat_w[p]));
+    Ok(Some(PlantScaledBand::new(&plant, fraction, floor_k, rows, m.cell_rest_c.clone(), limits)))
 }

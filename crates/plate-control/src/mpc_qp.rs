@@ -391,6 +391,14 @@ impl MpcQp {
         b
     }
 
+    /// Sets the band's level for the frames to come (`rhs` reads it), K;
+    /// nothing without a band.
+    pub fn set_band_k(&mut self, band_k: f64) {
+        if let Some(b) = self.spec.band.as_mut() {
+            b.band_k = band_k;
+        }
+    }
+
     /// The first move u_0 of a solution, W.
     pub fn first_move(&self, z: &[f64]) -> [f64; N_PATCHES] {
         std::array::from_fn(|p| z[p])

@@ -14,6 +14,7 @@ use plate_model::N_PATCHES;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::VecDeque;
+use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::sync::{Arc, Mutex};
@@ -32,6 +33,10 @@ pub const GREETING_ROWS: usize = 3000;
 /// one viewer), for updates no screen shows. 25 a second still left the
 /// page's own work measurable in the detector's p99 (benches/results.md).
 pub const UPDATE_EVERY: Duration = Duration::from_millis(100);
+
+/// How often the images are made while no viewer is connected: a viewer
+/// who joins gets images at most this old until the next update.
+pub const UNWATCHED_IMAGES_EVERY: Duration = Duration::from_secs(1);
 
 /// How often the hub looks at the sink's channel when it found it empty.
 /// Waiting in `recv` instead has every `try_send` of the runner wake the
@@ -103,6 +108,21 @@ pub struct Shared {
     pub ended: bool,
 }
 
+/// What the hub hands back to the runner's thread when done with: the
+/// snapshots to fill again, and the images to be freed there. Why the
+/// images: they are allocated on the runner's thread, and glibc's malloc
+/// frees a block on the arena it came from, under that arena's lock, so
+/// a free on the hub's thread could make the detector's next allocation
+/// wait (a lock shared between the two threads, taken a few hundred times a
+/// second in a fast replay).
+#[derive(Debug)]
+pub struct Spares {
+    /// Snapshots for the runner to fill again (their images taken out).
+    pub snapshots: SyncSender<Box<FrameSnapshot>>,
+    /// Images (rows' and snapshots') for the runner's thread to free.
+    pub pixels: SyncSender<Vec<u16>>,
+}
+
 /// Everything the hub thread owns.
 pub struct Hub {
     /// Shared with the server.
@@ -112,9 +132,12 @@ pub struct Hub {
     /// Events the sink could not queue (the hub fell behind).
     pub sink_dropped: Arc<AtomicU64>,
     predictor: Option<FramePredictor>,
-    plate_mask: Vec<bool>,
+    /// The plate's pixels, as runs ([`plate_runs`]).
+    plate: Vec<Range<usize>>,
     /// When the last update went out.
     last_update: Option<Instant>,
+    /// When the images were last made.
+    last_images: Option<Instant>,
     /// Rows of the frames since the last update.
     pending_rows: Vec<Row>,
     /// The latest frame that came whole and is not yet sent, with its uniformity (sd, range).
@@ -122,8 +145,8 @@ pub struct Hub {
     /// The runner's frame count at the latest frame (whole or a row): the
     /// figures' `frames` is kept to it (and `t` to the latest row's).
     latest_frames: u64,
-    /// Where snapshots go when done with, for the runner to fill again.
-    spares: SyncSender<Box<FrameSnapshot>>,
+    /// Where snapshots and images go when done with, back to the runner.
+    spares: Spares,
     /// (wall, camera time) of recent frames, for the frame rates.
     recent: VecDeque<(Instant, f64)>,
     twin_buf: Vec<f64>,
@@ -138,19 +161,21 @@ impl Hub {
         facts: Arc<SessionFacts>,
         sink_dropped: Arc<AtomicU64>,
         predictor: Option<FramePredictor>,
-        spares: SyncSender<Box<FrameSnapshot>>,
+        spares: Spares,
     ) -> Self {
-        let plate_mask = match &predictor {
+        let plate_mask: Vec<bool> = match &predictor {
             Some(p) => p.background().iter().map(|b| *b < 1e-9).collect(),
             None => inside_plate(&facts.geometry),
         };
+        let plate = plate_runs(&plate_mask);
         Self {
             shared,
             facts,
             sink_dropped,
             predictor,
-            plate_mask,
+            plate,
             last_update: None,
+            last_images: None,
             pending_rows: Vec::new(),
             pending: None,
             latest_frames: 0,
@@ -174,6 +199,9 @@ impl Hub {
                 Err(TryRecvError::Disconnected) => break,
             }
         }
+        // The last update makes its images, watched or not: the ended
+        // page shows the last frame to whoever opens it.
+        self.last_images = None;
         self.update();
         self.lock().ended = true;
         self.broadcast(&Out::Text { json: json!({"type": "end"}).to_string(), droppable: false });
@@ -223,6 +251,9 @@ impl Hub {
             Observed::Row(r) => {
                 self.latest_frames = r.frames;
                 self.row(r.t_s, r.points_c, r.predicted_c, r.pixels.as_deref());
+                if let Some(px) = r.pixels {
+                    self.give_back_pixels(px);
+                }
                 self.update_if_due();
             }
         }
@@ -252,7 +283,7 @@ impl Hub {
         while self.recent.front().is_some_and(|(w, _)| now.duration_since(*w) > Duration::from_secs(3)) {
             self.recent.pop_front();
         }
-        let (sd, rg) = pixels.map_or((f64::NAN, f64::NAN), |px| uniformity(px, &self.plate_mask));
+        let (sd, rg) = pixels.map_or((f64::NAN, f64::NAN), |px| uniformity(px, &self.plate));
         let row = Row { t, m, p, sd: sd as f32, rg: rg as f32 };
         {
             let mut s = self.lock();
@@ -266,11 +297,19 @@ impl Hub {
         (sd, rg)
     }
 
-    /// Hands a snapshot back to the runner (its pixels freed here); when
-    /// the runner has enough spares it is simply dropped.
+    /// Hands a snapshot back to the runner, its image apart; when the
+    /// runner has enough spares it is simply dropped.
     fn give_back(&self, mut f: Box<FrameSnapshot>) {
-        f.pixels = None;
-        let _ = self.spares.try_send(f);
+        if let Some(px) = f.pixels.take() {
+            self.give_back_pixels(px);
+        }
+        let _ = self.spares.snapshots.try_send(f);
+    }
+
+    /// An image back to the runner's thread, to be freed there (here only
+    /// when its channel is full).
+    fn give_back_pixels(&self, px: Vec<u16>) {
+        let _ = self.spares.pixels.try_send(px);
     }
 
     fn update_if_due(&mut self) {
@@ -287,8 +326,17 @@ impl Hub {
         if whole.is_none() && self.pending_rows.is_empty() {
             return;
         }
+        let watched = {
+            let mut s = self.lock();
+            s.viewers.retain(|v| !v.is_closed());
+            !s.viewers.is_empty()
+        };
+        // The images are the update's dearest part (the twin's is predicted
+        // pixel by pixel): with no viewer they are only kept fresh enough
+        // for one who joins (UNWATCHED_IMAGES_EVERY).
+        let images_due = watched || self.last_images.is_none_or(|t| t.elapsed() >= UNWATCHED_IMAGES_EVERY);
         let (mut figures, images) = match &whole {
-            Some((f, sd, rg)) => (self.figures(f, *sd, *rg), self.images(f)),
+            Some((f, sd, rg)) => (self.figures(f, *sd, *rg), if images_due { self.images(f) } else { None }),
             // Only rows since the last update (the runner sends a frame
             // whole at most every UPDATE_EVERY): the last figures again.
             None => match self.lock().last.clone() {
@@ -303,15 +351,16 @@ impl Hub {
         }
         figures["frames"] = json!(self.latest_frames);
         self.last_update = Some(Instant::now());
-        let watched = {
+        if images.is_some() {
+            self.last_images = self.last_update;
+        }
+        {
             let mut s = self.lock();
             s.last = Some(figures.clone());
             if images.is_some() {
                 s.images.clone_from(&images);
             }
-            s.viewers.retain(|v| !v.is_closed());
-            !s.viewers.is_empty()
-        };
+        }
         if watched {
             self.broadcast(&Out::Text {
                 json: json!({"type": "frames", "rows": self.pending_rows, "f": figures}).to_string(),
@@ -418,24 +467,41 @@ pub fn image_message(kind: u8, w: u16, h: u16, t_s: f64, px: impl Iterator<Item 
     Bytes::from(b)
 }
 
-/// Spatial standard deviation and max - min of the plate's pixels, K
-/// (NaN, NaN when no pixel is on the plate).
-pub fn uniformity(px: &[u16], plate: &[bool]) -> (f64, f64) {
-    let (mut n, mut sum, mut sum2) = (0.0, 0.0, 0.0);
-    let (mut lo, mut hi) = (u16::MAX, 0u16);
-    for (v, _) in px.iter().zip(plate).filter(|(_, on)| **on) {
-        let x = f64::from(*v) * 0.01;
-        n += 1.0;
-        sum += x;
-        sum2 += x * x;
-        lo = lo.min(*v);
-        hi = hi.max(*v);
+/// The plate's pixels as runs of consecutive indices (row-major), so that
+/// [`uniformity`] walks slices, not a mask.
+pub fn plate_runs(plate: &[bool]) -> Vec<Range<usize>> {
+    let mut runs: Vec<Range<usize>> = Vec::new();
+    for (i, _) in plate.iter().enumerate().filter(|(_, on)| **on) {
+        match runs.last_mut() {
+            Some(r) if r.end == i => r.end = i + 1,
+            _ => runs.push(i..i + 1),
+        }
     }
-    if n == 0.0 {
+    runs
+}
+
+/// Spatial standard deviation and max - min of the plate's pixels
+/// (`runs` of [`plate_runs`]), K (NaN, NaN when no pixel is on the plate).
+/// Sums in integers: exact, and a loop the compiler vectorizes (the hub
+/// does this for every frame: 350 a second in a 40x replay).
+pub fn uniformity(px: &[u16], runs: &[Range<usize>]) -> (f64, f64) {
+    let (mut n, mut sum, mut sum2) = (0u64, 0u64, 0u64);
+    let (mut lo, mut hi) = (u16::MAX, 0u16);
+    for r in runs {
+        let Some(run) = px.get(r.clone()) else { continue };
+        n += run.len() as u64;
+        sum += run.iter().map(|&v| u64::from(v)).sum::<u64>();
+        sum2 += run.iter().map(|&v| u64::from(v) * u64::from(v)).sum::<u64>();
+        lo = run.iter().copied().fold(lo, u16::min);
+        hi = run.iter().copied().fold(hi, u16::max);
+    }
+    if n == 0 {
         return (f64::NAN, f64::NAN);
     }
-    let mean = sum / n;
-    ((sum2 / n - mean * mean).max(0.0).sqrt(), f64::from(hi - lo) * 0.01)
+    // Variance in counts^2 from exact integer sums: n sum2 - sum^2 >= 0.
+    let nf = n as f64;
+    let var = (n as u128 * u128::from(sum2) - u128::from(sum) * u128::from(sum)) as f64 / (nf * nf);
+    (var.sqrt() * 0.01, f64::from(hi - lo) * 0.01)
 }
 
 /// The pixels wholly inside the plate's outline (as the page draws it),
@@ -468,10 +534,16 @@ mod tests {
         // Plate pixels 30.00, 30.10, 30.20 deg-ish (counts), one off-plate pixel far away.
         let px = [30_000, 30_010, 30_020, 10_000];
         let plate = [true, true, true, false];
-        let (sd, rg) = uniformity(&px, &plate);
+        let (sd, rg) = uniformity(&px, &plate_runs(&plate));
         assert!((rg - 0.2).abs() < 1e-9, "{rg}");
         assert!((sd - (0.02f64 / 3.0).sqrt() * 1.0).abs() < 1e-9, "{sd}");
-        assert!(uniformity(&px, &[false; 4]).0.is_nan());
+        assert!(uniformity(&px, &plate_runs(&[false; 4])).0.is_nan());
+        // Runs split where the mask does; the sums are the mask's.
+        let mask = [true, true, false, true, false, true];
+        assert_eq!(plate_runs(&mask), vec![0..2, 3..4, 5..6]);
+        let px = [30_000, 30_300, 0, 30_100, 0, 30_200];
+        let (sd, rg) = uniformity(&px, &plate_runs(&mask));
+        assert!((rg - 3.0).abs() < 1e-9 && (sd - 1.25f64.sqrt()).abs() < 1e-9, "{sd} {rg}");
     }
 
     #[test]

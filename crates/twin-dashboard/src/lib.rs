@@ -97,12 +97,19 @@ pub struct Dashboard {
 /// sends at most one per frame, and the runner takes one per frame).
 const SPARE_SNAPSHOTS: usize = 4;
 
+/// Images the hub hands back to be freed on the runner's thread: more than
+/// the frames of one of the hub's polls at the fastest replay (10 ms at
+/// 100x is ~9 frames); the sink frees them at every frame.
+const SPARE_IMAGES: usize = 64;
+
 /// The runner's side: an [`Observer`] that never blocks.
 pub struct DashboardSink {
     tx: SyncSender<Feed>,
     dropped: Arc<AtomicU64>,
     /// Snapshots the hub is done with (their buffers reused).
     spares: Receiver<Box<FrameSnapshot>>,
+    /// Images the hub is done with, freed here ([`hub::Spares`]).
+    spare_images: Receiver<Vec<u16>>,
     /// When the last frame went whole (the others go as rows).
     last_whole: Option<std::time::Instant>,
 }
@@ -137,6 +144,10 @@ impl Observer for DashboardSink {
     }
 
     fn observe(&mut self, ev: Observed) {
+        // Freed on the thread that allocated them (see hub::Spares).
+        while let Ok(px) = self.spare_images.try_recv() {
+            drop(px);
+        }
         self.send(Feed::Observed(ev));
     }
 
@@ -175,8 +186,15 @@ impl Dashboard {
         let dropped = Arc::new(AtomicU64::new(0));
         let (tx, rx) = std::sync::mpsc::sync_channel(SINK_CAPACITY);
         let (spare_tx, spares) = std::sync::mpsc::sync_channel(SPARE_SNAPSHOTS);
-        let hub =
-            hub::Hub::new(Arc::clone(&shared), Arc::clone(&facts), Arc::clone(&dropped), predictor, spare_tx);
+        let (image_tx, spare_images) = std::sync::mpsc::sync_channel(SPARE_IMAGES);
+        let to_runner = hub::Spares { snapshots: spare_tx, pixels: image_tx };
+        let hub = hub::Hub::new(
+            Arc::clone(&shared),
+            Arc::clone(&facts),
+            Arc::clone(&dropped),
+            predictor,
+            to_runner,
+        );
         std::thread::Builder::new()
             .name("twin-dashboard-hub".into())
             .spawn(move || {
@@ -196,7 +214,10 @@ impl Dashboard {
                 runtime.block_on(server::serve(listener, state))
             })
             .map_err(DashboardError::Start)?;
-        Ok((Dashboard { addr: local, shared }, DashboardSink { tx, dropped, spares, last_whole: None }))
+        Ok((
+            Dashboard { addr: local, shared },
+            DashboardSink { tx, dropped, spares, spare_images, last_whole: None },
+        ))
     }
 
     /// The address it listens on (the port the system chose for `:0`).

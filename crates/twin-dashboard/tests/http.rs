@@ -170,14 +170,17 @@ fn the_hub_hands_spent_snapshots_back_to_the_sink() {
 
 /// Rows (frames in brief) fill the history like whole frames; an
 /// update with only rows since the last sends them with the last
-/// figures, so the page's charts miss no frame.
+/// figures, so the page's charts miss no frame; every image goes back to
+/// the runner's thread to be freed there.
 #[test]
 fn rows_fill_the_history_and_go_out_with_the_last_figures() {
     let shared = Arc::new(Mutex::new(Shared::default()));
     let viewer = Arc::new(ViewerQueue::default());
     shared.lock().unwrap_or_else(|e| e.into_inner()).viewers.push(Arc::clone(&viewer));
     let (spare_tx, _spares) = std::sync::mpsc::sync_channel(4);
-    let mut hub = Hub::new(Arc::clone(&shared), Arc::new(facts()), Arc::default(), None, spare_tx);
+    let (image_tx, images_back) = std::sync::mpsc::sync_channel(64);
+    let spares = twin_dashboard::hub::Spares { snapshots: spare_tx, pixels: image_tx };
+    let mut hub = Hub::new(Arc::clone(&shared), Arc::new(facts()), Arc::default(), None, spares);
     let whole = FrameSnapshot { t_s: 0.0, pixels: Some(vec![30_315; 4800]), ..FrameSnapshot::blank() };
     hub.handle(Observed::Frame(Box::new(whole)));
     for k in 1..=10 {
@@ -216,4 +219,9 @@ fn rows_fill_the_history_and_go_out_with_the_last_figures() {
     );
     assert_eq!(rows, 11, "every frame's row went out ({texts} updates)");
     assert!(texts >= 2, "the rows after the whole frame went in an update of their own");
+    // Every image came back to be freed on the runner's thread: the ten
+    // rows' and the whole frame's, once sent.
+    let back: Vec<Vec<u16>> = images_back.try_iter().collect();
+    assert_eq!(back.len(), 11, "images handed back");
+    assert_eq!(back.iter().filter(|px| px[0] == 30_415).count(), 10, "the rows' images");
 }

@@ -100,6 +100,11 @@ pub struct DesignArgs {
     /// MPC: band on the plate's max - min, K (soft unless --band-hard).
     #[arg(long)]
     pub band: Option<f64>,
+    /// MPC: the band as this fraction of the spread the filter's model predicts for a
+    /// full-power rise to the setpoints, recomputed every frame as the filter learns the
+    /// plant (--band is then the least band; soft bands only).
+    #[arg(long)]
+    pub band_fraction: Option<f64>,
     /// MPC: the band is hard (a frame that cannot meet it falls back to the LQR and is counted).
     #[arg(long)]
     pub band_hard: bool,
@@ -169,6 +174,7 @@ fn design(a: DesignArgs) -> Result<()> {
             rate_limit_counts_per_s: (a.rate_limit != 0.0).then_some(a.rate_limit),
             r_rate_per_w2: a.r_rate,
             band_k: a.band,
+            band_fraction: a.band_fraction,
             band_hard: a.band_hard,
             band_cells_per_side: a.band_cells,
             band_every_blocks: a.band_every,
@@ -191,6 +197,40 @@ fn design(a: DesignArgs) -> Result<()> {
     );
     std::fs::write(&a.output, header + &file.to_toml()?)
         .with_context(|| format!("writing {}", a.output.display()))?;
+    if let Some(pi) = &scenario.controller {
+        report_scaled_band(&file, &pi.setpoints, scenario.losses.ambient_c)?;
+    }
     outln!("{}", a.output.display());
+    Ok(())
+}
+
+/// What a plant-scaled band starts at on the design rig: the spread the
+/// model predicts for a full-power rise to the scenario's last setpoint
+/// (no disturbance learnt yet), and the band from it.
+fn report_scaled_band(
+    file: &plate_control::ControllerFile,
+    setpoints: &[plate_model::Setpoint],
+    ambient_c: f64,
+) -> Result<()> {
+    let (Some(band), Some(last)) =
+        (plate_control::scaled_band(file)?, setpoints.iter().map(|s| s.t_s).reduce(f64::max))
+    else {
+        return Ok(());
+    };
+    let rest = file.plant()?.y_rest_c;
+    let sp = plate_model::setpoints_at(setpoints, last, ambient_c);
+    let offsets: Vec<f64> = sp.iter().zip(&rest).filter_map(|(s, r)| s.map(|v| v - r)).collect();
+    if offsets.is_empty() {
+        return Ok(());
+    }
+    let offset = offsets.iter().sum::<f64>() / offsets.len() as f64;
+    let d = [0.0; plate_model::N_PATCHES];
+    outln!(
+        "band: {} x the predicted spread of a full-power rise of {offset:+.2} K ({:.3} K on this rig) = {:.3} K (at least {} K), recomputed every frame as the filter learns the plant",
+        band.fraction,
+        band.full_power_spread_k(&d, offset),
+        band.band_k(&d, offset),
+        band.floor_k
+    );
     Ok(())
 }
