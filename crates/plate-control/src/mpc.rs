@@ -48,6 +48,13 @@ pub struct MpcOptions {
     /// it, recomputed every frame ([`crate::mpc_band`]); None: `band_k` fixed.
     #[serde(default)]
     pub band_fraction: Option<f64>,
+    /// The band judged on a filter of its own with this input-disturbance
+    /// drift, W per sqrt(s) (`[mpc] band_filter_gain`): one that learns the
+    /// modules' gain errors within the rise, for the band's field and its
+    /// scaled level, while the control filter (`design.disturbance_w_per_sqrt_s`)
+    /// stays slow and quiet for the tracking. None: the control filter for both.
+    #[serde(default)]
+    pub band_disturbance_w_per_sqrt_s: Option<f64>,
     /// The band is hard (a frame may have no plan) rather than soft.
     pub band_hard: bool,
     /// Linear penalty on the soft band's slack, per K.
@@ -95,6 +102,7 @@ impl Default for MpcOptions {
             r_rate_per_w2: 0.0,
             band_k: None,
             band_fraction: None,
+            band_disturbance_w_per_sqrt_s: None,
             band_hard: false,
             band_penalty_per_k: 1e3,
             band_penalty_per_k2: 1e4,
@@ -154,6 +162,22 @@ impl MpcOptions {
                     "band_fraction",
                     f.to_string(),
                     "with a soft band (band_hard = false): a band that moves each frame may tighten past what the limits allow",
+                ));
+            }
+        }
+        if let Some(v) = self.band_disturbance_w_per_sqrt_s {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(
+                    "band_disturbance_w_per_sqrt_s",
+                    v.to_string(),
+                    "a finite drift > 0 W/sqrt(s), or none",
+                ));
+            }
+            if self.band_k.is_none() {
+                return Err(bad(
+                    "band_disturbance_w_per_sqrt_s",
+                    v.to_string(),
+                    "with band_k set (a band to judge)",
                 ));
             }
         }
@@ -246,6 +270,8 @@ pub struct MpcController {
     last_t_s: Option<f64>,
     stats: MpcStats,
     scaled_band: Option<PlantScaledBand>,
+    /// The band's own filter, if any (`band_disturbance_w_per_sqrt_s`).
+    band_est: Option<Estimator>,
 }
 
 /// The weights of `[design]` the MPC uses.
@@ -261,10 +287,13 @@ pub struct MpcWeights {
 
 impl MpcController {
     /// A controller at rest. `cells` are the band cells' rows and rest
-    /// values (used when `opts.band_k` is set); `fallback_k_x` the LQR gain
+    /// values (used when `opts.band_k` is set) and `band_est` the band's own
+    /// filter (None: `est` for the band too); `fallback_k_x` the LQR gain
     /// of a frame without a plan; `limit_percent` of full duty bounds the commands.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         est: Estimator,
+        band_est: Option<Estimator>,
         horizon: usize,
         weights: MpcWeights,
         opts: &MpcOptions,
@@ -350,12 +379,18 @@ impl MpcController {
             last_t_s: None,
             stats: MpcStats::default(),
             scaled_band,
+            band_est,
         })
     }
 
     /// The estimator (for inspection and tests).
     pub fn estimator(&self) -> &Estimator {
         &self.est
+    }
+
+    /// The band's own filter, if it has one (for inspection and tests).
+    pub fn band_estimator(&self) -> Option<&Estimator> {
+        self.band_est.as_ref()
     }
 
     /// What it has done so far.
@@ -376,7 +411,8 @@ impl MpcController {
     /// Predicts over the frames since the last one and takes in this frame.
     fn observe(&mut self, t_s: f64, measured_c: &[Option<f64>; N_PATCHES], flags: u16) {
         let dt = self.est.plant().dt_s;
-        if let Some(t0) = self.last_t_s {
+        let t0 = self.last_t_s;
+        if let Some(t0) = t0 {
             let steps = ((t_s - t0) / dt).round().max(0.0) as usize;
             for _ in 0..steps.min(100_000) {
                 self.est.predict(&self.applied_w);
@@ -384,6 +420,15 @@ impl MpcController {
         }
         self.last_t_s = Some(t_s);
         self.est.correct(measured_c, flags);
+        if let Some(be) = &mut self.band_est {
+            if let Some(t0) = t0 {
+                let steps = ((t_s - t0) / dt).round().max(0.0) as usize;
+                for _ in 0..steps.min(100_000) {
+                    be.predict(&self.applied_w);
+                }
+            }
+            be.correct(measured_c, flags);
+        }
     }
 
     /// The steady targets (modes, powers) at `t_s`; None before any setpoint.
@@ -431,15 +476,18 @@ impl MpcController {
             return Ok([0.0; N_PATCHES]);
         };
         let (x0, d) = (self.est.modes(), self.est.disturbance_w());
+        // The band's cells and level from its own filter when it has one.
+        let band_est = self.band_est.as_ref().unwrap_or(&self.est);
+        let (band_x0, band_d) = (band_est.modes(), band_est.disturbance_w());
         if let Some(sb) = &self.scaled_band {
-            let band_k = sb.band_k(&d, self.mean_offset_k(t_s, ambient_c));
+            let band_k = sb.band_k(&band_d, self.mean_offset_k(t_s, ambient_c));
             self.qp.set_band_k(band_k);
             self.stats.band_k_last = Some(band_k);
             let (lo, hi) = self.stats.band_k_range.unwrap_or((band_k, band_k));
             self.stats.band_k_range = Some((lo.min(band_k), hi.max(band_k)));
         }
         let q = self.qp.linear_cost(x0, &d, &x_ss, &u_ss, &self.applied_w);
-        let b = self.qp.rhs(x0, &d, &self.applied_w);
+        let b = self.qp.rhs(band_x0, &band_d, &self.applied_w);
         let (z, info) = self.solver.solve(&q, &b)?;
         let u0 = self.qp.first_move(&z);
         self.stats.solves += 1;
@@ -529,6 +577,9 @@ impl Controller for MpcController {
 
     fn restart(&mut self) {
         self.est.reset();
+        if let Some(be) = &mut self.band_est {
+            be.reset();
+        }
         self.applied_w = [0.0; N_PATCHES];
         self.last_t_s = None;
     }

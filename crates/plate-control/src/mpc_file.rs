@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::ControlError;
 use crate::design::{DesignOptions, design};
 use crate::file::{ControllerFile, matrix, rows};
-use crate::kalman::Estimator;
+use crate::kalman::{Estimator, KalmanNoise, design_gain};
 use crate::mpc::{BandCellSet, MpcController, MpcOptions, MpcWeights};
 use crate::mpc_band::PlantScaledBand;
 use crate::mpc_cells::extreme_cells;
@@ -28,6 +28,10 @@ pub struct MpcSection {
     pub cell_rest_c: Vec<f64>,
     /// The options.
     pub options: MpcOptions,
+    /// The band's own Kalman gain, (r + 16) x 16, when
+    /// `options.band_disturbance_w_per_sqrt_s` is set (else empty).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub band_filter_gain: Vec<Vec<f64>>,
 }
 
 /// Designs an MPC: the LQI's design (filter, and the fallback gain) plus `[mpc]`.
@@ -59,9 +63,26 @@ pub fn design_mpc(
             (cells, CellRows { rows, rest_c })
         }
     };
+    let band_filter_gain = match mpc.band_disturbance_w_per_sqrt_s {
+        Some(drift) => {
+            let plant = DiscretePlant::from_scenario(scenario, &plant_opts)?;
+            let noise = KalmanNoise {
+                measurement_k: opts.measurement_noise_k,
+                input_w: opts.input_noise_w,
+                disturbance_w_per_sqrt_s: drift,
+            };
+            rows(&design_gain(&plant, &noise)?)
+        }
+        None => Vec::new(),
+    };
     file.kind = ControllerKind::Mpc;
-    file.mpc =
-        Some(MpcSection { cells, cell_rows: rows(&cr.rows), cell_rest_c: cr.rest_c, options: mpc.clone() });
+    file.mpc = Some(MpcSection {
+        cells,
+        cell_rows: rows(&cr.rows),
+        cell_rest_c: cr.rest_c,
+        options: mpc.clone(),
+        band_filter_gain,
+    });
     Ok(file)
 }
 
@@ -128,8 +149,16 @@ pub fn mpc_from_file(
         q_uniformity_per_k2: d.q_uniformity_per_k2,
         r_per_w2: d.r_per_w2,
     };
+    let band_est = match m.options.band_disturbance_w_per_sqrt_s {
+        Some(_) => {
+            let g = matrix("mpc.band_filter_gain", &m.band_filter_gain, r + N_PATCHES, N_PATCHES)?;
+            Some(Estimator::new(plant.clone(), g)?)
+        }
+        None => None,
+    };
     MpcController::new(
         Estimator::new(plant, gain)?,
+        band_est,
         d.horizon,
         weights,
         &m.options,
@@ -142,10 +171,10 @@ pub fn mpc_from_file(
 
 /// The file's band scaled to the plant (`mpc.options.band_fraction`) as
 /// the running MPC builds it at full duty, for a design's report; None
-/// without one.
+/// without one (and for a file that is not an MPC's).
 pub fn scaled_band(file: &ControllerFile) -> Result<Option<PlantScaledBand>, ControlError> {
-    check(file)?;
     let Some(m) = file.mpc.as_ref() else { return Ok(None) };
+    check(file)?;
     let (Some(fraction), Some(floor_k)) = (m.options.band_fraction, m.options.band_k) else {
         return Ok(None);
     };

@@ -346,7 +346,8 @@ impl MpcQp {
     }
 
     /// The right-hand side for the modes now `x0`, the estimated input
-    /// disturbance `d` (W) and the command applied last.
+    /// disturbance `d` (W) and the command applied last; `x0` and `d`
+    /// enter only the band's rows (the cells' free response).
     pub fn rhs(&self, x0: &[f64], d: &[f64; N_PATCHES], u_prev: &[f64; N_PATCHES]) -> Vec<f64> {
         let mut b = Vec::with_capacity(self.n_rows);
         for _ in 0..self.n_moves {

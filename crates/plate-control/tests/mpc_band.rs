@@ -215,3 +215,82 @@ fn a_band_fraction_is_refused_out_of_range_without_a_floor_or_with_a_hard_band()
         assert!(e.contains("mpc.options.band_fraction") && e.contains(allowed), "{e}");
     }
 }
+
+/// The band's own filter (`band_disturbance_w_per_sqrt_s`) learns a
+/// module's gain error within the rise and the band widens with it, while
+/// the control filter (its drift 10 times slower) has learnt less by
+/// then (both agree at the end): on
+/// the design's plant with module 5 20 % stronger than designed, the band
+/// rises above its nominal level, every QP solved, the rise on the
+/// setpoint.
+#[test]
+fn the_band_s_own_filter_learns_a_strong_module_and_widens_the_band() {
+    let banded = MpcOptions {
+        block_frames: 27,
+        band_k: Some(0.005),
+        band_fraction: Some(0.8),
+        band_disturbance_w_per_sqrt_s: Some(0.02),
+        band_cell_set: BandCellSet::Extremes,
+        band_until_step: Some(3),
+        band_every_blocks: 1,
+        band_penalty_per_k: 1e5,
+        ..MpcOptions::default()
+    };
+    let s = scenario();
+    let opts = DesignOptions { horizon: 6, ..DesignOptions::default() };
+    let file = design_mpc(&s, &opts, &banded).expect("designs");
+    let m = file.mpc.as_ref().expect("mpc section");
+    assert_eq!((m.band_filter_gain.len(), m.band_filter_gain[0].len()), (opts.n_modes + 16, 16));
+    let nominal =
+        plate_control::scaled_band(&file).expect("file").expect("a scaled band").band_k(&[0.0; 16], 6.0);
+    let mut ctl = mpc_from_file(&file, step_to(6.0), 100.0).expect("controller");
+    let mut truth = true_plant(&file, 1.0);
+    let d5 = |c: &plate_control::MpcController| {
+        (c.band_estimator().expect("band filter").disturbance_w()[5], c.estimator().disturbance_w()[5])
+    };
+    let mut early = (0.0, 0.0);
+    for k in 0..(180.0 / DT_S) as usize {
+        ctl.update(k as f64 * DT_S, &truth.points_c().map(Some), 0, 25.0);
+        let mut u = ctl.applied_w();
+        u[5] *= 1.2;
+        truth.step(&u);
+        if k == (20.0 / DT_S) as usize {
+            early = d5(&ctl);
+        }
+    }
+    let st = ctl.stats();
+    assert_eq!(st.failures, 0, "every frame's QP solved");
+    let (_, widest) = st.band_k_range.expect("a band");
+    assert!(widest > 1.2 * nominal, "band up to {widest:.4} K against the nominal {nominal:.4} K");
+    let late = d5(&ctl);
+    assert!(
+        early.0 > 1.5 * early.1.abs(),
+        "module 5's extra power at 20 s: band filter {:.4} W, control filter {:.4} W",
+        early.0,
+        early.1
+    );
+    assert!((late.0 - late.1).abs() < 0.1 * late.0, "both learn it in the end: {late:?} W");
+    let err = truth.points_c().iter().map(|v| (v - 31.0).abs()).fold(0.0, f64::max);
+    assert!(err < 0.05, "the rise ends on the setpoint: error {err} K");
+}
+
+/// A file whose options ask for the band's own filter but that holds no
+/// gain for it is refused, naming the key.
+#[test]
+fn a_band_filter_without_its_gain_is_refused() {
+    let banded = MpcOptions {
+        band_k: Some(0.05),
+        band_disturbance_w_per_sqrt_s: Some(0.02),
+        ..MpcOptions { block_frames: 27, ..MpcOptions::default() }
+    };
+    let opts = DesignOptions { horizon: 6, ..DesignOptions::default() };
+    let mut file = design_mpc(&scenario(), &opts, &banded).expect("designs");
+    file.mpc.as_mut().expect("mpc").band_filter_gain.clear();
+    let e = mpc_from_file(&file, step_to(6.0), 100.0).expect_err("refused").to_string();
+    assert!(e.contains("mpc.band_filter_gain"), "{e}");
+    let bad = MpcOptions { band_k: None, ..banded.clone() };
+    let e = bad.validate(6).expect_err("refused").to_string();
+    assert!(e.contains("band_disturbance_w_per_sqrt_s") && e.contains("with band_k set"), "{e}");
+    let bad = MpcOptions { band_disturbance_w_per_sqrt_s: Some(-1.0), ..banded };
+    assert!(bad.validate(6).expect_err("refused").to_string().contains("a finite drift > 0"));
+}

@@ -243,3 +243,37 @@ fn control_design_takes_the_disturbance_drift_and_refuses_a_bad_one() {
             "design.disturbance_w_per_sqrt_s` = 0; allowed: a finite value > 0",
         ));
 }
+
+/// `--band-fraction` and `--band-disturbance` go into the MPC's options,
+/// with the band filter's gain, and the design says where the band
+/// starts on the design rig; a fraction out of range is refused by name.
+#[test]
+fn control_design_takes_a_plant_scaled_band_with_its_own_filter() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("scaled.toml");
+    let args =
+        ["control", "design", "--kind", "mpc", "--scenario", "scenarios/paper-step.toml", "--band", "0.15"];
+    twin()
+        .args(args)
+        .args(["--band-fraction", "0.45", "--band-disturbance", "0.02", "--band-cell-set", "extremes", "-o"])
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains(
+            "band: 0.45 x the predicted spread of a full-power rise of +13.00 K",
+        ));
+    let file = std::fs::read_to_string(&out).expect("controller file");
+    for key in ["band_fraction = 0.45", "band_disturbance_w_per_sqrt_s = 0.02", "band_filter_gain = [["] {
+        assert!(file.contains(key), "{key} missing from {file}");
+    }
+    twin()
+        .args(args)
+        .args(["--band-fraction", "1.5", "-o"])
+        .arg(dir.path().join("bad.toml"))
+        .assert()
+        .failure()
+        .stderr(
+            predicate::str::contains("mpc.options.band_fraction")
+                .and(predicate::str::contains("a fraction in (0, 1]")),
+        );
+}

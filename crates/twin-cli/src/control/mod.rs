@@ -105,6 +105,11 @@ pub struct DesignArgs {
     /// plant (--band is then the least band; soft bands only).
     #[arg(long)]
     pub band_fraction: Option<f64>,
+    /// MPC: judge the band on a filter of its own with this input-disturbance drift,
+    /// W per sqrt(s) (one that learns the modules' gain errors within the rise), while
+    /// the control filter keeps --disturbance; default: the control filter for both.
+    #[arg(long)]
+    pub band_disturbance: Option<f64>,
     /// MPC: the band is hard (a frame that cannot meet it falls back to the LQR and is counted).
     #[arg(long)]
     pub band_hard: bool,
@@ -175,6 +180,7 @@ fn design(a: DesignArgs) -> Result<()> {
             r_rate_per_w2: a.r_rate,
             band_k: a.band,
             band_fraction: a.band_fraction,
+            band_disturbance_w_per_sqrt_s: a.band_disturbance,
             band_hard: a.band_hard,
             band_cells_per_side: a.band_cells,
             band_every_blocks: a.band_every,
