@@ -5,8 +5,9 @@ use plate_model::{ControllerKind, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::ControlError;
+use crate::blocks::{BlockOutputs, block_outputs};
 use crate::file::{ControllerFile, KalmanSection, LqiSection, PlantSection, params_digest, rows};
-use crate::kalman::{KalmanNoise, design_gain};
+use crate::kalman::{KalmanNoise, design_block_gain, design_gain};
 use crate::lqi::{LqiWeights, design_lqi};
 use crate::plant::{DiscretePlant, PlantOptions};
 
@@ -33,7 +34,21 @@ pub struct DesignOptions {
     /// Prediction horizon, samples (the MPC's; 0 for the LQI).
     #[serde(default)]
     pub horizon: usize,
+    /// The filter measures the means of the camera's plate pixels in
+    /// blocks about this many pixels on a side (None: the 16 points).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub filter_block_px: Option<usize>,
+    /// The part of a block's noise that does not average out over its
+    /// pixels, K (None: [`DEFAULT_BLOCK_FLOOR_K`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub filter_block_floor_k: Option<f64>,
 }
+
+/// A block's noise floor, K: a Lepton's residual fixed-pattern noise after
+/// a flat-field correction is some tens of mK (its NETD, per pixel and
+/// frame, is under 50 mK), and the twin's grid error over a block is of
+/// the order of 0.01 K; neither averages out over a block's pixels.
+pub const DEFAULT_BLOCK_FLOOR_K: f64 = 0.02;
 
 impl Default for DesignOptions {
     fn default() -> Self {
@@ -47,6 +62,8 @@ impl Default for DesignOptions {
             input_noise_w: 0.02,
             disturbance_w_per_sqrt_s: 0.002,
             horizon: 0,
+            filter_block_px: None,
+            filter_block_floor_k: None,
         }
     }
 }
@@ -84,6 +101,14 @@ impl DesignOptions {
                 message: "0 with q_integral_per_k2_s2 = 0 too: nothing would be tracked".into(),
             });
         }
+        if self.filter_block_px == Some(0) {
+            return Err(bad("filter_block_px", 0.0, "a block side of at least 1 pixel"));
+        }
+        if let Some(v) = self.filter_block_floor_k
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return Err(bad("filter_block_floor_k", v, "a finite value >= 0, K"));
+        }
         if self.n_modes == 0 {
             return Err(ControlError::Design {
                 key: "design.n_modes".into(),
@@ -120,7 +145,7 @@ pub fn design(
         input_w: opts.input_noise_w,
         disturbance_w_per_sqrt_s: opts.disturbance_w_per_sqrt_s,
     };
-    let kalman = design_gain(&plant, &noise)?;
+    let (kalman, blocks) = filter_gain(scenario, &plant, opts, &noise)?;
     let weights = LqiWeights {
         q_points_per_k2: opts.q_points_per_k2,
         q_uniformity_per_k2: opts.q_uniformity_per_k2,
@@ -144,8 +169,43 @@ pub fn design(
             gain_heat_w: plant.gain_heat_w.to_vec(),
             gain_cool_w: plant.gain_cool_w.to_vec(),
         },
-        kalman: KalmanSection { gain: rows(&kalman) },
+        kalman: KalmanSection {
+            gain: rows(&kalman),
+            block_rows: blocks.as_ref().map_or_else(Vec::new, |b| rows(&b.rows)),
+            block_rest_c: blocks.as_ref().map_or_else(Vec::new, |b| b.rest_c.clone()),
+            blocks: blocks.map(|b| b.blocks),
+        },
         lqi: LqiSection { k_x: rows(&gains.k_x), k_i: rows(&gains.k_i) },
         mpc: None,
     })
+}
+
+/// The filter's gain for `noise` on what `opts` has it measure: the 16
+/// points, or the camera's pixel blocks (returned with the gain).
+fn filter_gain(
+    scenario: &Scenario,
+    plant: &DiscretePlant,
+    opts: &DesignOptions,
+    noise: &KalmanNoise,
+) -> Result<(faer::Mat<f64>, Option<BlockOutputs>), ControlError> {
+    let blocks = match opts.filter_block_px {
+        None => None,
+        Some(px) => Some(block_outputs(scenario, &PlantOptions { n_modes: opts.n_modes }, px)?),
+    };
+    Ok((filter_gain_on(plant, blocks.as_ref(), opts, noise)?, blocks))
+}
+
+/// The filter's gain for `noise` measuring `blocks` (None: the 16 points).
+pub(crate) fn filter_gain_on(
+    plant: &DiscretePlant,
+    blocks: Option<&BlockOutputs>,
+    opts: &DesignOptions,
+    noise: &KalmanNoise,
+) -> Result<faer::Mat<f64>, ControlError> {
+    match blocks {
+        None => design_gain(plant, noise),
+        Some(b) => {
+            design_block_gain(plant, b, noise, opts.filter_block_floor_k.unwrap_or(DEFAULT_BLOCK_FLOOR_K))
+        }
+    }
 }

@@ -9,7 +9,9 @@ use plate_model::{ControllerKind, N_PATCHES, RigParams, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::ControlError;
+use crate::blocks::{BlockOutputs, PixelBlocks};
 use crate::design::DesignOptions;
+use crate::kalman::Estimator;
 use crate::plant::DiscretePlant;
 
 /// A designed controller, as written to TOML.
@@ -63,8 +65,18 @@ pub struct PlantSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct KalmanSection {
-    /// Steady-state gain, one row per state (modes, then 16 disturbances).
+    /// Steady-state gain, one row per state (modes, then 16
+    /// disturbances), one column per measurement (16 points, or blocks).
     pub gain: Vec<Vec<f64>>,
+    /// Each block's mean per unit of each kept mode.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub block_rows: Vec<Vec<f64>>,
+    /// The blocks at rest, deg C.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub block_rest_c: Vec<f64>,
+    /// The pixel blocks measured (`design.filter_block_px`; absent: the points).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blocks: Option<PixelBlocks>,
 }
 
 /// `[lqi]`.
@@ -157,6 +169,20 @@ impl ControllerFile {
                 allowed: format!("the scenario's camera period, {dt} s"),
             });
         }
+        if let Some(b) = &self.kalman.blocks {
+            let (w, h) = (scenario.camera.width as usize, scenario.camera.height as usize);
+            if !scenario.camera.enabled || (b.width, b.height) != (w, h) {
+                return Err(ControlError::File {
+                    key: "kalman.blocks".into(),
+                    found: format!("a filter on pixel blocks of a {} x {} image", b.width, b.height),
+                    allowed: if scenario.camera.enabled {
+                        format!("the scenario's camera, {w} x {h}")
+                    } else {
+                        "a scenario with a camera (this one has none); or a design on the points".into()
+                    },
+                });
+            }
+        }
         let digest = params_digest(&scenario.rig());
         if !allow_other_params && p.params_digest != digest {
             return Err(ControlError::File {
@@ -196,5 +222,36 @@ impl ControllerFile {
             gain_heat_w: array16("plant.gain_heat_w", &p.gain_heat_w)?,
             gain_cool_w: array16("plant.gain_cool_w", &p.gain_cool_w)?,
         })
+    }
+}
+
+impl ControllerFile {
+    /// The pixel blocks the filter measures, with their rows on the
+    /// plant's `r` modes (None: the 16 points), checked.
+    pub fn filter_blocks(&self, r: usize) -> Result<Option<BlockOutputs>, ControlError> {
+        let k = &self.kalman;
+        let Some(blocks) = &k.blocks else { return Ok(None) };
+        blocks.validate("kalman.blocks")?;
+        let m = blocks.rects.len();
+        let rows = matrix("kalman.block_rows", &k.block_rows, m, r)?;
+        if k.block_rest_c.len() != m || k.block_rest_c.iter().any(|v| !v.is_finite()) {
+            return Err(ControlError::File {
+                key: "kalman.block_rest_c".into(),
+                found: format!("{} values", k.block_rest_c.len()),
+                allowed: format!("one finite temperature per block ({m})"),
+            });
+        }
+        Ok(Some(BlockOutputs { blocks: blocks.clone(), rows, rest_c: k.block_rest_c.clone() }))
+    }
+
+    /// A filter on the file's plant and measurements with the gain
+    /// `gain_rows` (`key` names it in errors).
+    pub fn estimator(&self, key: &str, gain_rows: &[Vec<f64>]) -> Result<Estimator, ControlError> {
+        let plant = self.plant()?;
+        let r = plant.n_states();
+        let blocks = self.filter_blocks(r)?;
+        let m = blocks.as_ref().map_or(N_PATCHES, |b| b.rect_count());
+        let gain = matrix(key, gain_rows, r + N_PATCHES, m)?;
+        Estimator::with_outputs(plant, gain, blocks)
     }
 }

@@ -1,22 +1,25 @@
 //! A steady-state Kalman filter on the [`DiscretePlant`], fed by the 16
-//! points, estimating the modal field and a per-patch input disturbance
-//! (W, a random walk): what the model gets wrong at steady state (a gain,
-//! a local loss, a warming sink under the patches) shows up there, which
+//! points or by the camera's plate pixels in blocks ([`crate::blocks`]),
+//! estimating the modal field and a per-patch input disturbance (W, a
+//! random walk): what the model gets wrong at steady state (a gain, a
+//! local loss, a warming sink under the patches) shows up there, which
 //! makes the estimate offset-free.
 //!
 //! The camera's flat-field corrections are handled from the frame flags:
 //! while an FFC is in progress the frame repeats an old image, so the
 //! filter only predicts; on the first frame after it (flag FFC_FINISHED,
 //! or the first live frame after a freeze) the common offset step of the
-//! image is taken as the mean innovation over the 16 points and removed
-//! from every later measurement, so the step never reaches the field
-//! estimate. A dropout (no frame) is a prediction without an update.
+//! image is taken as the mean innovation over the measurements and removed
+//! from every later one, so the step never reaches the field estimate. A
+//! dropout (no frame; for a block filter, no image of the camera's size)
+//! is a prediction without an update.
 
 use faer::Mat;
 use faer::prelude::*;
 use plate_model::{N_PATCHES, frame_flags};
 
 use crate::ControlError;
+use crate::blocks::{BlockOutputs, block_noise_k};
 use crate::dare::solve_dare;
 use crate::plant::DiscretePlant;
 
@@ -32,12 +35,36 @@ pub struct KalmanNoise {
 }
 
 /// The steady-state gain L, (r + 16) x 16: z+ = z- + L (y - C z-), for the
-/// state z = [dx; d] (modes, input disturbance).
+/// state z = [dx; d] (modes, input disturbance), measuring the 16 points.
 pub fn design_gain(plant: &DiscretePlant, noise: &KalmanNoise) -> Result<Mat<f64>, ControlError> {
+    gain_for(plant, &plant.c_points, &[noise.measurement_k; N_PATCHES], noise)
+}
+
+/// The steady-state gain, (r + 16) x blocks, measuring the means of
+/// `outputs`' pixel blocks (each block's noise from `noise.measurement_k`
+/// per pixel, [`block_noise_k`] with `floor_k`).
+pub fn design_block_gain(
+    plant: &DiscretePlant,
+    outputs: &BlockOutputs,
+    noise: &KalmanNoise,
+    floor_k: f64,
+) -> Result<Mat<f64>, ControlError> {
+    let sigma = block_noise_k(&outputs.blocks, noise.measurement_k, floor_k);
+    gain_for(plant, &outputs.rows, &sigma, noise)
+}
+
+/// The gain for measurements `c_meas` (m x r) with noise `sigma_k` each.
+fn gain_for(
+    plant: &DiscretePlant,
+    c_meas: &Mat<f64>,
+    sigma_k: &[f64],
+    noise: &KalmanNoise,
+) -> Result<Mat<f64>, ControlError> {
     let r = plant.n_states();
     let n = r + N_PATCHES;
+    let m = c_meas.nrows();
     let a = augmented_a(plant);
-    let c = Mat::from_fn(N_PATCHES, n, |o, j| if j < r { plant.c_points[(o, j)] } else { 0.0 });
+    let c = Mat::from_fn(m, n, |o, j| if j < r { c_meas[(o, j)] } else { 0.0 });
     let su2 = noise.input_w * noise.input_w;
     let sd2 = noise.disturbance_w_per_sqrt_s.powi(2) * plant.dt_s;
     let bbt = &plant.b_u * plant.b_u.transpose();
@@ -46,8 +73,7 @@ pub fn design_gain(plant: &DiscretePlant, noise: &KalmanNoise) -> Result<Mat<f64
         (false, false) if i == j => sd2,
         _ => 0.0,
     });
-    let rm =
-        Mat::from_fn(N_PATCHES, N_PATCHES, |i, j| if i == j { noise.measurement_k.powi(2) } else { 0.0 });
+    let rm = Mat::from_fn(m, m, |i, j| if i == j { sigma_k[i].powi(2) } else { 0.0 });
     // The filter's Riccati equation is the dual (A', C') of the regulator's.
     let sol = solve_dare(&a.transpose().to_owned(), &c.transpose().to_owned(), &q, &rm)?;
     let p = sol.x;
@@ -78,20 +104,64 @@ pub struct Estimator {
     offset_k: f64,
     /// A frozen (FFC) frame was seen and no live one since.
     after_freeze: bool,
+    /// The pixel blocks it measures instead of the points (None: the points).
+    blocks: Option<BlockOutputs>,
+    /// Frames whose image was missing or of another size (block filter).
+    images_unusable: u64,
 }
 
 impl Estimator {
-    /// A filter at the plant's rest state.
+    /// A filter on the 16 points at the plant's rest state.
     pub fn new(plant: DiscretePlant, gain: Mat<f64>) -> Result<Self, ControlError> {
+        Self::with_outputs(plant, gain, None)
+    }
+
+    /// A filter on `blocks` (None: the 16 points) at the plant's rest state.
+    pub fn with_outputs(
+        plant: DiscretePlant,
+        gain: Mat<f64>,
+        blocks: Option<BlockOutputs>,
+    ) -> Result<Self, ControlError> {
         let n = plant.n_states() + N_PATCHES;
-        if gain.nrows() != n || gain.ncols() != N_PATCHES {
+        let (m, what) = match &blocks {
+            Some(b) => (b.rows.nrows(), "pixel blocks"),
+            None => (N_PATCHES, "16 points"),
+        };
+        if gain.nrows() != n || gain.ncols() != m {
             return Err(ControlError::File {
                 key: "kalman.gain".into(),
                 found: format!("{} x {}", gain.nrows(), gain.ncols()),
-                allowed: format!("{n} x {N_PATCHES} (modes + 16 disturbances, by 16 points)"),
+                allowed: format!("{n} x {m} (modes + 16 disturbances, by {m} {what})"),
             });
         }
-        Ok(Self { plant, gain, z: vec![0.0; n], offset_k: 0.0, after_freeze: false })
+        if let Some(b) = &blocks
+            && (b.rows.ncols() != plant.n_states() || b.rest_c.len() != m)
+        {
+            return Err(ControlError::File {
+                key: "kalman.block_rows".into(),
+                found: format!("{} x {} rows, {} rest values", m, b.rows.ncols(), b.rest_c.len()),
+                allowed: format!("{m} x {} (blocks by modes) and {m} rest values", plant.n_states()),
+            });
+        }
+        Ok(Self {
+            plant,
+            gain,
+            z: vec![0.0; n],
+            offset_k: 0.0,
+            after_freeze: false,
+            blocks,
+            images_unusable: 0,
+        })
+    }
+
+    /// Whether it measures pixel blocks (and so needs every frame's image).
+    pub fn reads_image(&self) -> bool {
+        self.blocks.is_some()
+    }
+
+    /// Frames a block filter could not use: no image, or not the camera's size.
+    pub fn images_unusable(&self) -> u64 {
+        self.images_unusable
     }
 
     /// Back to rest.
@@ -119,23 +189,54 @@ impl Estimator {
     /// The measurement update with a frame's points (None: a dropout) and
     /// flags. Returns whether the frame was used.
     pub fn correct(&mut self, measured_c: &[Option<f64>; N_PATCHES], flags: u16) -> bool {
+        self.correct_frame(measured_c, None, flags)
+    }
+
+    /// The measurement update with a frame's points, its image (what a
+    /// block filter measures; row-major centikelvin) and flags. Returns
+    /// whether the frame was used.
+    pub fn correct_frame(
+        &mut self,
+        measured_c: &[Option<f64>; N_PATCHES],
+        image: Option<&[u16]>,
+        flags: u16,
+    ) -> bool {
         if flags & frame_flags::FFC_IN_PROGRESS != 0 {
             self.after_freeze = true;
             return false;
         }
-        let Some(y) = measured_c.iter().copied().collect::<Option<Vec<f64>>>() else {
-            return false;
+        let (y, pred) = match &self.blocks {
+            None => {
+                let Some(y) = measured_c.iter().copied().collect::<Option<Vec<f64>>>() else {
+                    return false;
+                };
+                (y, self.points_c().to_vec())
+            }
+            Some(b) => {
+                let means =
+                    measured_c.iter().all(Option::is_some).then(|| image.and_then(|im| b.blocks.means_c(im)));
+                let Some(y) = means.flatten() else {
+                    // A frame without a usable image: a dropout for this filter.
+                    self.images_unusable += measured_c.iter().all(Option::is_some) as u64;
+                    return false;
+                };
+                let x = &self.z[..self.plant.n_states()];
+                let pred = (0..b.rows.nrows())
+                    .map(|k| b.rest_c[k] + x.iter().enumerate().map(|(j, v)| b.rows[(k, j)] * v).sum::<f64>())
+                    .collect();
+                (y, pred)
+            }
         };
-        let pred = self.points_c();
-        let mut innov: Vec<f64> = (0..N_PATCHES).map(|p| y[p] - self.offset_k - pred[p]).collect();
+        let m = y.len();
+        let mut innov: Vec<f64> = (0..m).map(|o| y[o] - self.offset_k - pred[o]).collect();
         if flags & frame_flags::FFC_FINISHED != 0 || self.after_freeze {
-            let step = innov.iter().sum::<f64>() / N_PATCHES as f64;
+            let step = innov.iter().sum::<f64>() / m as f64;
             self.offset_k += step;
             innov.iter_mut().for_each(|v| *v -= step);
             self.after_freeze = false;
         }
         for (i, zi) in self.z.iter_mut().enumerate() {
-            *zi += (0..N_PATCHES).map(|o| self.gain[(i, o)] * innov[o]).sum::<f64>();
+            *zi += (0..m).map(|o| self.gain[(i, o)] * innov[o]).sum::<f64>();
         }
         true
     }

@@ -1,7 +1,8 @@
 //! Model-based control of the plate, designed from the twin: a
 //! discrete-time model of the whole plate from the reduced model
-//! ([`plant`]), a steady-state Kalman filter on the 16 points that handles
-//! FFCs and dropouts ([`kalman`]), LQI with a weight on the plate's
+//! ([`plant`]), a steady-state Kalman filter on the 16 points or on the
+//! camera's plate pixels in blocks ([`blocks`]) that handles FFCs and
+//! dropouts ([`kalman`]), LQI with a weight on the plate's
 //! non-uniformity and anti-windup ([`lqi`]), the Riccati solver they
 //! share ([`dare`]), and the controller file of `twin control design`
 //! ([`file`], [`design`]), and the constrained MPC ([`mpc`], its QP
@@ -13,6 +14,7 @@
 //!
 //! No I/O: the controller file's text comes in the scenario (plate-io reads it).
 
+pub mod blocks;
 pub mod dare;
 pub mod design;
 pub mod file;
@@ -119,12 +121,11 @@ pub fn lqi_from_file(
     setpoints: Vec<plate_model::Setpoint>,
     limit_percent: f64,
 ) -> Result<LqiController, ControlError> {
-    let plant = file.plant()?;
-    let r = plant.n_states();
-    let gain = file::matrix("kalman.gain", &file.kalman.gain, r + N_PATCHES, N_PATCHES)?;
+    let est = file.estimator("kalman.gain", &file.kalman.gain)?;
+    let r = est.plant().n_states();
     let gains = LqiGains {
         k_x: file::matrix("lqi.k_x", &file.lqi.k_x, N_PATCHES, r)?,
         k_i: file::matrix("lqi.k_i", &file.lqi.k_i, N_PATCHES, N_PATCHES)?,
     };
-    LqiController::new(Estimator::new(plant, gain)?, gains, setpoints, limit_percent)
+    LqiController::new(est, gains, setpoints, limit_percent)
 }

@@ -141,6 +141,21 @@ impl Controller for LqiController {
         flags: u16,
         ambient_c: f64,
     ) -> [f64; N_PATCHES] {
+        self.update_with_image(t_s, measured_c, None, flags, ambient_c)
+    }
+
+    fn reads_image(&self) -> bool {
+        self.est.reads_image()
+    }
+
+    fn update_with_image(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        image: Option<&[u16]>,
+        flags: u16,
+        ambient_c: f64,
+    ) -> [f64; N_PATCHES] {
         let dt = self.est.plant().dt_s;
         // Predict over the samples since the last update (one normally,
         // more after a gap in the frames), the applied powers held.
@@ -151,7 +166,7 @@ impl Controller for LqiController {
             }
         }
         self.last_t_s = Some(t_s);
-        let used = self.est.correct(measured_c, flags);
+        let used = self.est.correct_frame(measured_c, image, flags);
         let sp = setpoints_at(&self.setpoints, t_s, ambient_c);
         if sp.iter().all(Option::is_none) {
             self.applied_w = [0.0; N_PATCHES];

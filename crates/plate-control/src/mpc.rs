@@ -409,7 +409,13 @@ impl MpcController {
     }
 
     /// Predicts over the frames since the last one and takes in this frame.
-    fn observe(&mut self, t_s: f64, measured_c: &[Option<f64>; N_PATCHES], flags: u16) {
+    fn observe(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        image: Option<&[u16]>,
+        flags: u16,
+    ) {
         let dt = self.est.plant().dt_s;
         let t0 = self.last_t_s;
         if let Some(t0) = t0 {
@@ -419,7 +425,7 @@ impl MpcController {
             }
         }
         self.last_t_s = Some(t_s);
-        self.est.correct(measured_c, flags);
+        self.est.correct_frame(measured_c, image, flags);
         if let Some(be) = &mut self.band_est {
             if let Some(t0) = t0 {
                 let steps = ((t_s - t0) / dt).round().max(0.0) as usize;
@@ -427,7 +433,7 @@ impl MpcController {
                     be.predict(&self.applied_w);
                 }
             }
-            be.correct(measured_c, flags);
+            be.correct_frame(measured_c, image, flags);
         }
     }
 
@@ -510,7 +516,7 @@ impl MpcController {
         flags: u16,
         ambient_c: f64,
     ) -> Result<[f64; N_PATCHES], MpcError> {
-        self.observe(t_s, measured_c, flags);
+        self.observe(t_s, measured_c, None, flags);
         let u = self.plan(t_s, ambient_c)?;
         self.applied_w = u;
         Ok(self.est.plant().counts_for_w(&u))
@@ -555,7 +561,22 @@ impl Controller for MpcController {
         flags: u16,
         ambient_c: f64,
     ) -> [f64; N_PATCHES] {
-        self.observe(t_s, measured_c, flags);
+        self.update_with_image(t_s, measured_c, None, flags, ambient_c)
+    }
+
+    fn reads_image(&self) -> bool {
+        self.est.reads_image()
+    }
+
+    fn update_with_image(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        image: Option<&[u16]>,
+        flags: u16,
+        ambient_c: f64,
+    ) -> [f64; N_PATCHES] {
+        self.observe(t_s, measured_c, image, flags);
         let u = match self.plan(t_s, ambient_c) {
             Ok(u) => {
                 self.stats.last_error = None;

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::ControlError;
 use crate::design::{DesignOptions, design};
 use crate::file::{ControllerFile, matrix, rows};
-use crate::kalman::{Estimator, KalmanNoise, design_gain};
+use crate::kalman::KalmanNoise;
 use crate::mpc::{BandCellSet, MpcController, MpcOptions, MpcWeights};
 use crate::mpc_band::PlantScaledBand;
 use crate::mpc_cells::extreme_cells;
@@ -71,7 +71,9 @@ pub fn design_mpc(
                 input_w: opts.input_noise_w,
                 disturbance_w_per_sqrt_s: drift,
             };
-            rows(&design_gain(&plant, &noise)?)
+            // The same measurements as the control filter's.
+            let blocks = file.filter_blocks(plant.n_states())?;
+            rows(&crate::design::filter_gain_on(&plant, blocks.as_ref(), opts, &noise)?)
         }
         None => Vec::new(),
     };
@@ -126,9 +128,8 @@ pub fn mpc_from_file(
 ) -> Result<MpcController, ControlError> {
     check(file)?;
     let m = file.mpc.as_ref().ok_or_else(|| ControlError::Parse("no [mpc] section".into()))?;
-    let plant = file.plant()?;
-    let r = plant.n_states();
-    let gain = matrix("kalman.gain", &file.kalman.gain, r + N_PATCHES, N_PATCHES)?;
+    let est = file.estimator("kalman.gain", &file.kalman.gain)?;
+    let r = est.plant().n_states();
     let k_x = matrix("lqi.k_x", &file.lqi.k_x, N_PATCHES, r)?;
     let cells = if m.options.band_k.is_some() {
         let rows = matrix("mpc.cell_rows", &m.cell_rows, m.cells.len(), r)?;
@@ -150,23 +151,10 @@ pub fn mpc_from_file(
         r_per_w2: d.r_per_w2,
     };
     let band_est = match m.options.band_disturbance_w_per_sqrt_s {
-        Some(_) => {
-            let g = matrix("mpc.band_filter_gain", &m.band_filter_gain, r + N_PATCHES, N_PATCHES)?;
-            Some(Estimator::new(plant.clone(), g)?)
-        }
+        Some(_) => Some(file.estimator("mpc.band_filter_gain", &m.band_filter_gain)?),
         None => None,
     };
-    MpcController::new(
-        Estimator::new(plant, gain)?,
-        band_est,
-        d.horizon,
-        weights,
-        &m.options,
-        cells,
-        k_x,
-        setpoints,
-        limit_percent,
-    )
+    MpcController::new(est, band_est, d.horizon, weights, &m.options, cells, k_x, setpoints, limit_percent)
 }
 
 /// The file's band scaled to the plant (`mpc.options.band_fraction`) as

@@ -1,13 +1,18 @@
 //! The twin's whole camera frame, for viewers: the shadow model predicts
 //! only the 16 measurement pixels; this maps its modal state to every pixel.
 //!
-//! A pixel's prediction is the healthy twin's field under it (the pixel's
-//! footprint on the grid applied to the modal basis, built once: a W*H x r
-//! matrix) plus a correction spread from the 16 points: at each point the
-//! detector's own prediction (offsets and adopted faults included) minus the
-//! healthy field there, interpolated over the image by inverse squared
-//! distance to the points. At the 16 points the frame therefore equals the
-//! detector's prediction exactly. Built and run off the detector's thread.
+//! A pixel's prediction is the healthy twin's field under it (the field on
+//! the grid cells from the modal basis, a cells x r matrix built once, then
+//! the camera's pixel footprints, [`PixelFootprints::render`]) plus a
+//! correction spread from the 16 points: at each point the detector's own
+//! prediction (offsets and adopted faults included) minus the healthy
+//! field there, interpolated over the image by inverse squared distance to
+//! the points. At the 16 points the frame therefore equals the detector's
+//! prediction exactly. Built and run off the detector's thread. Why cells
+//! first: the footprints are linear, so this is the same frame as a
+//! pixels x r map, at a fraction of the work and memory (on the 12 x 12
+//! shadow grid with its 93 modes, 107 KB against 3.6 MB: the page's frame
+//! no longer streams megabytes through the cache the detector shares).
 
 use crate::shadow::{ShadowError, ShadowModel};
 use plate_model::{CameraMapping, Grid, N_PATCHES, PixelFootprints};
@@ -18,8 +23,10 @@ pub struct FramePredictor {
     width: usize,
     height: usize,
     dim: usize,
-    /// Row-major per pixel: `dim` modal weights.
-    weights: Vec<f64>,
+    grid: Grid,
+    footprints: PixelFootprints,
+    /// Row-major per cell: `dim` modal weights.
+    cell_weights: Vec<f64>,
     /// Background fraction of each pixel (reads ambient).
     background: Vec<f64>,
     /// Per pixel, the 16 interpolation weights of the point corrections (sum 1).
@@ -46,19 +53,17 @@ impl FramePredictor {
                 model.n_states()
             )));
         }
-        let fp = PixelFootprints::new(mapping, &rig.plate, &grid);
-        let (w, h) = (fp.width, fp.height);
+        let footprints = PixelFootprints::new(mapping, &rig.plate, &grid);
+        let (w, h) = (footprints.width, footprints.height);
         let dim = model.dim();
-        let mut weights = vec![0.0; w * h * dim];
-        let mut img = vec![0.0; w * h];
+        let mut cell_weights = vec![0.0; cells * dim];
         for i in 0..dim {
-            fp.render(&grid, &model.mode_field(i)[..cells], 0.0, &mut img);
-            for (p, v) in img.iter().enumerate() {
-                weights[p * dim + i] = *v;
+            for (c, v) in model.mode_field(i)[..cells].iter().enumerate() {
+                cell_weights[c * dim + i] = *v;
             }
         }
         let mut background = vec![0.0; w * h];
-        fp.render(&grid, &vec![0.0; cells], 1.0, &mut background);
+        footprints.render(&grid, &vec![0.0; cells], 1.0, &mut background);
         let pts = shadow.point_pixels();
         let point_index = pts.map(|(c, r)| r * w + c);
         let spread = (0..w * h)
@@ -80,7 +85,9 @@ impl FramePredictor {
             width: w,
             height: h,
             dim,
-            weights,
+            grid,
+            footprints,
+            cell_weights,
             background,
             spread,
             point_index,
@@ -98,11 +105,6 @@ impl FramePredictor {
         &self.background
     }
 
-    fn healthy_px(&self, coords: &[f64], p: usize) -> f64 {
-        let w = &self.weights[p * self.dim..(p + 1) * self.dim];
-        w.iter().zip(coords).map(|(a, b)| a * b).sum::<f64>() + self.background[p] * self.ambient_c
-    }
-
     /// The predicted frame, deg C, row-major, into `out` (width * height
     /// values): healthy field of `coords` plus the spread corrections that
     /// make the 16 points read `predicted_c`. Returns false (and leaves
@@ -112,14 +114,18 @@ impl FramePredictor {
         if coords.len() != self.dim || out.len() != self.width * self.height {
             return false;
         }
+        let field: Vec<f64> = self
+            .cell_weights
+            .chunks_exact(self.dim)
+            .map(|w| w.iter().zip(coords).map(|(a, b)| a * b).sum())
+            .collect();
+        self.footprints.render(&self.grid, &field, self.ambient_c, out);
         let corr: [f64; N_PATCHES] = std::array::from_fn(|k| {
-            let c = predicted_c[k] - self.healthy_px(coords, self.point_index[k]);
+            let c = predicted_c[k] - out[self.point_index[k]];
             if c.is_finite() { c } else { 0.0 }
         });
-        for (p, o) in out.iter_mut().enumerate() {
-            let s = &self.spread[p];
-            let c: f64 = (0..N_PATCHES).map(|k| f64::from(s[k]) * corr[k]).sum();
-            *o = self.healthy_px(coords, p) + c;
+        for (o, s) in out.iter_mut().zip(&self.spread) {
+            *o += (0..N_PATCHES).map(|k| f64::from(s[k]) * corr[k]).sum::<f64>();
         }
         true
     }

@@ -110,6 +110,25 @@ pub trait Controller: Send + std::fmt::Debug {
         flags: u16,
         ambient_c: f64,
     ) -> [f64; N_PATCHES];
+    /// Whether [`Self::update_with_image`] needs the frame's whole image
+    /// (a filter fed by pixel blocks): the runner then hands it over.
+    fn reads_image(&self) -> bool {
+        false
+    }
+    /// [`Self::update`] with the frame's whole image too (row-major TLinear
+    /// centikelvin, the camera's width x height; None: no image with this
+    /// frame). Controllers that read the 16 points only keep this default.
+    fn update_with_image(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        image: Option<&[u16]>,
+        flags: u16,
+        ambient_c: f64,
+    ) -> [f64; N_PATCHES] {
+        let _ = image;
+        self.update(t_s, measured_c, flags, ambient_c)
+    }
     /// The targets at `t_s` (None: not controlled yet).
     fn setpoints_c(&self, t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES];
     /// Back to rest (after the runner held the rig or handed it elsewhere).

@@ -50,3 +50,44 @@ fn the_simulator_runs_a_designed_lqi_to_its_setpoint_through_an_ffc() {
     let last = rec.0.last().expect("commands");
     assert!(last.iter().all(|c| c.abs() < 3000), "{last:?}");
 }
+
+/// The simulator hands a filter on pixel blocks every frame's image
+/// (`Controller::reads_image`): a block-fed LQI designed for 1 W modules
+/// tracks a plate whose modules give 0.8 W, through an FFC. Were the
+/// images not handed over, the filter would never take a frame in, the
+/// integrators never run (they count only frames the filter used), and
+/// the points would stay ~20 % short of the step.
+#[test]
+fn the_simulator_feeds_a_block_filter_the_camera_image() {
+    let mut s = Scenario::default();
+    s.grid.nx = 20;
+    s.grid.ny = 20;
+    s.solver.method = Method::Reduced;
+    s.patches.gain_w = PerPatch::All(1.0);
+    s.patches.sink_conductance_w_per_m2_k = PerPatch::All(200.0);
+    s.camera.noise_std_k = 0.05;
+    s.camera.ffc_interval_s = 0.0;
+    s.camera.ffc_times_s = vec![300.0];
+    s.camera.ffc_offset_step_std_k = 0.3;
+    s.run.duration_s = 900.0;
+    let opts = plate_control::DesignOptions { filter_block_px: Some(8), ..Default::default() };
+    let file = plate_control::design(&s, ControllerKind::Lqi, &opts).expect("designs");
+    assert!(file.kalman.blocks.is_some());
+    s.patches.gain_w = PerPatch::All(0.8);
+    s.controller = Some(PiParams {
+        kind: ControllerKind::Lqi,
+        file: Some("lqi-blocks.toml".into()),
+        file_text: Some(file.to_toml().expect("toml")),
+        allow_other_params: true,
+        kp_percent_per_k: PerPatch::All(0.0),
+        ki_percent_per_k_s: PerPatch::All(0.0),
+        limit_percent: 100.0,
+        setpoints: vec![Setpoint { t_s: 10.0, value_c: None, offset_k: Some(5.0), channels: None }],
+    });
+    let mut sim = Simulation::new(&s, Some(5)).expect("builds");
+    let summary = sim.run(&mut Commands(Vec::new())).expect("runs");
+    let target = s.losses.ambient_c + 5.0;
+    for (p, y) in summary.final_points_c.iter().enumerate() {
+        assert!((y - target).abs() < 0.1, "point {p}: {y} vs {target}");
+    }
+}

@@ -248,6 +248,31 @@ fn control_design_takes_the_disturbance_drift_and_refuses_a_bad_one() {
 /// with the band filter's gain, and the design says where the band
 /// starts on the design rig; a fraction out of range is refused by name.
 #[test]
+fn control_design_feeds_the_filter_pixel_blocks() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("blocks.toml");
+    twin()
+        .args(["control", "design", "--scenario", "scenarios/paper-step.toml", "--filter-blocks", "8", "-o"])
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(
+            predicate::str::contains("filter: the means of")
+                .and(predicate::str::contains("of the 80 x 60 image")),
+        );
+    let file = std::fs::read_to_string(&out).expect("controller file");
+    for key in ["filter_block_px = 8", "[kalman.blocks]", "block_rows = [["] {
+        assert!(file.contains(key), "{key} missing from {file}");
+    }
+    twin()
+        .args(["control", "design", "--scenario", "scenarios/paper-step.toml", "--filter-blocks", "0", "-o"])
+        .arg(dir.path().join("bad.toml"))
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("design.filter_block_px"));
+}
+
+#[test]
 fn control_design_takes_a_plant_scaled_band_with_its_own_filter() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("scaled.toml");

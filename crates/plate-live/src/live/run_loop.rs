@@ -29,6 +29,11 @@ enum Commands {
 }
 
 impl Commands {
+    /// Whether active mode's controller reads whole images (the frames must keep them).
+    fn reads_image(&self) -> bool {
+        matches!(self, Commands::Active(d) if d.scenario.reads_image())
+    }
+
     fn next_event(&mut self) -> Option<RigEvent> {
         match self {
             Commands::Tap(t) => t.recv_timeout(Duration::ZERO),
@@ -193,7 +198,8 @@ fn run_loop(
                 }
                 Some(CameraEvent::Frame(rf)) => {
                     let received = rf.received;
-                    let (input, dropped) = cam.place(rf, pipe.wants_pixels(), pipe.last_t_s());
+                    let with_pixels = pipe.wants_pixels() || commands.reads_image();
+                    let (input, dropped) = cam.place(rf, with_pixels, pipe.last_t_s());
                     pipe.counters_mut().frames_dropped += dropped;
                     if let Some(f) = &input {
                         let clock = cam.clock();
@@ -277,6 +283,8 @@ fn on_frame(
     ctl: &Control<'_>,
 ) -> Result<Option<Outcome>, LiveError> {
     let (t, points, flags) = (f.t_s, f.points_c, f.flags);
+    // The image goes to the pipeline with the frame; a controller that reads it keeps a copy.
+    let image = if commands.reads_image() { f.pixels.clone() } else { None };
     pending.release(t, pipe)?;
     pipe.handle(Event::Frame(f))?;
     // The session's first frame is at 0: `t` is the time since it.
@@ -295,7 +303,7 @@ fn on_frame(
             log::warn!("a live camera image again at t = {t:.2} s: resuming control");
         }
         if !d.held {
-            d.wanted = d.scenario.commands(elapsed, &points, flags);
+            d.wanted = d.scenario.commands(elapsed, &points, image.as_deref(), flags);
         }
     }
     if ctl.duration_s.is_some_and(|dur| elapsed >= dur) {

@@ -40,14 +40,26 @@ impl ScenarioDriver {
         }
     }
 
-    /// The commands at session time `t_s` given the frame's points and flags.
-    pub fn commands(&mut self, t_s: f64, points_c: &[f64; N_PATCHES], flags: u16) -> [i16; N_PATCHES] {
+    /// Whether the controller reads the frames' whole images.
+    pub fn reads_image(&self) -> bool {
+        self.controller.as_ref().is_some_and(|c| c.reads_image())
+    }
+
+    /// The commands at session time `t_s` given the frame's points, image
+    /// (when [`Self::reads_image`]) and flags.
+    pub fn commands(
+        &mut self,
+        t_s: f64,
+        points_c: &[f64; N_PATCHES],
+        image: Option<&[u16]>,
+        flags: u16,
+    ) -> [i16; N_PATCHES] {
         let mut counts = [0.0; N_PATCHES];
         for inp in &self.inputs {
             inp.add_counts(t_s, &mut counts);
         }
         if let Some(ctl) = &mut self.controller {
-            let u = ctl.update(t_s, &points_c.map(Some), flags, self.ambient_c);
+            let u = ctl.update_with_image(t_s, &points_c.map(Some), image, flags, self.ambient_c);
             counts.iter_mut().zip(u).for_each(|(c, u)| *c += u);
         }
         to_pwm_counts(&counts)

@@ -103,6 +103,7 @@ impl Simulation {
             pending_commands: Vec::new(),
             measured: [None; N_PATCHES],
             measured_flags: 0,
+            measured_image: Vec::new(),
             last_controller: [0.0; N_PATCHES],
             summary: RunSummary::empty(),
             tracking_sum: 0.0,

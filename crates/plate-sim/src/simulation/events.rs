@@ -93,6 +93,10 @@ impl Simulation {
                 let pts = self.point_pixels.expect("a camera has its measurement pixels");
                 self.measured = std::array::from_fn(|p| Some(frame.pixel_c(width, pts[p].0, pts[p].1)));
                 self.measured_flags = frame.flags;
+                self.measured_image.clear();
+                if self.controller.as_ref().is_some_and(|c| c.reads_image()) {
+                    self.measured_image.extend_from_slice(&frame.pixels);
+                }
                 self.summary.frames += 1;
                 if rec.wants_truth() {
                     let bg = cam.background_c();
@@ -107,6 +111,7 @@ impl Simulation {
             } else {
                 self.measured = [None; N_PATCHES];
                 self.measured_flags = 0;
+                self.measured_image.clear();
             }
         }
         let points = if self.lazy.is_some() { self.points_fast_c() } else { self.points_c() };
@@ -122,7 +127,8 @@ impl Simulation {
                 let ambient = self.rig.losses.ambient_c;
                 if let Some(ctl) = &mut self.controller {
                     if frame_due || self.camera.is_none() {
-                        let u = ctl.update(t, &self.measured, self.measured_flags, ambient);
+                        let image = (!self.measured_image.is_empty()).then_some(&self.measured_image[..]);
+                        let u = ctl.update_with_image(t, &self.measured, image, self.measured_flags, ambient);
                         self.last_controller = u;
                     }
                     for (c, sp) in ctl.setpoints_c(t, ambient).iter().enumerate() {

@@ -16,7 +16,12 @@ impl Simulation {
     /// pixels. [`Self::last_frame_pixels`] builds the last frame's image on
     /// demand, [`Self::last_frame_points_c`] has its points. For a caller
     /// that reads points every frame and images seldom (`plate_twin.Twin`).
+    /// No effect either when the scenario's controller reads whole images
+    /// (a filter fed by pixel blocks): it needs every frame's.
     pub fn set_lazy_frames(&mut self) {
+        if self.controller.as_ref().is_some_and(|c| c.reads_image()) {
+            return;
+        }
         let (Some(cam), Some(pts)) = (&self.camera, self.point_pixels) else { return };
         let width = cam.size().0;
         let pixels = pts.iter().map(|&(c, r)| r * width + c).collect();

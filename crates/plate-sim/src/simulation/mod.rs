@@ -66,6 +66,9 @@ pub struct Simulation {
     measured: [Option<f64>; N_PATCHES],
     /// Flags of the last frame (0 without one).
     measured_flags: u16,
+    /// The last frame's image, kept for a controller that reads it
+    /// (`Controller::reads_image`; empty otherwise and without a frame).
+    measured_image: Vec<u16>,
     last_controller: [f64; N_PATCHES],
     summary: RunSummary,
     tracking_sum: f64,

@@ -82,6 +82,15 @@ pub struct DesignArgs {
     /// larger learns a module's gain error (or a local loss) faster, at more noise in the estimate.
     #[arg(long, default_value_t = DesignOptions::default().disturbance_w_per_sqrt_s)]
     pub disturbance: f64,
+    /// The filter measures the means of the camera's plate pixels in blocks of about
+    /// this many pixels on a side instead of the 16 points (the controller then reads
+    /// every frame's whole image).
+    #[arg(long)]
+    pub filter_blocks: Option<usize>,
+    /// With --filter-blocks: the part of a block's noise that does not average out over
+    /// its pixels, K (fixed-pattern residue, grid error).
+    #[arg(long)]
+    pub filter_block_floor: Option<f64>,
     /// MPC horizon, blocks (default 30 for --kind mpc).
     #[arg(long)]
     pub horizon: Option<usize>,
@@ -170,6 +179,8 @@ fn design(a: DesignArgs) -> Result<()> {
         measurement_noise_k: a.noise_k.unwrap_or(scenario.camera.noise_std_k.max(0.01)),
         disturbance_w_per_sqrt_s: a.disturbance,
         horizon: a.horizon.unwrap_or(if kind == ControllerKind::Mpc { 30 } else { 0 }),
+        filter_block_px: a.filter_blocks,
+        filter_block_floor_k: a.filter_block_floor,
         ..DesignOptions::default()
     };
     let file = if kind == ControllerKind::Mpc {
@@ -203,6 +214,17 @@ fn design(a: DesignArgs) -> Result<()> {
     );
     std::fs::write(&a.output, header + &file.to_toml()?)
         .with_context(|| format!("writing {}", a.output.display()))?;
+    if let Some(b) = &file.kalman.blocks {
+        let px: Vec<usize> = b.rects.iter().map(|r| r[2] * r[3]).collect();
+        outln!(
+            "filter: the means of {} pixel blocks ({}..{} pixels each) of the {} x {} image",
+            b.rects.len(),
+            px.iter().min().unwrap_or(&0),
+            px.iter().max().unwrap_or(&0),
+            b.width,
+            b.height
+        );
+    }
     if let Some(pi) = &scenario.controller {
         report_scaled_band(&file, &pi.setpoints, scenario.losses.ambient_c)?;
     }

@@ -114,12 +114,26 @@ pub const SETPOINT_C: f64 = 25.0 + 5.0;
 /// Returns the directory (it holds the recording), the session's recording
 /// and its log.
 pub fn designed_session(kind: &str, design: &[&str]) -> (tempfile::TempDir, RecordingReader, String) {
-    // The emulator's plant runs long enough never to end.
+    designed_session_on(kind, design, "")
+}
+
+/// [`designed_session`] with `emulated` (TOML tables) added to the
+/// emulator's plant only: the rig differs from what the controller was
+/// designed for and is told.
+pub fn designed_session_on(
+    kind: &str,
+    design: &[&str],
+    emulated: &str,
+) -> (tempfile::TempDir, RecordingReader, String) {
     let plant_toml =
         |duration_s: f64| plate_test_kit::small_plate_toml(&format!("{kind}-plant"), 12, duration_s, "");
     let dir = tempfile::tempdir().unwrap();
     let plant = dir.path().join("plant.toml");
     std::fs::write(&plant, plant_toml(100000.0)).unwrap();
+    // The emulator's plant runs long enough never to end.
+    let emulated_plant = dir.path().join("emulated.toml");
+    let emulated_toml = plate_test_kit::small_plate_toml(&format!("{kind}-plant"), 12, 100000.0, emulated);
+    std::fs::write(&emulated_plant, emulated_toml).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_twin")).current_dir(dir.path()).args(design).output().unwrap();
     assert!(out.status.success(), "design: {}", String::from_utf8_lossy(&out.stderr));
     // The session: the same rig (the controller file is checked against it).
@@ -134,7 +148,7 @@ setpoints = [{{ t_s = 0.0, offset_k = 5.0 }}]
     );
     std::fs::write(&session, plant_toml(120.0) + &controller).unwrap();
     let rec = dir.path().join("session.h5");
-    let log = active_session(&plant, &session, &rec);
+    let log = active_session(&emulated_plant, &session, &rec);
     let r = RecordingReader::open(&rec).unwrap_or_else(|e| panic!("{e}\n{log}"));
     (dir, r, log)
 }
