@@ -134,16 +134,6 @@ impl LqiController {
 }
 
 impl Controller for LqiController {
-    fn update(
-        &mut self,
-        t_s: f64,
-        measured_c: &[Option<f64>; N_PATCHES],
-        flags: u16,
-        ambient_c: f64,
-    ) -> [f64; N_PATCHES] {
-        self.update_with_image(t_s, measured_c, None, flags, ambient_c)
-    }
-
     fn reads_image(&self) -> bool {
         self.est.reads_image()
     }

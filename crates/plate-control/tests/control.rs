@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{scenario, step_to, true_plant};
+use common::{Noise, scenario, step_to, true_plant};
 use plate_control::{
     ControlError, ControllerFile, DesignOptions, Estimator, LqiController, TruePlant, design, lqi_from_file,
 };
@@ -13,20 +13,6 @@ use plate_model::{Controller, ControllerKind, N_PATCHES, PerPatch, Scenario, Set
 
 fn lqi_file(s: &Scenario) -> ControllerFile {
     design(s, ControllerKind::Lqi, &DesignOptions::default()).expect("designs")
-}
-
-/// Deterministic standard-normal-ish noise (sum of 12 uniforms - 6).
-struct Noise(u64);
-impl Noise {
-    fn next(&mut self) -> f64 {
-        (0..12)
-            .map(|_| {
-                self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                (self.0 >> 11) as f64 / (1u64 << 53) as f64
-            })
-            .sum::<f64>()
-            - 6.0
-    }
 }
 
 fn estimator(file: &ControllerFile) -> Estimator {

@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::{scenario, true_plant};
+use common::{Noise, scenario, true_plant};
 use plate_control::blocks::BlockOutputs;
 use plate_control::{ControlError, ControllerFile, DesignOptions, Estimator, TruePlant, design};
 use plate_model::{ControllerKind, KELVIN_OFFSET, N_PATCHES, frame_flags};
@@ -20,20 +20,6 @@ fn file(block_px: Option<usize>) -> ControllerFile {
 
 fn estimator(f: &ControllerFile) -> Estimator {
     f.estimator("kalman.gain", &f.kalman.gain).expect("estimator")
-}
-
-/// Deterministic standard-normal-ish noise (sum of 12 uniforms - 6).
-struct Noise(u64);
-impl Noise {
-    fn next(&mut self) -> f64 {
-        (0..12)
-            .map(|_| {
-                self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                (self.0 >> 11) as f64 / (1u64 << 53) as f64
-            })
-            .sum::<f64>()
-            - 6.0
-    }
 }
 
 /// A camera image of `truth` as the blocks see it: every block's pixels at

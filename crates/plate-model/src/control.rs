@@ -101,23 +101,11 @@ pub struct PiParams {
 /// without a camera) by the simulator, the emulator and the live runner.
 pub trait Controller: Send + std::fmt::Debug {
     /// One update at `t_s` with the measured point temperatures (None: no
-    /// frame, a dropout) and the frame's flags ([`crate::frame_flags`]);
-    /// returns the commands in counts (not yet rounded).
-    fn update(
-        &mut self,
-        t_s: f64,
-        measured_c: &[Option<f64>; N_PATCHES],
-        flags: u16,
-        ambient_c: f64,
-    ) -> [f64; N_PATCHES];
-    /// Whether [`Self::update_with_image`] needs the frame's whole image
-    /// (a filter fed by pixel blocks): the runner then hands it over.
-    fn reads_image(&self) -> bool {
-        false
-    }
-    /// [`Self::update`] with the frame's whole image too (row-major TLinear
+    /// frame, a dropout), the frame's whole image (row-major TLinear
     /// centikelvin, the camera's width x height; None: no image with this
-    /// frame). Controllers that read the 16 points only keep this default.
+    /// frame; only a controller that [`Self::reads_image`] is sure to get
+    /// one) and its flags ([`crate::frame_flags`]); returns the commands in
+    /// counts (not yet rounded).
     fn update_with_image(
         &mut self,
         t_s: f64,
@@ -125,9 +113,21 @@ pub trait Controller: Send + std::fmt::Debug {
         image: Option<&[u16]>,
         flags: u16,
         ambient_c: f64,
+    ) -> [f64; N_PATCHES];
+    /// [`Self::update_with_image`] without an image.
+    fn update(
+        &mut self,
+        t_s: f64,
+        measured_c: &[Option<f64>; N_PATCHES],
+        flags: u16,
+        ambient_c: f64,
     ) -> [f64; N_PATCHES] {
-        let _ = image;
-        self.update(t_s, measured_c, flags, ambient_c)
+        self.update_with_image(t_s, measured_c, None, flags, ambient_c)
+    }
+    /// Whether it needs every frame's whole image (a filter fed by pixel
+    /// blocks): the runner then hands it over.
+    fn reads_image(&self) -> bool {
+        false
     }
     /// The targets at `t_s` (None: not controlled yet).
     fn setpoints_c(&self, t_s: f64, ambient_c: f64) -> [Option<f64>; N_PATCHES];
@@ -218,10 +218,11 @@ impl PiController {
 }
 
 impl Controller for PiController {
-    fn update(
+    fn update_with_image(
         &mut self,
         t_s: f64,
         measured_c: &[Option<f64>; N_PATCHES],
+        _image: Option<&[u16]>,
         _flags: u16,
         ambient_c: f64,
     ) -> [f64; N_PATCHES] {

@@ -13,8 +13,8 @@ impl Recorder for Commands {
     }
 }
 
-#[test]
-fn the_simulator_runs_a_designed_lqi_to_its_setpoint_through_an_ffc() {
+/// A plate16-like rig on a 20 x 20 grid, 0.05 K camera noise, one FFC at 300 s, 900 s.
+fn rig_with_an_ffc() -> Scenario {
     let mut s = Scenario::default();
     s.grid.nx = 20;
     s.grid.ny = 20;
@@ -26,18 +26,29 @@ fn the_simulator_runs_a_designed_lqi_to_its_setpoint_through_an_ffc() {
     s.camera.ffc_times_s = vec![300.0];
     s.camera.ffc_offset_step_std_k = 0.3;
     s.run.duration_s = 900.0;
-    let file = plate_control::design(&s, ControllerKind::Lqi, &plate_control::DesignOptions::default())
-        .expect("designs");
-    s.controller = Some(PiParams {
+    s
+}
+
+/// `[controller]` running the LQI `file` to ambient + `offset_k` from 10 s.
+fn lqi_from(file: &plate_control::ControllerFile, allow_other_params: bool, offset_k: f64) -> PiParams {
+    PiParams {
         kind: ControllerKind::Lqi,
         file: Some("lqi.toml".into()),
         file_text: Some(file.to_toml().expect("toml")),
-        allow_other_params: false,
+        allow_other_params,
         kp_percent_per_k: PerPatch::All(0.0),
         ki_percent_per_k_s: PerPatch::All(0.0),
         limit_percent: 100.0,
-        setpoints: vec![Setpoint { t_s: 10.0, value_c: None, offset_k: Some(8.0), channels: None }],
-    });
+        setpoints: vec![Setpoint { t_s: 10.0, value_c: None, offset_k: Some(offset_k), channels: None }],
+    }
+}
+
+#[test]
+fn the_simulator_runs_a_designed_lqi_to_its_setpoint_through_an_ffc() {
+    let mut s = rig_with_an_ffc();
+    let file = plate_control::design(&s, ControllerKind::Lqi, &plate_control::DesignOptions::default())
+        .expect("designs");
+    s.controller = Some(lqi_from(&file, false, 8.0));
     let mut sim = Simulation::new(&s, Some(5)).expect("builds");
     let mut rec = Commands(Vec::new());
     let summary = sim.run(&mut rec).expect("runs");
@@ -59,31 +70,12 @@ fn the_simulator_runs_a_designed_lqi_to_its_setpoint_through_an_ffc() {
 /// the points would stay ~20 % short of the step.
 #[test]
 fn the_simulator_feeds_a_block_filter_the_camera_image() {
-    let mut s = Scenario::default();
-    s.grid.nx = 20;
-    s.grid.ny = 20;
-    s.solver.method = Method::Reduced;
-    s.patches.gain_w = PerPatch::All(1.0);
-    s.patches.sink_conductance_w_per_m2_k = PerPatch::All(200.0);
-    s.camera.noise_std_k = 0.05;
-    s.camera.ffc_interval_s = 0.0;
-    s.camera.ffc_times_s = vec![300.0];
-    s.camera.ffc_offset_step_std_k = 0.3;
-    s.run.duration_s = 900.0;
+    let mut s = rig_with_an_ffc();
     let opts = plate_control::DesignOptions { filter_block_px: Some(8), ..Default::default() };
     let file = plate_control::design(&s, ControllerKind::Lqi, &opts).expect("designs");
     assert!(file.kalman.blocks.is_some());
     s.patches.gain_w = PerPatch::All(0.8);
-    s.controller = Some(PiParams {
-        kind: ControllerKind::Lqi,
-        file: Some("lqi-blocks.toml".into()),
-        file_text: Some(file.to_toml().expect("toml")),
-        allow_other_params: true,
-        kp_percent_per_k: PerPatch::All(0.0),
-        ki_percent_per_k_s: PerPatch::All(0.0),
-        limit_percent: 100.0,
-        setpoints: vec![Setpoint { t_s: 10.0, value_c: None, offset_k: Some(5.0), channels: None }],
-    });
+    s.controller = Some(lqi_from(&file, true, 5.0));
     let mut sim = Simulation::new(&s, Some(5)).expect("builds");
     let summary = sim.run(&mut Commands(Vec::new())).expect("runs");
     let target = s.losses.ambient_c + 5.0;

@@ -29,3 +29,17 @@ pub fn step_to(offset_k: f64) -> Vec<Setpoint> {
 pub fn true_plant(file: &ControllerFile, gain_scale: f64) -> TruePlant {
     TruePlant::new(&file.plant().expect("plant"), gain_scale)
 }
+
+/// Deterministic standard-normal-ish noise (sum of 12 uniforms - 6).
+pub struct Noise(pub u64);
+impl Noise {
+    pub fn next(&mut self) -> f64 {
+        (0..12)
+            .map(|_| {
+                self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (self.0 >> 11) as f64 / (1u64 << 53) as f64
+            })
+            .sum::<f64>()
+            - 6.0
+    }
+}
