@@ -93,6 +93,13 @@ impl BlockOutputs {
     pub fn rect_count(&self) -> usize {
         self.blocks.rects.len()
     }
+
+    /// The blocks' means for the modes `x` (deviation from rest), deg C.
+    pub fn values_c(&self, x: &[f64]) -> Vec<f64> {
+        (0..self.rows.nrows())
+            .map(|k| self.rest_c[k] + x.iter().enumerate().map(|(j, v)| self.rows[(k, j)] * v).sum::<f64>())
+            .collect()
+    }
 }
 
 /// Tiles the pixels wholly on the plate with blocks of about `block_px` x

@@ -186,6 +186,17 @@ impl Estimator {
         }
     }
 
+    /// Predicts over the samples from the last update at `from_s` (None:
+    /// this is the first) to `to_s` with `u_w` held: one normally, more
+    /// after a gap in the frames (at most 100,000).
+    pub fn predict_since(&mut self, from_s: Option<f64>, to_s: f64, u_w: &[f64; N_PATCHES]) {
+        let Some(t0) = from_s else { return };
+        let steps = ((to_s - t0) / self.plant.dt_s).round().max(0.0) as usize;
+        for _ in 0..steps.min(100_000) {
+            self.predict(u_w);
+        }
+    }
+
     /// The measurement update with a frame's points (None: a dropout) and
     /// flags. Returns whether the frame was used.
     pub fn correct(&mut self, measured_c: &[Option<f64>; N_PATCHES], flags: u16) -> bool {
@@ -213,18 +224,13 @@ impl Estimator {
                 (y, self.points_c().to_vec())
             }
             Some(b) => {
-                let means =
-                    measured_c.iter().all(Option::is_some).then(|| image.and_then(|im| b.blocks.means_c(im)));
-                let Some(y) = means.flatten() else {
+                let has_frame = measured_c.iter().all(Option::is_some);
+                let Some(y) = image.filter(|_| has_frame).and_then(|im| b.blocks.means_c(im)) else {
                     // A frame without a usable image: a dropout for this filter.
-                    self.images_unusable += measured_c.iter().all(Option::is_some) as u64;
+                    self.images_unusable += has_frame as u64;
                     return false;
                 };
-                let x = &self.z[..self.plant.n_states()];
-                let pred = (0..b.rows.nrows())
-                    .map(|k| b.rest_c[k] + x.iter().enumerate().map(|(j, v)| b.rows[(k, j)] * v).sum::<f64>())
-                    .collect();
-                (y, pred)
+                (y, b.values_c(&self.z[..self.plant.n_states()]))
             }
         };
         let m = y.len();

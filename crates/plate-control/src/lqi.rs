@@ -147,14 +147,7 @@ impl Controller for LqiController {
         ambient_c: f64,
     ) -> [f64; N_PATCHES] {
         let dt = self.est.plant().dt_s;
-        // Predict over the samples since the last update (one normally,
-        // more after a gap in the frames), the applied powers held.
-        if let Some(t0) = self.last_t_s {
-            let steps = ((t_s - t0) / dt).round().max(0.0) as usize;
-            for _ in 0..steps.min(100_000) {
-                self.est.predict(&self.applied_w);
-            }
-        }
+        self.est.predict_since(self.last_t_s, t_s, &self.applied_w);
         self.last_t_s = Some(t_s);
         let used = self.est.correct_frame(measured_c, image, flags);
         let sp = setpoints_at(&self.setpoints, t_s, ambient_c);

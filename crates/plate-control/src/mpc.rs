@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::ControlError;
 use crate::dare::solve_dare;
 use crate::kalman::Estimator;
-use crate::mpc_band::PlantScaledBand;
+use crate::mpc_band::{PlantScaledBand, mean_offset_k};
 use crate::mpc_qp::{BandSpec, MpcQp, QpSpec};
 use crate::mpc_solve::{MpcError, QpSolver, SolveInfo};
 use crate::plant::DiscretePlant;
@@ -416,24 +416,10 @@ impl MpcController {
         image: Option<&[u16]>,
         flags: u16,
     ) {
-        let dt = self.est.plant().dt_s;
-        let t0 = self.last_t_s;
-        if let Some(t0) = t0 {
-            let steps = ((t_s - t0) / dt).round().max(0.0) as usize;
-            for _ in 0..steps.min(100_000) {
-                self.est.predict(&self.applied_w);
-            }
-        }
-        self.last_t_s = Some(t_s);
-        self.est.correct_frame(measured_c, image, flags);
-        if let Some(be) = &mut self.band_est {
-            if let Some(t0) = t0 {
-                let steps = ((t_s - t0) / dt).round().max(0.0) as usize;
-                for _ in 0..steps.min(100_000) {
-                    be.predict(&self.applied_w);
-                }
-            }
-            be.correct_frame(measured_c, image, flags);
+        let t0 = self.last_t_s.replace(t_s);
+        for est in std::iter::once(&mut self.est).chain(self.band_est.as_mut()) {
+            est.predict_since(t0, t_s, &self.applied_w);
+            est.correct_frame(measured_c, image, flags);
         }
     }
 
@@ -453,15 +439,6 @@ impl MpcController {
             (0..N_PATCHES).map(|o| self.dc_inverse[(p, o)] * offset[o]).sum::<f64>() - d[p]
         });
         Some((x_ss, u_ss))
-    }
-
-    /// The setpoints' mean offset from the points at rest, K (over the
-    /// points that have one; 0 before any).
-    fn mean_offset_k(&self, t_s: f64, ambient_c: f64) -> f64 {
-        let rest = &self.est.plant().y_rest_c;
-        let sp = setpoints_at(&self.setpoints, t_s, ambient_c);
-        let offsets: Vec<f64> = sp.iter().zip(rest).filter_map(|(s, r)| s.map(|v| v - r)).collect();
-        if offsets.is_empty() { 0.0 } else { offsets.iter().sum::<f64>() / offsets.len() as f64 }
     }
 
     /// Within the limits and the rate from the last applied command.
@@ -486,7 +463,9 @@ impl MpcController {
         let band_est = self.band_est.as_ref().unwrap_or(&self.est);
         let (band_x0, band_d) = (band_est.modes(), band_est.disturbance_w());
         if let Some(sb) = &self.scaled_band {
-            let band_k = sb.band_k(&band_d, self.mean_offset_k(t_s, ambient_c));
+            let sp = setpoints_at(&self.setpoints, t_s, ambient_c);
+            let offset_k = mean_offset_k(&sp, &self.est.plant().y_rest_c).unwrap_or(0.0);
+            let band_k = sb.band_k(&band_d, offset_k);
             self.qp.set_band_k(band_k);
             self.stats.band_k_last = Some(band_k);
             let (lo, hi) = self.stats.band_k_range.unwrap_or((band_k, band_k));

@@ -112,3 +112,10 @@ impl PlantScaledBand {
         if max >= min { max - min } else { 0.0 }
     }
 }
+
+/// The setpoints' mean offset from the points at rest, K, over the points
+/// that have one (None before any): the rise the band is scaled for.
+pub fn mean_offset_k(setpoints_c: &[Option<f64>; N_PATCHES], rest_c: &[f64; N_PATCHES]) -> Option<f64> {
+    let offsets: Vec<f64> = setpoints_c.iter().zip(rest_c).filter_map(|(s, r)| s.map(|v| v - r)).collect();
+    (!offsets.is_empty()).then(|| offsets.iter().sum::<f64>() / offsets.len() as f64)
+}

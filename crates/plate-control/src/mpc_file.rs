@@ -65,7 +65,8 @@ pub fn design_mpc(
     };
     let band_filter_gain = match mpc.band_disturbance_w_per_sqrt_s {
         Some(drift) => {
-            let plant = DiscretePlant::from_scenario(scenario, &plant_opts)?;
+            // The plant the design just made (the file holds it), not built again.
+            let plant = file.plant()?;
             let noise = KalmanNoise {
                 measurement_k: opts.measurement_noise_k,
                 input_w: opts.input_noise_w,

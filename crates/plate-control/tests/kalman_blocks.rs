@@ -28,9 +28,9 @@ fn image(b: &BlockOutputs, truth: &TruePlant, offset_k: f64, noise: &mut Noise, 
     let pb = &b.blocks;
     let counts = |c: f64| ((c + KELVIN_OFFSET) * 100.0).round() as u16;
     let mut img = vec![counts(20.0); pb.width * pb.height];
-    let x = truth.modes();
+    let values = b.values_c(truth.modes());
     for (k, &[c0, r0, w, h]) in pb.rects.iter().enumerate() {
-        let v = b.rest_c[k] + (0..x.len()).map(|j| b.rows[(k, j)] * x[j]).sum::<f64>() + offset_k;
+        let v = values[k] + offset_k;
         for r in r0..r0 + h {
             for c in c0..c0 + w {
                 img[r * pb.width + c] = counts(v + sigma_k * noise.next());

@@ -20,8 +20,6 @@ use plate_model::{CameraMapping, Grid, N_PATCHES, PixelFootprints};
 /// Maps the twin's modal coordinates to a whole predicted camera frame.
 #[derive(Debug, Clone)]
 pub struct FramePredictor {
-    width: usize,
-    height: usize,
     dim: usize,
     grid: Grid,
     footprints: PixelFootprints,
@@ -82,8 +80,6 @@ impl FramePredictor {
             })
             .collect();
         Ok(Self {
-            width: w,
-            height: h,
             dim,
             grid,
             footprints,
@@ -97,7 +93,7 @@ impl FramePredictor {
 
     /// Image size (width, height), pixels.
     pub fn size(&self) -> (usize, usize) {
-        (self.width, self.height)
+        (self.footprints.width, self.footprints.height)
     }
 
     /// Fraction of each pixel that sees the background (0 on the plate).
@@ -111,7 +107,7 @@ impl FramePredictor {
     /// `out` alone) when `coords` is not of the model's dimension or `out`
     /// not of the image's size.
     pub fn predict(&self, coords: &[f64], predicted_c: &[f64; N_PATCHES], out: &mut [f64]) -> bool {
-        if coords.len() != self.dim || out.len() != self.width * self.height {
+        if coords.len() != self.dim || out.len() != self.footprints.width * self.footprints.height {
             return false;
         }
         let field: Vec<f64> = self

@@ -331,9 +331,10 @@ impl Hub {
             s.viewers.retain(|v| !v.is_closed());
             !s.viewers.is_empty()
         };
-        // The images are the update's dearest part (the twin's is predicted
-        // pixel by pixel): with no viewer they are only kept fresh enough
-        // for one who joins (UNWATCHED_IMAGES_EVERY).
+        // The images are the update's dearest part (the twin's frame
+        // predicted, the residual, three messages encoded): with no viewer
+        // they are only kept fresh enough for one who joins
+        // (UNWATCHED_IMAGES_EVERY).
         let images_due = watched || self.last_images.is_none_or(|t| t.elapsed() >= UNWATCHED_IMAGES_EVERY);
         let (mut figures, images) = match &whole {
             Some((f, sd, rg)) => (self.figures(f, *sd, *rg), if images_due { self.images(f) } else { None }),

@@ -245,13 +245,10 @@ fn report_scaled_band(
     else {
         return Ok(());
     };
-    let rest = file.plant()?.y_rest_c;
     let sp = plate_model::setpoints_at(setpoints, last, ambient_c);
-    let offsets: Vec<f64> = sp.iter().zip(&rest).filter_map(|(s, r)| s.map(|v| v - r)).collect();
-    if offsets.is_empty() {
+    let Some(offset) = plate_control::mpc_band::mean_offset_k(&sp, &file.plant()?.y_rest_c) else {
         return Ok(());
-    }
-    let offset = offsets.iter().sum::<f64>() / offsets.len() as f64;
+    };
     let d = [0.0; plate_model::N_PATCHES];
     outln!(
         "band: {} x the predicted spread of a full-power rise of {offset:+.2} K ({:.3} K on this rig) = {:.3} K (at least {} K), recomputed every frame as the filter learns the plant",
