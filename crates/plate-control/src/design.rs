@@ -42,6 +42,11 @@ pub struct DesignOptions {
     /// pixels, K (None: [`DEFAULT_BLOCK_FLOOR_K`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub filter_block_floor_k: Option<f64>,
+    /// With blocks: the time constant, s, of the mean residual of the
+    /// measured points from the filter's estimate, which the MPC takes out
+    /// of its targets (None: [`DEFAULT_POINT_BIAS_TIME_S`]; 0: not kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub filter_point_bias_s: Option<f64>,
 }
 
 /// A block's noise floor, K: a Lepton's residual fixed-pattern noise after
@@ -49,6 +54,15 @@ pub struct DesignOptions {
 /// frame, is under 50 mK), and the twin's grid error over a block is of
 /// the order of 0.01 K; neither averages out over a block's pixels.
 pub const DEFAULT_BLOCK_FLOOR_K: f64 = 0.02;
+
+/// The points' residual mean's time constant, s. Why it is kept at all: a
+/// block filter has 16 disturbances for its ~36 blocks, so it fits the
+/// blocks in the least-squares sense and, where the model's field shape
+/// is not the plate's (gains, conductances), leaves the points some mK
+/// off for good; over 20 minutes such an offset is most of the ITAE after
+/// the rise. A minute averages the points' 0.05 K noise to ~1.5 mK (520
+/// frames) and is short next to that time, long next to the rise's end.
+pub const DEFAULT_POINT_BIAS_TIME_S: f64 = 60.0;
 
 impl Default for DesignOptions {
     fn default() -> Self {
@@ -64,6 +78,7 @@ impl Default for DesignOptions {
             horizon: 0,
             filter_block_px: None,
             filter_block_floor_k: None,
+            filter_point_bias_s: None,
         }
     }
 }
@@ -108,6 +123,11 @@ impl DesignOptions {
             && !(v.is_finite() && v >= 0.0)
         {
             return Err(bad("filter_block_floor_k", v, "a finite value >= 0, K"));
+        }
+        if let Some(v) = self.filter_point_bias_s
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return Err(bad("filter_point_bias_s", v, "a finite time constant >= 0, s (0: not kept)"));
         }
         if self.n_modes == 0 {
             return Err(ControlError::Design {

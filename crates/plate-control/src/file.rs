@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::ControlError;
 use crate::blocks::{BlockOutputs, PixelBlocks};
-use crate::design::DesignOptions;
+use crate::design::{DEFAULT_POINT_BIAS_TIME_S, DesignOptions};
 use crate::kalman::Estimator;
 use crate::plant::DiscretePlant;
 
@@ -150,15 +150,23 @@ impl ControllerFile {
         toml::to_string(self).map_err(|e| ControlError::Parse(e.to_string()))
     }
 
-    /// Checks the file against the scenario it is to run in: grid, camera
-    /// period and (unless `allow_other_params`) the rig parameters.
+    /// Checks the file against the scenario it is to run in: the camera
+    /// period, the pixel blocks and (unless `allow_other_params`) the grid
+    /// and the rig parameters.
     pub fn check_against(&self, scenario: &Scenario, allow_other_params: bool) -> Result<(), ControlError> {
         let p = &self.plant;
-        if (p.grid_nx, p.grid_ny) != (scenario.grid.nx, scenario.grid.ny) {
+        // The controller sees the plate only through the camera, so it runs
+        // on any grid; another grid is still another model of the rig than
+        // the one designed on, allowed only as other parameters are (a
+        // robustness study's finer truth).
+        if !allow_other_params && (p.grid_nx, p.grid_ny) != (scenario.grid.nx, scenario.grid.ny) {
             return Err(ControlError::File {
                 key: "plant.grid_nx".into(),
                 found: format!("a design for a {} x {} grid", p.grid_nx, p.grid_ny),
-                allowed: format!("the scenario's grid, {} x {}", scenario.grid.nx, scenario.grid.ny),
+                allowed: format!(
+                    "the scenario's grid, {} x {}; redesign for it, or set controller.allow_other_params = true",
+                    scenario.grid.nx, scenario.grid.ny
+                ),
             });
         }
         let dt = 1.0 / scenario.camera.frame_rate_hz;
@@ -252,6 +260,11 @@ impl ControllerFile {
         let blocks = self.filter_blocks(r)?;
         let m = blocks.as_ref().map_or(N_PATCHES, |b| b.rect_count());
         let gain = matrix(key, gain_rows, r + N_PATCHES, m)?;
-        Estimator::with_outputs(plant, gain, blocks)
+        let has_blocks = blocks.is_some();
+        let mut est = Estimator::with_outputs(plant, gain, blocks)?;
+        if has_blocks {
+            est.set_point_bias_time_s(self.design.filter_point_bias_s.unwrap_or(DEFAULT_POINT_BIAS_TIME_S));
+        }
+        Ok(est)
     }
 }

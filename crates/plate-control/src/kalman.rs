@@ -108,6 +108,10 @@ pub struct Estimator {
     blocks: Option<BlockOutputs>,
     /// Frames whose image was missing or of another size (block filter).
     images_unusable: u64,
+    /// The measured points' mean residual from the estimate, K (block filter).
+    point_bias_k: [f64; N_PATCHES],
+    /// That mean's time constant, s (0: not kept).
+    point_bias_time_s: f64,
 }
 
 impl Estimator {
@@ -151,6 +155,8 @@ impl Estimator {
             after_freeze: false,
             blocks,
             images_unusable: 0,
+            point_bias_k: [0.0; N_PATCHES],
+            point_bias_time_s: 0.0,
         })
     }
 
@@ -169,6 +175,7 @@ impl Estimator {
         self.z.fill(0.0);
         self.offset_k = 0.0;
         self.after_freeze = false;
+        self.point_bias_k = [0.0; N_PATCHES];
     }
 
     /// The plant it runs on.
@@ -244,7 +251,28 @@ impl Estimator {
         for (i, zi) in self.z.iter_mut().enumerate() {
             *zi += (0..m).map(|o| self.gain[(i, o)] * innov[o]).sum::<f64>();
         }
+        if self.blocks.is_some() && self.point_bias_time_s > 0.0 {
+            let a = -(-self.plant.dt_s / self.point_bias_time_s).exp_m1();
+            let est = self.points_c();
+            for p in 0..N_PATCHES {
+                if let Some(y) = measured_c[p] {
+                    self.point_bias_k[p] += a * (y - self.offset_k - est[p] - self.point_bias_k[p]);
+                }
+            }
+        }
         true
+    }
+
+    /// Keeps the mean of the measured points' residual from the estimate
+    /// over this time constant, s (a block filter; 0: not kept).
+    pub fn set_point_bias_time_s(&mut self, time_s: f64) {
+        self.point_bias_time_s = time_s;
+    }
+
+    /// The measured points' mean residual from the estimate, K: what a
+    /// block filter's field misses at the points (0 for a points filter).
+    pub fn point_bias_k(&self) -> [f64; N_PATCHES] {
+        self.point_bias_k
     }
 
     /// The estimated points (noise-free, without the image offset), deg C.

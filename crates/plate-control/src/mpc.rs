@@ -430,7 +430,9 @@ impl MpcController {
             return None;
         }
         let plant = self.est.plant();
-        let offset: [f64; N_PATCHES] = std::array::from_fn(|p| sp[p].map_or(0.0, |v| v - plant.y_rest_c[p]));
+        let bias = self.est.point_bias_k();
+        let offset: [f64; N_PATCHES] =
+            std::array::from_fn(|p| sp[p].map_or(0.0, |v| v - plant.y_rest_c[p] - bias[p]));
         let d = self.est.disturbance_w();
         let x_ss = (0..plant.n_states())
             .map(|j| (0..N_PATCHES).map(|o| self.modes_per_offset[(j, o)] * offset[o]).sum())

@@ -195,6 +195,9 @@ fn bad_weights_a_zero_horizon_and_a_file_for_another_plant_are_errors_naming_the
     let e = file.check_against(&other_grid, false).expect_err("refused");
     assert!(e.to_string().contains("20 x 20") && e.to_string().contains("40 x 20"), "{e}");
     assert_eq!(key_of(e), "plant.grid_nx");
+    // The controller sees the plate through the camera only: another grid
+    // (a finer truth) is allowed as other parameters are.
+    file.check_against(&other_grid, true).expect("another grid allowed for a robustness study");
     let mut other_params = s.clone();
     other_params.losses.loss_w_per_m2_k = 12.0;
     assert_eq!(key_of(file.check_against(&other_params, false).expect_err("refused")), "plant.params_digest");

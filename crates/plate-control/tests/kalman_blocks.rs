@@ -178,3 +178,42 @@ fn an_ffc_step_a_dropout_and_a_wrong_image_do_not_reach_the_block_filters_estima
     assert!(worst_after < 0.05, "largest point error after 5000 frames: {worst_after}");
     assert_eq!(est.images_unusable(), 1);
 }
+
+/// The block filter keeps the measured points' mean residual from its
+/// estimate (what the MPC takes out of its targets): a point that reads
+/// 0.02 K above what the blocks imply (a pixel the model's field shape
+/// gets wrong) shows there, the others near 0, through an FFC's 0.4 K
+/// step and a dropout; a filter on the points keeps none.
+#[test]
+fn the_block_filter_keeps_the_points_residual_through_an_ffc() {
+    let f = file(Some(8));
+    let blocks = f.filter_blocks(f.plant.rates_per_s.len()).expect("valid").expect("blocks");
+    let mut truth = true_plant(&f, 1.0);
+    let (mut est, mut points_filter) = (estimator(&f), estimator(&file(None)));
+    let mut noise = Noise(13);
+    let u = [0.6; N_PATCHES];
+    let mut offset = 0.0;
+    for k in 0..8_000 {
+        let flags = match k {
+            3000 => {
+                offset = 0.4;
+                frame_flags::FFC_FINISHED
+            }
+            _ => 0,
+        };
+        let img = image(&blocks, &truth, offset, &mut noise, 0.05);
+        let mut y = truth.points_c().map(|v| v + offset + 0.05 * noise.next());
+        y[3] += 0.02;
+        let dropout = (5000..5030).contains(&k);
+        let meas = if dropout { [None; N_PATCHES] } else { y.map(Some) };
+        est.correct_frame(&meas, (!dropout).then_some(&img[..]), flags);
+        points_filter.correct(&meas, flags);
+        est.predict(&u);
+        points_filter.predict(&u);
+        truth.step(&u);
+    }
+    let b = est.point_bias_k();
+    assert!((b[3] - 0.02).abs() < 0.005, "point 3's residual {} K, 0.02 K put in", b[3]);
+    assert!(b.iter().enumerate().all(|(p, v)| p == 3 || v.abs() < 0.005), "{b:?}");
+    assert_eq!(points_filter.point_bias_k(), [0.0; N_PATCHES]);
+}

@@ -80,8 +80,9 @@ pub struct PiParams {
     /// The text of `file`, read by the scenario loader (not a key).
     #[serde(skip)]
     pub file_text: Option<String>,
-    /// Accept a controller file designed for other rig parameters (a
-    /// robustness study); the grid and the camera period must still match.
+    /// Accept a controller file designed for other rig parameters or
+    /// another grid (a robustness study, a finer truth); the camera period
+    /// and the camera's size must still match.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub allow_other_params: bool,
     /// Proportional gain, % duty per K (default: the paper's).

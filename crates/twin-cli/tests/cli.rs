@@ -270,6 +270,27 @@ fn control_design_feeds_the_filter_pixel_blocks() {
         .assert()
         .failure()
         .stderr(predicate::str::contains("design.filter_block_px"));
+    // A block-fed MPC keeps the points' residual for its targets (over 60 s
+    // unless told), and refuses a negative time constant.
+    let mpc = ["control", "design", "--kind", "mpc", "--scenario", "scenarios/paper-step.toml"];
+    twin()
+        .args(mpc)
+        .args(["--filter-blocks", "8", "--filter-point-bias", "90", "-o"])
+        .arg(dir.path().join("mpc.toml"))
+        .assert()
+        .success()
+        .stdout(predicate::str::contains(
+            "targets: less the points' mean residual from the blocks' estimate, over 90 s",
+        ));
+    let file = std::fs::read_to_string(dir.path().join("mpc.toml")).expect("controller file");
+    assert!(file.contains("filter_point_bias_s = 90.0"), "{file}");
+    twin()
+        .args(mpc)
+        .args(["--filter-blocks", "8", "--filter-point-bias=-1", "-o"])
+        .arg(dir.path().join("bad.toml"))
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("design.filter_point_bias_s"));
 }
 
 #[test]

@@ -91,6 +91,11 @@ pub struct DesignArgs {
     /// its pixels, K (fixed-pattern residue, grid error).
     #[arg(long)]
     pub filter_block_floor: Option<f64>,
+    /// With --filter-blocks: the time constant, s, over which the points' mean residual
+    /// from the blocks' estimate is kept and taken out of the MPC's targets, so that the
+    /// measured points reach their setpoints (default 60; 0: not kept).
+    #[arg(long)]
+    pub filter_point_bias: Option<f64>,
     /// MPC horizon, blocks (default 30 for --kind mpc).
     #[arg(long)]
     pub horizon: Option<usize>,
@@ -181,6 +186,7 @@ fn design(a: DesignArgs) -> Result<()> {
         horizon: a.horizon.unwrap_or(if kind == ControllerKind::Mpc { 30 } else { 0 }),
         filter_block_px: a.filter_blocks,
         filter_block_floor_k: a.filter_block_floor,
+        filter_point_bias_s: a.filter_point_bias,
         ..DesignOptions::default()
     };
     let file = if kind == ControllerKind::Mpc {
@@ -224,6 +230,10 @@ fn design(a: DesignArgs) -> Result<()> {
             b.width,
             b.height
         );
+        let bias_s = opts.filter_point_bias_s.unwrap_or(plate_control::design::DEFAULT_POINT_BIAS_TIME_S);
+        if kind == ControllerKind::Mpc && bias_s > 0.0 {
+            outln!("targets: less the points' mean residual from the blocks' estimate, over {bias_s} s");
+        }
     }
     if let Some(pi) = &scenario.controller {
         report_scaled_band(&file, &pi.setpoints, scenario.losses.ambient_c)?;
