@@ -8,18 +8,25 @@
 //! 9 frames, 6 independent moves, 96 variables), and with the study's
 //! soft band on max - min over the plant's extreme cells (0.15 K on
 //! prediction steps 1..6, `mpc-band-early.toml`, the design that meets the
-//! uniformity goal; and on steps 1 and 2, `mpc-band-early2.toml`).
+//! nominal rig's uniformity goal; and on steps 1 and 2,
+//! `mpc-band-early2.toml`), and the robustness study's design: that band
+//! scaled to the plant, on two filters fed by the camera's pixel blocks
+//! (`robust/scaled/blocks-offset-free.toml`; these get a camera image).
 
 use crate::Res;
 use plate_control::{ControllerFile, MpcOptions, TruePlant, design_mpc, lqi_from_file, mpc_from_file};
-use plate_model::{Controller, ControllerKind, N_PATCHES, Setpoint};
+use plate_model::{Controller, ControllerKind, KELVIN_OFFSET, N_PATCHES, Setpoint};
 use std::path::Path;
 use std::time::Instant;
 
-/// Per-update wall times (s) of `ctl` over the closed loop.
+/// Per-update wall times (s) of `ctl` over the closed loop; a controller
+/// on pixel blocks gets an 80 x 60 image each frame (every block's pixels
+/// at its value plus the same noise, the rest at 25 deg C).
 fn run_loop(ctl: &mut dyn Controller, file: &ControllerFile, frames: usize, dt: f64) -> Res<Vec<f64>> {
     // The file's own modal plant, module gains x0.9.
     let plant = file.plant()?;
+    let blocks = file.filter_blocks(plant.n_states())?;
+    let mut image = blocks.as_ref().map(|b| vec![0u16; b.blocks.width * b.blocks.height]);
     let mut truth = TruePlant::new(&plant, 0.9);
     let mut seed: u64 = 7;
     let mut noise = || {
@@ -30,8 +37,20 @@ fn run_loop(ctl: &mut dyn Controller, file: &ControllerFile, frames: usize, dt: 
     for k in 0..frames {
         let y = truth.points_c();
         let meas: [Option<f64>; N_PATCHES] = std::array::from_fn(|p| Some(y[p] + noise()));
+        if let (Some(b), Some(img)) = (&blocks, image.as_mut()) {
+            let counts = |c: f64| ((c + KELVIN_OFFSET) * 100.0).round() as u16;
+            img.fill(counts(25.0));
+            let values = b.values_c(truth.modes());
+            for (v, &[c0, r0, w, h]) in values.iter().zip(&b.blocks.rects) {
+                for r in r0..r0 + h {
+                    for c in c0..c0 + w {
+                        img[r * b.blocks.width + c] = counts(v + noise());
+                    }
+                }
+            }
+        }
         let t0 = Instant::now();
-        let counts = ctl.update(k as f64 * dt, &meas, 0, 25.0);
+        let counts = ctl.update_with_image(k as f64 * dt, &meas, image.as_deref(), 0, 25.0);
         times.push(t0.elapsed().as_secs_f64());
         // Powers from counts with the file's gains (what the plant receives).
         truth.step(&plant.powers_w(&counts));
@@ -77,8 +96,16 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
     };
     let band6_file = design_mpc(&scenario, &opts, &early_band(6))?;
     let band2_file = design_mpc(&scenario, &opts, &early_band(2))?;
+    // The robustness study's design (validation/control/robust/scaled/
+    // blocks-offset-free.toml): the band at 0.40 of the predicted
+    // full-power spread, judged on a filter of its own, both filters on
+    // the camera's 8 x 8-pixel blocks.
+    let robust_opts = plate_control::DesignOptions { filter_block_px: Some(8), ..opts.clone() };
+    let robust =
+        MpcOptions { band_fraction: Some(0.40), band_disturbance_w_per_sqrt_s: Some(0.02), ..early_band(6) };
+    let robust_file = design_mpc(&scenario, &robust_opts, &robust)?;
     println!(
-        "designs (LQI, MPC, 2 MPCs with band): {:.2} s; {frames} frames each",
+        "designs (LQI, MPC, 3 MPCs with band): {:.2} s; {frames} frames each",
         t0.elapsed().as_secs_f64()
     );
     let mut lqi = lqi_from_file(&lqi_file, setpoints.clone(), 100.0)?;
@@ -89,6 +116,7 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
         ("MPC N=30 x 9 frames, 6 moves", &mpc_file),
         ("MPC early band 0.15 K, steps 1..6", &band6_file),
         ("MPC early band 0.15 K, steps 1..2", &band2_file),
+        ("MPC scaled band, block filters", &robust_file),
     ] {
         let mut mpc = mpc_from_file(file, setpoints.clone(), 100.0)?;
         let times = run_loop(&mut mpc, file, frames, dt)?;

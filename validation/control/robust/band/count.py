@@ -2,9 +2,11 @@
 its columns in SUMMARY against the paper PI's in ../mpc/summary.csv (the
 same seeds: the same plants and noise).
 
-    python3 count.py SUMMARY NAME [-v]
+    python3 count.py SUMMARY NAME [-v] [--pi PI_SUMMARY]
 
-NAME is the controller file's stem (the summary's column prefix). Prints
+NAME is the controller file's stem (the summary's column prefix);
+--pi takes the PI's columns from PI_SUMMARY instead (SUMMARY itself when
+the sweep ran the PI beside it, as ../fine/ does). Prints
 the plants, how many are stable, how many have the transient max - min at
 most half the PI's, the ITAE at most 1.10 x the PI's, and both (the goal);
 -v lists the plants that miss it as (run, spread ratio, ITAE ratio)."""
@@ -13,7 +15,8 @@ import pathlib
 import sys
 
 here = pathlib.Path(__file__).resolve().parent
-ref = {r['seed']: r for r in csv.DictReader(open(here.parent / 'mpc' / 'summary.csv'))}
+pi_path = sys.argv[sys.argv.index('--pi') + 1] if '--pi' in sys.argv else here.parent / 'mpc' / 'summary.csv'
+ref = {r['seed']: r for r in csv.DictReader(open(pi_path))}
 path, name = sys.argv[1], sys.argv[2]
 n = ok = spread_ok = itae_ok = stable = 0
 fails = []
