@@ -10,7 +10,7 @@
 //! checked: only Solved with finite values is a plan.
 //!
 //! A frame the ADMM does not finish within its budget (400 iterations,
-//! polishing included; 25 without polishing on the frame after one it did
+//! polishing included when the QP has no band; 25 without polishing on the frame after one it did
 //! not finish: in the closed loop these come in runs, the frames where a
 //! soft band's slack is active) goes to the dense interior point
 //! ([`crate::mpc_dense_ipm`], ~15-30 Cholesky factorizations of the
@@ -88,6 +88,12 @@ pub struct QpSolver {
     n_moves: usize,
     /// Whether the next solve may start from the last solution.
     warm: bool,
+    /// Whether the ADMM polishes: not with a band, where polishing never
+    /// ends a solve (none of ~8,500 tries, `mpc_admm/polish.rs`) and a try
+    /// costs a KKT factorization of up to twice the variables: ~10 ms a
+    /// frame on the robust design's frames that take 55-160 iterations
+    /// (benches/results.md, "on the AMD EPYC host").
+    polish: bool,
 }
 
 /// The tolerances: commands are needed to ~1e-4 of full power (W), the
@@ -115,7 +121,8 @@ impl QpSolver {
         let band_k = qp.spec().band.as_ref().filter(|b| b.hard).map(|b| b.band_k);
         let ipm = IpmSolver::new(qp).map_err(MpcError::Setup)?;
         let dense = DenseIpm::new(&qp.p, &qp.a);
-        Ok(Self { admm, dense, ipm, last_hard: false, band_k, n_moves: qp.n_moves(), warm: false })
+        let polish = qp.spec().band.is_none();
+        Ok(Self { admm, dense, ipm, last_hard: false, band_k, n_moves: qp.n_moves(), warm: false, polish })
     }
 
     /// Solves with new q and b; the primal solution, checked.
@@ -132,7 +139,8 @@ impl QpSolver {
         }
         // After a frame the ADMM did not finish, a short budget and no
         // polishing (its guesses fail there: the band's rows are degenerate).
-        self.admm.set_budget(if self.last_hard { ADMM_SHORT_BUDGET } else { ADMM_BUDGET }, !self.last_hard);
+        let budget = if self.last_hard { ADMM_SHORT_BUDGET } else { ADMM_BUDGET };
+        self.admm.set_budget(budget, self.polish && !self.last_hard);
         let out = self.admm.solve(q, b).map_err(MpcError::Setup)?;
         self.last_hard = out.status == AdmmStatus::MaxIterations;
         let mut info = SolveInfo {
