@@ -10,8 +10,9 @@
 //! checked: only Solved with finite values is a plan.
 //!
 //! A frame the ADMM does not finish within its budget (400 iterations,
-//! polishing included when the QP has no band; 25 without polishing on the frame after one it did
-//! not finish: in the closed loop these come in runs, the frames where a
+//! polishing included when the QP has no band; 25 without polishing on
+//! the frame after one it did not finish: in the closed loop these come
+//! in runs, the frames where a
 //! soft band's slack is active) goes to the dense interior point
 //! ([`crate::mpc_dense_ipm`], ~15-30 Cholesky factorizations of the
 //! reduced system), and a frame that does not finish either to Clarabel

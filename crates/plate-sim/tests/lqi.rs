@@ -2,7 +2,9 @@
 //! controller file designed for the scenario, named in its `[controller]`,
 //! closes the loop on the noisy camera frames (FFC included).
 
-use plate_model::{ControllerKind, Method, N_PATCHES, PerPatch, PiParams, Scenario, Setpoint};
+mod common;
+
+use plate_model::{ControllerKind, N_PATCHES, PerPatch, PiParams, Scenario, Setpoint};
 use plate_sim::{Recorder, RecorderError, Simulation};
 
 struct Commands(Vec<[i16; N_PATCHES]>);
@@ -15,17 +17,10 @@ impl Recorder for Commands {
 
 /// A plate16-like rig on a 20 x 20 grid, 0.05 K camera noise, one FFC at 300 s, 900 s.
 fn rig_with_an_ffc() -> Scenario {
-    let mut s = Scenario::default();
-    s.grid.nx = 20;
-    s.grid.ny = 20;
-    s.solver.method = Method::Reduced;
-    s.patches.gain_w = PerPatch::All(1.0);
-    s.patches.sink_conductance_w_per_m2_k = PerPatch::All(200.0);
-    s.camera.noise_std_k = 0.05;
+    let mut s = common::plate16_20x20(900.0);
     s.camera.ffc_interval_s = 0.0;
     s.camera.ffc_times_s = vec![300.0];
     s.camera.ffc_offset_step_std_k = 0.3;
-    s.run.duration_s = 900.0;
     s
 }
 

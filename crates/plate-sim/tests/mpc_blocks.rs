@@ -6,6 +6,8 @@
 //! the model's; the MPC takes the points' mean residual out of its
 //! targets (`design.filter_point_bias_s`).
 
+mod common;
+
 use plate_model::{ControllerKind, Method, N_PATCHES, PerPatch, PiParams, Scenario, Setpoint};
 use plate_sim::{Recorder, Simulation};
 
@@ -15,14 +17,8 @@ impl Recorder for Nothing {}
 /// A plate16-like rig on a 20 x 20 grid, 600 s, a noise-free camera (the
 /// filter is still designed for 0.05 K): what is left at the end is bias.
 fn rig() -> Scenario {
-    let mut s = Scenario::default();
-    s.grid.nx = 20;
-    s.grid.ny = 20;
-    s.solver.method = Method::Reduced;
-    s.patches.gain_w = PerPatch::All(1.0);
-    s.patches.sink_conductance_w_per_m2_k = PerPatch::All(200.0);
+    let mut s = common::plate16_20x20(600.0);
     s.camera.noise_std_k = 0.0;
-    s.run.duration_s = 600.0;
     s
 }
 
