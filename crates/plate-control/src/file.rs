@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::ControlError;
 use crate::blocks::{BlockOutputs, PixelBlocks};
-use crate::design::{DEFAULT_POINT_BIAS_TIME_S, DesignOptions};
+use crate::design::DesignOptions;
 use crate::kalman::Estimator;
 use crate::plant::DiscretePlant;
 
@@ -260,11 +260,6 @@ impl ControllerFile {
         let blocks = self.filter_blocks(r)?;
         let m = blocks.as_ref().map_or(N_PATCHES, |b| b.rect_count());
         let gain = matrix(key, gain_rows, r + N_PATCHES, m)?;
-        let has_blocks = blocks.is_some();
-        let mut est = Estimator::with_outputs(plant, gain, blocks)?;
-        if has_blocks {
-            est.set_point_bias_time_s(self.design.filter_point_bias_s.unwrap_or(DEFAULT_POINT_BIAS_TIME_S));
-        }
-        Ok(est)
+        Estimator::with_outputs(plant, gain, blocks)
     }
 }

@@ -264,7 +264,8 @@ impl Estimator {
     }
 
     /// Keeps the mean of the measured points' residual from the estimate
-    /// over this time constant, s (a block filter; 0: not kept).
+    /// over this time constant, s (0, the default: not kept). Only a block
+    /// filter keeps one: a filter on the points is offset-free at them.
     pub fn set_point_bias_time_s(&mut self, time_s: f64) {
         self.point_bias_time_s = time_s;
     }

@@ -6,7 +6,7 @@ use plate_model::{ControllerKind, N_PATCHES, Scenario, Setpoint};
 use serde::{Deserialize, Serialize};
 
 use crate::ControlError;
-use crate::design::{DesignOptions, design};
+use crate::design::{DEFAULT_POINT_BIAS_TIME_S, DesignOptions, design};
 use crate::file::{ControllerFile, matrix, rows};
 use crate::kalman::KalmanNoise;
 use crate::mpc::{BandCellSet, MpcController, MpcOptions, MpcWeights};
@@ -129,7 +129,10 @@ pub fn mpc_from_file(
 ) -> Result<MpcController, ControlError> {
     check(file)?;
     let m = file.mpc.as_ref().ok_or_else(|| ControlError::Parse("no [mpc] section".into()))?;
-    let est = file.estimator("kalman.gain", &file.kalman.gain)?;
+    let mut est = file.estimator("kalman.gain", &file.kalman.gain)?;
+    // The control filter's points' residual, for the targets (a block
+    // filter keeps it; the band's filter and the LQI do not need it).
+    est.set_point_bias_time_s(file.design.filter_point_bias_s.unwrap_or(DEFAULT_POINT_BIAS_TIME_S));
     let r = est.plant().n_states();
     let k_x = matrix("lqi.k_x", &file.lqi.k_x, N_PATCHES, r)?;
     let cells = if m.options.band_k.is_some() {

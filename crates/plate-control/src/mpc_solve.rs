@@ -14,8 +14,8 @@
 //! the frame after one it did not finish: in the closed loop these come
 //! in runs, the frames where a soft band's slack is active) goes to the
 //! dense interior point ([`crate::mpc_dense_ipm`], ~15-30 Cholesky
-//! factorizations of the reduced system), and a frame that does not finish either to Clarabel
-//! ([`crate::mpc_ipm`]), its status checked the same way: Solved /
+//! factorizations of the reduced system), and a frame that does not
+//! finish either to Clarabel ([`crate::mpc_ipm`]), its status checked the same way: Solved /
 //! AlmostSolved is a plan, PrimalInfeasible with a hard band the band's
 //! error, anything else no plan, and the controller's fallback runs.
 

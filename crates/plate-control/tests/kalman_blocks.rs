@@ -190,6 +190,8 @@ fn the_block_filter_keeps_the_points_residual_through_an_ffc() {
     let blocks = f.filter_blocks(f.plant.rates_per_s.len()).expect("valid").expect("blocks");
     let mut truth = true_plant(&f, 1.0);
     let (mut est, mut points_filter) = (estimator(&f), estimator(&file(None)));
+    est.set_point_bias_time_s(60.0);
+    points_filter.set_point_bias_time_s(60.0);
     let mut noise = Noise(13);
     let u = [0.6; N_PATCHES];
     let mut offset = 0.0;

@@ -81,8 +81,8 @@ pub struct PiParams {
     #[serde(skip)]
     pub file_text: Option<String>,
     /// Accept a controller file designed for other rig parameters or
-    /// another grid (a robustness study, a finer truth); the camera period
-    /// and the camera's size must still match.
+    /// another grid (a robustness study, a finer truth); the camera period,
+    /// and for a filter on pixel blocks the camera's size, must still match.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub allow_other_params: bool,
     /// Proportional gain, % duty per K (default: the paper's).
