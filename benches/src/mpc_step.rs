@@ -21,8 +21,15 @@ use std::time::Instant;
 
 /// Per-update wall times (s) of `ctl` over the closed loop; a controller
 /// on pixel blocks gets an 80 x 60 image each frame (every block's pixels
-/// at its value plus the same noise, the rest at 25 deg C).
-fn run_loop(ctl: &mut dyn Controller, file: &ControllerFile, frames: usize, dt: f64) -> Res<Vec<f64>> {
+/// at its value plus the same noise, the rest at 25 deg C). `after` sees
+/// the controller after each update.
+fn run_loop<C: Controller>(
+    ctl: &mut C,
+    file: &ControllerFile,
+    frames: usize,
+    dt: f64,
+    mut after: impl FnMut(&C),
+) -> Res<Vec<f64>> {
     // The file's own modal plant, module gains x0.9.
     let plant = file.plant()?;
     let blocks = file.filter_blocks(plant.n_states())?;
@@ -52,6 +59,7 @@ fn run_loop(ctl: &mut dyn Controller, file: &ControllerFile, frames: usize, dt: 
         let t0 = Instant::now();
         let counts = ctl.update_with_image(k as f64 * dt, &meas, image.as_deref(), 0, 25.0);
         times.push(t0.elapsed().as_secs_f64());
+        after(ctl);
         // Powers from counts with the file's gains (what the plant receives).
         truth.step(&plant.powers_w(&counts));
     }
@@ -109,7 +117,7 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
         t0.elapsed().as_secs_f64()
     );
     let mut lqi = lqi_from_file(&lqi_file, setpoints.clone(), 100.0)?;
-    let t_lqi = run_loop(&mut lqi, &lqi_file, frames, dt)?;
+    let t_lqi = run_loop(&mut lqi, &lqi_file, frames, dt, |_| {})?;
     let (l50, l99) = summary("LQI (filter + law)", t_lqi);
     let mut met = true;
     for (name, file) in [
@@ -119,7 +127,14 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
         ("MPC scaled band, block filters", &robust_file),
     ] {
         let mut mpc = mpc_from_file(file, setpoints.clone(), 100.0)?;
-        let times = run_loop(&mut mpc, file, frames, dt)?;
+        // Which frames the dense interior point planned.
+        let mut by_ipm = Vec::with_capacity(frames);
+        let times = run_loop(&mut mpc, file, frames, dt, |m| {
+            by_ipm.push(m.stats().last_solve.is_some_and(|s| s.dense_interior_point))
+        })?;
+        let pick =
+            |ipm: bool| times.iter().zip(&by_ipm).filter(|(_, b)| **b == ipm).map(|(t, _)| *t).collect();
+        let (ipm_times, admm_times): (Vec<f64>, Vec<f64>) = (pick(true), pick(false));
         let (m50, m99) = summary(name, times);
         let s = mpc.stats();
         let pct = |k: usize| 100.0 * k as f64 / s.solves.max(1) as f64;
@@ -137,6 +152,19 @@ pub fn run(root: &Path, quick: bool) -> Res<()> {
             m50 / l50,
             m99 / l99
         );
+        if !ipm_times.is_empty() {
+            let stage = |name: &str, mut t: Vec<f64>| {
+                t.sort_by(f64::total_cmp);
+                println!(
+                    "  {name}: p50 {:.3} ms  p90 {:.3} ms  max {:.3} ms",
+                    quantile(&t, 0.5) * 1e3,
+                    quantile(&t, 0.9) * 1e3,
+                    t[t.len() - 1] * 1e3
+                );
+            };
+            stage("frames by the dense interior point", ipm_times);
+            stage("frames by the ADMM", admm_times);
+        }
         met &= m99 < 0.010 && s.failures == 0;
     }
     println!(

@@ -21,9 +21,10 @@
 mod polish;
 mod rows;
 
-use faer::Mat;
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
+use faer::{Mat, Par};
 
-pub use rows::{GroupedRows, RowGroup, RowMatrix};
+pub use rows::{BlockRows, GroupedRows, RowMatrix, SharedBlock};
 
 /// The solver's parameters (OSQP's names and defaults where they apply).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -117,9 +118,9 @@ pub struct Admm {
     rho: f64,
     /// Polishing allowed (see [`Admm::set_budget`]).
     polish_on: bool,
-    /// Cholesky factor of P + sigma I + rho A'A: L row-major, and L' row-major.
-    l: Vec<f64>,
-    lt: Vec<f64>,
+    /// Cholesky factor of P + sigma I + rho A'A in the lower triangle (the
+    /// upper holds the matrix).
+    l: Mat<f64>,
     /// Scaled iterates.
     x: Vec<f64>,
     z: Vec<f64>,
@@ -132,6 +133,22 @@ pub struct Admm {
     q_s: Vec<f64>,
     b_s: Vec<f64>,
     dy: Vec<f64>,
+}
+
+/// a . b, in eight running sums (a single one is a chain of dependent adds
+/// that neither vectorizes nor pipelines).
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 fn col_norm_clamp(v: f64) -> f64 {
@@ -207,8 +224,7 @@ impl Admm {
             c,
             rho: s.rho,
             polish_on: true,
-            l: vec![0.0; n * n],
-            lt: vec![0.0; n * n],
+            l: Mat::zeros(n, n),
             x: vec![0.0; n],
             z: vec![0.0; m],
             y: vec![0.0; m],
@@ -234,29 +250,16 @@ impl Admm {
         // factor on the control loop's thread.
         crate::mpc_dense_ipm::cholesky(&mut l)
             .map_err(|e| format!("the ADMM system is not positive definite: {e}"))?;
-        for i in 0..n {
-            for j in 0..n {
-                let v = if j <= i { l[(i, j)] } else { 0.0 };
-                self.l[i * n + j] = v;
-                self.lt[j * n + i] = v;
-            }
-        }
+        self.l = l;
         Ok(())
     }
 
-    /// v <- (L L')^-1 v.
+    /// v <- (L L')^-1 v (faer's triangular solves, on L's lower triangle).
     fn solve_factored(&self, v: &mut [f64]) {
         let n = v.len();
-        for i in 0..n {
-            let row = &self.l[i * n..i * n + i];
-            let s: f64 = row.iter().zip(&v[..i]).map(|(a, b)| a * b).sum();
-            v[i] = (v[i] - s) / self.l[i * n + i];
-        }
-        for i in (0..n).rev() {
-            let row = &self.lt[i * n + i + 1..(i + 1) * n];
-            let s: f64 = row.iter().zip(&v[i + 1..]).map(|(a, b)| a * b).sum();
-            v[i] = (v[i] - s) / self.lt[i * n + i];
-        }
+        let mut r = faer::MatMut::from_column_major_slice_mut(v, n, 1);
+        solve_lower_triangular_in_place(self.l.as_ref(), r.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(self.l.transpose(), r, Par::Seq);
     }
 
     /// The solution's variables, unscaled.
@@ -417,7 +420,7 @@ impl Admm {
         let (mut dual, mut px_n, mut aty_n, mut q_n) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         let (mut dual_s, mut px_s, mut aty_s, mut q_s) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         for j in 0..n {
-            let px: f64 = self.p[j * n..(j + 1) * n].iter().zip(&self.x).map(|(a, b)| a * b).sum();
+            let px = dot(&self.p[j * n..(j + 1) * n], &self.x);
             let id = ic / self.d[j];
             let r = px + self.q_s[j] + self.w_n2[j];
             dual = dual.max((r * id).abs());

@@ -4,13 +4,16 @@
 //! the frames where a soft band's large slack penalty (1e5 per K in the
 //! study's designs) makes the ADMM crawl. Each iteration is one dense
 //! Cholesky of the reduced system P + A'WA (n ~ 100-120 variables, W =
-//! diag(y / s)) and two solves with it; A'WA is formed row group by row
-//! group: consecutive rows on the same columns (a band step's cell rows,
-//! dense in its moves) as one matrix product, the rest (limits, rates: one
-//! or two entries) entry by entry. With Clarabel (general, sparse) on these
-//! frames the banded designs' p99 was 22-88 ms a frame, with this 2.5-6.2
-//! ms (validation/control/README.md); Clarabel stays behind this one for a
-//! frame this does not finish (and to name an infeasible hard band).
+//! diag(y / s)) and two solves with it; A'WA over the dense row blocks (a
+//! band step's cell rows, dense in its moves) is planned on their shared
+//! structure in [`gram`], the rest (limits, rates: one or two entries)
+//! entry by entry. It starts from the least-squares point, or from a
+//! solution of a nearby QP (the last frame's, [`DenseIpm::solve_from`]).
+//! With Clarabel (general, sparse) on these frames the banded designs' p99
+//! was 22-88 ms a frame, with this 2.5-6.2 ms (validation/control/README.md),
+//! and after [`gram`] and the warm start 4-5 ms on the robust design
+//! (benches/results.md); Clarabel stays behind this one for a frame this
+//! does not finish (and to name an infeasible hard band).
 //!
 //! Termination (unscaled): primal residual ||Az + s - b||_inf <= eps (1 +
 //! ||b||_inf), dual residual ||Pz + q + A'y||_inf <= eps (1 + ||q||_inf),
@@ -18,19 +21,29 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
-use faer::linalg::matmul::matmul;
-use faer::{Accum, Conj, Mat, Par};
+use faer::{Conj, Mat, Par};
 
-use crate::mpc_admm::{GroupedRows, RowMatrix};
+mod gram;
+
+use crate::mpc_admm::{GroupedRows, RowMatrix, dot};
+use gram::Gram;
+
+/// A warm start's slacks and duals are at least this: far enough from 0
+/// for Newton's steps, near enough to keep the start's information. On the
+/// robust design's rise (418 frames, benches/results.md) the mean
+/// iterations were 20.1 from the least-squares point, 20.5 / 18.5 / 17.4 /
+/// 17.2 from the last plan pushed to 1e-3 / 1e-2 / 0.1 / 1.
+const WARM_PUSH: f64 = 0.1;
 
 /// The solver, set up once on P and A.
 #[derive(Debug)]
 pub struct DenseIpm {
     n: usize,
-    /// P, row-major n x n, and as a matrix.
-    p: Vec<f64>,
+    /// P.
     p_mat: Mat<f64>,
     a: GroupedRows,
+    /// A'WA's plan over the dense row blocks.
+    gram: Gram,
     /// Tolerance (see the module's doc).
     pub eps: f64,
     /// Iterations before giving up.
@@ -42,42 +55,18 @@ impl DenseIpm {
     pub fn new(p: &Mat<f64>, a: &RowMatrix) -> Self {
         let n = p.nrows();
         let a = GroupedRows::new(a.clone());
-        Self {
-            n,
-            p: (0..n * n).map(|k| p[(k / n, k % n)]).collect(),
-            p_mat: p.clone(),
-            a,
-            eps: 1e-8,
-            max_iter: 60,
-        }
+        let gram = Gram::new(&a);
+        Self { n, gram, p_mat: p.clone(), a, eps: 1e-8, max_iter: 60 }
     }
 
-    /// K = P + A' diag(w) A + reg I (sequential: a frame's solve runs on
+    /// k = P + A' diag(w) A + reg I (sequential: a frame's solve runs on
     /// the control thread, next to the rest of the loop).
-    fn reduced(&self, w: &[f64], reg: f64) -> Mat<f64> {
-        let n = self.n;
-        let mut k = self.p_mat.clone();
-        for j in 0..n {
+    fn reduced(&mut self, w: &[f64], reg: f64, k: &mut Mat<f64>) {
+        k.copy_from(&self.p_mat);
+        for j in 0..self.n {
             k[(j, j)] += reg;
         }
-        let sw: Vec<f64> = w.iter().map(|v| v.sqrt()).collect();
-        for g in &self.a.groups {
-            let nc = g.cols.len();
-            let rows = g.block.nrows();
-            // The block with its rows scaled by sqrt(w), column by column.
-            let mut b = g.block.clone();
-            let sw_g = &sw[g.first_row..g.first_row + rows];
-            for c in 0..nc {
-                b.col_as_slice_mut(c).iter_mut().zip(sw_g).for_each(|(v, s)| *v *= s);
-            }
-            let mut btb = Mat::<f64>::zeros(nc, nc);
-            matmul(btb.as_mut(), Accum::Replace, b.transpose(), b.as_ref(), 1.0, Par::Seq);
-            for (c1, &j1) in g.cols.iter().enumerate() {
-                for (c2, &j2) in g.cols.iter().enumerate() {
-                    k[(j1, j2)] += btb[(c1, c2)];
-                }
-            }
-        }
+        self.gram.add_to(&self.a, w, k);
         let a = &self.a.a;
         for &i in &self.a.singles {
             let (s, e) = (a.row_ptr[i], a.row_ptr[i + 1]);
@@ -88,41 +77,59 @@ impl DenseIpm {
                 }
             }
         }
-        k
     }
 
     fn p_mul(&self, x: &[f64]) -> Vec<f64> {
-        let n = self.n;
-        (0..n).map(|i| self.p[i * n..(i + 1) * n].iter().zip(x).map(|(a, b)| a * b).sum()).collect()
+        // P is symmetric: its columns are its rows.
+        (0..self.n).map(|j| dot(self.p_mat.col_as_slice(j), x)).collect()
     }
 
     /// Solves with the linear cost `q` and right-hand side `b`: the
     /// variables, the rows' duals (>= 0) and the iterations; or why not.
-    pub fn solve(&self, q: &[f64], b: &[f64]) -> Result<(Vec<f64>, Vec<f64>, u32), String> {
+    pub fn solve(&mut self, q: &[f64], b: &[f64]) -> Result<(Vec<f64>, Vec<f64>, u32), String> {
+        self.solve_from(q, b, None)
+    }
+
+    /// [`DenseIpm::solve`] from a start near the solution (a solution's
+    /// variables and duals), or from the least-squares point.
+    pub fn solve_from(
+        &mut self,
+        q: &[f64],
+        b: &[f64],
+        start: Option<(&[f64], &[f64])>,
+    ) -> Result<(Vec<f64>, Vec<f64>, u32), String> {
         let (n, m) = (self.n, self.a.a.n_rows());
         if q.len() != n || b.len() != m {
             return Err(format!("q has {} entries (want {n}), b {} (want {m})", q.len(), b.len()));
         }
         let inf = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
         let (q_n, b_n) = (inf(q), inf(b));
-        let solve_k = |mut k: Mat<f64>, rhs: &[f64]| -> Result<Vec<f64>, String> {
-            cholesky(&mut k).map_err(|e| format!("reduced system not positive definite: {e}"))?;
-            Ok(chol_solve(&k, rhs))
-        };
-        // Start: the least-squares point of [P A'; A -I][x; y] = [-q; b],
-        // s = b - Ax and y = -s shifted into the interior (as CVXOPT does).
-        let mut atb = vec![0.0; n];
-        self.a.mul_t(b, &mut atb);
-        let rhs0: Vec<f64> = (0..n).map(|j| atb[j] - q[j]).collect();
-        let mut x = solve_k(self.reduced(&vec![1.0; m], 1e-8), &rhs0)?;
+        let mut k = Mat::<f64>::zeros(n, n);
         let mut ax = vec![0.0; m];
-        self.a.mul(&x, &mut ax);
-        let mut s: Vec<f64> = (0..m).map(|i| b[i] - ax[i]).collect();
-        let mut y: Vec<f64> = s.iter().map(|v| -v).collect();
-        for v in [&mut s, &mut y] {
-            let lo = v.iter().fold(f64::INFINITY, |a, x| a.min(*x));
-            let shift = if lo <= 0.0 { 1.0 - lo } else { 0.0 };
-            v.iter_mut().for_each(|x| *x += shift);
+        let (mut x, mut s, mut y): (Vec<f64>, Vec<f64>, Vec<f64>);
+        if let Some((x0, y0)) = start.filter(|(x0, y0)| x0.len() == n && y0.len() == m) {
+            // The slacks and duals pushed into the interior.
+            x = x0.to_vec();
+            self.a.mul(&x, &mut ax);
+            s = (0..m).map(|i| (b[i] - ax[i]).max(WARM_PUSH)).collect();
+            y = y0.iter().map(|v| v.max(WARM_PUSH)).collect();
+        } else {
+            // The least-squares point of [P A'; A -I][x; y] = [-q; b],
+            // s = b - Ax and y = -s shifted into the interior (as CVXOPT does).
+            let mut atb = vec![0.0; n];
+            self.a.mul_t(b, &mut atb);
+            let rhs0: Vec<f64> = (0..n).map(|j| atb[j] - q[j]).collect();
+            self.reduced(&vec![1.0; m], 1e-8, &mut k);
+            cholesky(&mut k).map_err(|e| format!("reduced system not positive definite: {e}"))?;
+            x = chol_solve(&k, &rhs0);
+            self.a.mul(&x, &mut ax);
+            s = (0..m).map(|i| b[i] - ax[i]).collect();
+            y = s.iter().map(|v| -v).collect();
+            for v in [&mut s, &mut y] {
+                let lo = v.iter().fold(f64::INFINITY, |a, x| a.min(*x));
+                let shift = if lo <= 0.0 { 1.0 - lo } else { 0.0 };
+                v.iter_mut().for_each(|x| *x += shift);
+            }
         }
         let (mut aty, mut adx) = (vec![0.0; n], vec![0.0; m]);
         for it in 1..=self.max_iter {
@@ -147,25 +154,17 @@ impl DenseIpm {
             let w: Vec<f64> = (0..m).map(|i| y[i] / s[i]).collect();
             // Late iterations put ratios y/s of 1e10 and more on W: on a
             // rounding-size failed pivot the regularization grows.
-            let mut k = self.reduced(&w, 0.0);
+            self.reduced(&w, 0.0, &mut k);
             let diag = (0..n).fold(0.0f64, |a, j| a.max(k[(j, j)]));
             let mut reg = 1e-14 * diag;
-            let base = k.clone();
-            let llt = loop {
-                match cholesky(&mut k) {
-                    Ok(()) => break k,
-                    Err(e) if reg > 1e-8 * diag => {
-                        return Err(format!("reduced system not positive definite: {e}"));
-                    }
-                    Err(_) => {
-                        k = base.clone();
-                        for j in 0..n {
-                            k[(j, j)] += reg;
-                        }
-                        reg *= 100.0;
-                    }
+            while let Err(e) = cholesky(&mut k) {
+                if reg > 1e-8 * diag {
+                    return Err(format!("reduced system not positive definite: {e}"));
                 }
-            };
+                self.reduced(&w, reg, &mut k);
+                reg *= 100.0;
+            }
+            let llt = &k;
             // One Newton direction for the complementarity target r_c:
             // K dx = -r_d + A'((r_c - y r_p) / s), ds = -r_p - A dx,
             // dy = -(r_c + y ds) / s.
@@ -173,7 +172,7 @@ impl DenseIpm {
                 let t: Vec<f64> = (0..m).map(|i| (r_c[i] - y[i] * r_p[i]) / s[i]).collect();
                 self.a.mul_t(&t, &mut aty);
                 let rhs: Vec<f64> = (0..n).map(|j| aty[j] - r_d[j]).collect();
-                let dx = chol_solve(&llt, &rhs);
+                let dx = chol_solve(llt, &rhs);
                 self.a.mul(&dx, &mut adx);
                 let ds: Vec<f64> = (0..m).map(|i| -r_p[i] - adx[i]).collect();
                 let dy: Vec<f64> = (0..m).map(|i| -(r_c[i] + y[i] * ds[i]) / s[i]).collect();

@@ -127,6 +127,8 @@ pub struct MpcQp {
     /// to d (r x 16), and the band cells' rows on the moves (cells x n).
     band_free_x: Vec<Vec<f64>>,
     band_free_d: Vec<Dense>,
+    /// Per band step, its row max - min (- slack) <= band.
+    band_rows: Vec<usize>,
     n_rows: usize,
 }
 
@@ -267,6 +269,7 @@ impl MpcQp {
             }
         }
         let per = if spec.band.as_ref().is_some_and(|b| !b.hard) { 3 } else { 2 };
+        let mut band_rows = Vec::new();
         if let Some(b) = &spec.band {
             for (j, rs) in band_s.iter().enumerate() {
                 let nc = b.rows.nrows();
@@ -283,6 +286,7 @@ impl MpcQp {
                     put(row + nc + c, vmin, 1.0);
                 }
                 row += 2 * nc;
+                band_rows.push(row);
                 put(row, vmax, 1.0);
                 put(row, vmin, -1.0);
                 if !b.hard {
@@ -294,7 +298,7 @@ impl MpcQp {
             }
         }
         let a = RowMatrix::from_triplets(row, n_all, &entries);
-        Self { p, a, spec, n_moves, f_x, f_d, f_ss, r_move, band_free_x, band_free_d, n_rows: row }
+        Self { p, a, spec, n_moves, f_x, f_d, f_ss, r_move, band_free_x, band_free_d, band_rows, n_rows: row }
     }
 
     /// Number of variables.
@@ -410,6 +414,12 @@ impl MpcQp {
         let nv = N_PATCHES * self.n_moves;
         let per = if self.spec.band.as_ref().is_some_and(|b| !b.hard) { 3 } else { 2 };
         (0..self.band_free_x.len()).map(|j| z[nv + per * j] - z[nv + per * j + 1]).collect()
+    }
+
+    /// Per band step, the index of its row max - min (- slack) <= band
+    /// (empty without a band).
+    pub fn band_rows(&self) -> &[usize] {
+        &self.band_rows
     }
 
     /// The spec it was built from.

@@ -12,16 +12,20 @@
 //! A frame the ADMM does not finish within its budget (400 iterations,
 //! polishing included when the QP has no band; 25 without polishing on
 //! the frame after one it did not finish: in the closed loop these come
-//! in runs, the frames where a soft band's slack is active) goes to the
-//! dense interior point ([`crate::mpc_dense_ipm`], ~15-30 Cholesky
-//! factorizations of the reduced system), and a frame that does not
-//! finish either to Clarabel ([`crate::mpc_ipm`]), its status checked the same way: Solved /
-//! AlmostSolved is a plan, PrimalInfeasible with a hard band the band's
+//! in runs, the frames where a soft band is active) goes to the dense
+//! interior point ([`crate::mpc_dense_ipm`], ~15-25 Cholesky
+//! factorizations of the reduced system), started from the last frame's
+//! plan when that came from it too. After a plan with the soft band
+//! active (a band row's dual over `BAND_ACTIVE_DUAL` of the slack's
+//! penalty) the next frame goes there without the ADMM's try, which never
+//! finished such a frame. A frame that does not finish either goes to
+//! Clarabel ([`crate::mpc_ipm`]), its status checked the same way: Solved
+//! / AlmostSolved is a plan, PrimalInfeasible with a hard band the band's
 //! error, anything else no plan, and the controller's fallback runs.
 
 use std::time::Instant;
 
-use crate::mpc_admm::{Admm, AdmmSettings, AdmmStatus};
+use crate::mpc_admm::{Admm, AdmmOutcome, AdmmSettings, AdmmStatus};
 use crate::mpc_dense_ipm::DenseIpm;
 use crate::mpc_ipm::IpmSolver;
 use crate::mpc_qp::MpcQp;
@@ -59,7 +63,8 @@ pub enum MpcError {
 /// One solve's outcome.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolveInfo {
-    /// ADMM iterations.
+    /// ADMM iterations (0: not tried, the last frame's interior-point
+    /// plan had the soft band active).
     pub iterations: u32,
     /// Changes of the step size (each a refactorization) in this solve.
     pub rho_updates: u32,
@@ -88,6 +93,17 @@ pub struct QpSolver {
     n_moves: usize,
     /// Whether the next solve may start from the last solution.
     warm: bool,
+    /// The soft band's rows max - min - slack <= band, and the dual on
+    /// one above which the band counts as active (`BAND_ACTIVE_DUAL` of
+    /// the slack's penalty); none without a soft band.
+    band_rows: Vec<usize>,
+    band_active_dual: f64,
+    /// The last frame was planned by an interior point with the soft band
+    /// active: the next goes to it without the ADMM's try.
+    skip_admm: bool,
+    /// The last frame's plan and duals if the dense interior point gave
+    /// them: the next one's start if it goes there too.
+    last_ipm: Option<(Vec<f64>, Vec<f64>)>,
     /// Whether the ADMM polishes: not with a band, where polishing never
     /// ends a solve (none of ~8,500 tries, `mpc_admm/polish.rs`) and a try
     /// costs a KKT factorization of up to twice the variables: ~10 ms a
@@ -109,6 +125,20 @@ const ADMM_BUDGET: u32 = 400;
 /// The ADMM's budget on a frame after one it did not finish.
 const ADMM_SHORT_BUDGET: u32 = 25;
 
+/// A soft band counts as active in an interior point's plan when a band
+/// row's dual exceeds this fraction of the slack's linear penalty. On the
+/// robust design's rise the active band's duals are 0.1-0.25 of it and an
+/// inactive one's under 1e-8; with the band active the ADMM never
+/// finished the next frame in its short budget (417 of 417 frames, ~1 ms
+/// each on the AMD EPYC host: benches/results.md).
+const BAND_ACTIVE_DUAL: f64 = 1e-3;
+
+/// A plan one frame later: the first move's slot stands for what was the
+/// second move's first frame.
+fn shift_one_frame(x: &mut [f64]) {
+    x.copy_within(N_PATCHES..2 * N_PATCHES, 0);
+}
+
 impl QpSolver {
     /// Sets the solver up on `qp`'s fixed P and A.
     pub fn new(qp: &MpcQp) -> Result<Self, MpcError> {
@@ -122,27 +152,54 @@ impl QpSolver {
         let ipm = IpmSolver::new(qp).map_err(MpcError::Setup)?;
         let dense = DenseIpm::new(&qp.p, &qp.a);
         let polish = qp.spec().band.is_none();
-        Ok(Self { admm, dense, ipm, last_hard: false, band_k, n_moves: qp.n_moves(), warm: false, polish })
+        let soft = qp.spec().band.as_ref().filter(|b| !b.hard);
+        let band_rows = if soft.is_some() { qp.band_rows().to_vec() } else { Vec::new() };
+        let band_active_dual = soft.map_or(f64::INFINITY, |b| BAND_ACTIVE_DUAL * b.penalty_per_k);
+        Ok(Self {
+            admm,
+            dense,
+            ipm,
+            last_hard: false,
+            band_k,
+            n_moves: qp.n_moves(),
+            warm: false,
+            polish,
+            band_rows,
+            band_active_dual,
+            skip_admm: false,
+            last_ipm: None,
+        })
+    }
+
+    /// Whether the duals `y` of a plan put the soft band active.
+    fn band_active(&self, y: &[f64]) -> bool {
+        self.band_rows.iter().any(|&i| y.get(i).is_some_and(|v| *v > self.band_active_dual))
     }
 
     /// Solves with new q and b; the primal solution, checked.
     pub fn solve(&mut self, q: &[f64], b: &[f64]) -> Result<(Vec<f64>, SolveInfo), MpcError> {
         let t0 = Instant::now();
-        if self.warm && self.n_moves > 1 {
-            // One frame later the first move's slot stands for what was the
-            // second move's first frame.
-            let mut x = self.admm.x();
-            x.copy_within(N_PATCHES..2 * N_PATCHES, 0);
-            self.admm.warm_start_x(&x);
-        } else if !self.warm {
+        let prev_ipm = self.last_ipm.take();
+        if !self.warm {
             self.admm.reset().map_err(MpcError::Setup)?;
+        } else if self.n_moves > 1 && !self.skip_admm {
+            // (Skipped, the ADMM's iterates are overwritten by the plan.)
+            let mut x = self.admm.x();
+            shift_one_frame(&mut x);
+            self.admm.warm_start_x(&x);
         }
         // After a frame the ADMM did not finish, a short budget and no
-        // polishing (its guesses fail there: the band's rows are degenerate).
-        let budget = if self.last_hard { ADMM_SHORT_BUDGET } else { ADMM_BUDGET };
-        self.admm.set_budget(budget, self.polish && !self.last_hard);
-        let out = self.admm.solve(q, b).map_err(MpcError::Setup)?;
+        // polishing (its guesses fail there: the band's rows are degenerate);
+        // after one planned with the soft band active, no ADMM at all.
+        let out = if self.skip_admm {
+            AdmmOutcome { status: AdmmStatus::MaxIterations, iterations: 0, rho_updates: 0, polished: false }
+        } else {
+            let budget = if self.last_hard { ADMM_SHORT_BUDGET } else { ADMM_BUDGET };
+            self.admm.set_budget(budget, self.polish && !self.last_hard);
+            self.admm.solve(q, b).map_err(MpcError::Setup)?
+        };
         self.last_hard = out.status == AdmmStatus::MaxIterations;
+        self.skip_admm = false;
         let mut info = SolveInfo {
             iterations: out.iterations,
             rho_updates: out.rho_updates,
@@ -163,9 +220,21 @@ impl QpSolver {
             AdmmStatus::MaxIterations => {
                 // The dense interior point, then Clarabel, each checked the
                 // same way; the solution and duals seed the next frame's ADMM.
-                if let Ok((x, y, _)) = self.dense.solve(q, b)
+                // From the last frame's interior-point plan when there is one.
+                let r = match prev_ipm {
+                    Some((mut x0, y0)) => {
+                        if self.n_moves > 1 {
+                            shift_one_frame(&mut x0);
+                        }
+                        self.dense.solve_from(q, b, Some((&x0, &y0))).or_else(|_| self.dense.solve(q, b))
+                    }
+                    None => self.dense.solve(q, b),
+                };
+                if let Ok((x, y, _)) = r
                     && x.iter().all(|v| v.is_finite())
                 {
+                    self.last_ipm = Some((x.clone(), y.clone()));
+                    self.skip_admm = self.band_active(&y);
                     self.admm.warm_start(&x, &y);
                     self.warm = true;
                     info.dense_interior_point = true;
@@ -174,6 +243,7 @@ impl QpSolver {
                 }
                 return match self.ipm.solve(q, b) {
                     Ok((x, y, _)) if x.iter().all(|v| v.is_finite()) => {
+                        self.skip_admm = self.band_active(&y);
                         self.admm.warm_start(&x, &y);
                         self.warm = true;
                         info.interior_point = true;

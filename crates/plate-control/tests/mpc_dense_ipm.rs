@@ -6,12 +6,13 @@
 
 mod common;
 
-use common::qp::{data, max_violation, objective, reference};
+use common::qp::{data, lcg, max_violation, objective, reference};
 use common::scenario;
 use faer::Mat;
 use plate_control::mpc_admm::{Admm, AdmmSettings, AdmmStatus};
 use plate_control::mpc_dense_ipm::DenseIpm;
 use plate_control::mpc_qp::{BandSpec, MpcQp, QpSpec};
+use plate_control::mpc_solve::QpSolver;
 use plate_control::{DiscretePlant, PlantOptions};
 use plate_model::N_PATCHES;
 
@@ -53,7 +54,7 @@ fn problem(band_penalty: Option<(f64, f64)>) -> (usize, MpcQp) {
 fn the_dense_interior_point_reaches_clarabels_optimum_where_the_soft_band_is_active() {
     for penalty in [(1e5, 1e4), (1e3, 1e4)] {
         let (r, qp) = problem(Some(penalty));
-        let ipm = DenseIpm::new(&qp.p, &qp.a);
+        let mut ipm = DenseIpm::new(&qp.p, &qp.a);
         let nv = 16 * 4;
         let mut seed = 11;
         for case in 0..6 {
@@ -107,4 +108,39 @@ fn a_polished_admm_solution_is_the_interior_point_optimum() {
         assert!(dz <= 2e-5, "case {case}: polished solution off by {dz} W");
     }
     assert!(polished >= 3, "only {polished} of 12 cold solves were polished");
+}
+
+#[test]
+fn frames_with_the_soft_band_active_go_to_the_interior_point_and_keep_its_optimum() {
+    // Consecutive frames of a state drifting slowly, the study's band
+    // penalty: after a frame the interior point planned with the band
+    // active, the next skips the ADMM (0 iterations) and starts the
+    // interior point from that plan; every plan is Clarabel's optimum.
+    let (r, qp) = problem(Some((1e5, 1e4)));
+    let mut solver = QpSolver::new(&qp).expect("setup");
+    let mut seed = 11;
+    let x0: Vec<f64> = (0..r).map(|_| 2.0 * lcg(&mut seed)).collect();
+    let x_ss: Vec<f64> = (0..r).map(|_| 3.0 * lcg(&mut seed)).collect();
+    let d: [f64; N_PATCHES] = std::array::from_fn(|_| 0.1 * lcg(&mut seed));
+    let u_ss: [f64; N_PATCHES] = std::array::from_fn(|_| 0.5 + 0.2 * lcg(&mut seed));
+    let drift: Vec<f64> = (0..r).map(|_| 0.01 * lcg(&mut seed)).collect();
+    let (mut skipped, mut u_prev) = (0, [0.0; N_PATCHES]);
+    for frame in 0..8 {
+        let x: Vec<f64> = x0.iter().zip(&drift).map(|(a, v)| a + frame as f64 * v).collect();
+        let (q, b) = (qp.linear_cost(&x, &d, &x_ss, &u_ss, &u_prev), qp.rhs(&x, &d, &u_prev));
+        let (z, info) = solver.solve(&q, &b).unwrap_or_else(|e| panic!("frame {frame}: {e}"));
+        let (z_ref, _) = reference(&qp, &q, &b);
+        assert!(z_ref[16 * 4 + 2] > 1e-3, "frame {frame}: the band is not active");
+        let du = (0..N_PATCHES).map(|p| (z[p] - z_ref[p]).abs()).fold(0.0, f64::max);
+        assert!(du <= 1e-6, "frame {frame}: first move off by {du} W ({info:?})");
+        if info.iterations == 0 {
+            assert!(
+                info.dense_interior_point,
+                "frame {frame}: skipped the ADMM but not by the interior point"
+            );
+            skipped += 1;
+        }
+        u_prev = std::array::from_fn(|p| z[p]);
+    }
+    assert!(skipped >= 6, "the ADMM was skipped on {skipped} of 7 frames after the first");
 }
