@@ -188,6 +188,8 @@ pub fn design(
             q_uniformity: rows(&plant.q_uniformity),
             gain_heat_w: plant.gain_heat_w.to_vec(),
             gain_cool_w: plant.gain_cool_w.to_vec(),
+            camera_plate_corners_px: scenario.camera.plate_corners_px,
+            camera_point_pixels: crate::file::point_pixels(scenario),
         },
         kalman: KalmanSection {
             gain: rows(&kalman),

@@ -1,11 +1,11 @@
 //! The controller file of `twin control design`: what the design was
-//! (kind, weights, noise), what it was designed for (grid, camera period,
-//! a digest of the rig parameters) and the designed matrices, so that a
-//! run needs no redesign and a file is checked against the scenario it
-//! is run in.
+//! (kind, weights, noise), what it was designed for (grid, camera period
+//! and mapping, a digest of the rig parameters) and the designed matrices,
+//! so that a run needs no redesign and a file is checked against the
+//! scenario it is run in.
 
 use faer::Mat;
-use plate_model::{ControllerKind, N_PATCHES, RigParams, Scenario};
+use plate_model::{CameraMapping, ControllerKind, N_PATCHES, RigParams, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::ControlError;
@@ -59,6 +59,33 @@ pub struct PlantSection {
     pub gain_heat_w: Vec<f64>,
     /// Cooling gain per module, W.
     pub gain_cool_w: Vec<f64>,
+    /// The image pixels (col, row) of plate corners (0, 0) and (Lx, Ly) in
+    /// the camera mapping designed with. Absent in files written before it
+    /// was kept: read as the default mapping, so such a file designed
+    /// through another camera (a parameter file's [camera]) is refused
+    /// until redesigned, the safe side.
+    #[serde(default = "default_plate_corners_px")]
+    pub camera_plate_corners_px: [[f64; 2]; 2],
+    /// The pixel (col, row) of each of the 16 points in that mapping.
+    #[serde(default = "default_point_pixels")]
+    pub camera_point_pixels: Vec<[usize; 2]>,
+}
+
+/// Half a pixel: a block's footprint on the plate moves by less than half
+/// a column of pixels, a point's pixel is checked on its own.
+const CORNER_TOLERANCE_PX: f64 = 0.5;
+
+fn default_plate_corners_px() -> [[f64; 2]; 2] {
+    CameraMapping::default().plate_corners_px
+}
+
+fn default_point_pixels() -> Vec<[usize; 2]> {
+    point_pixels(&Scenario::default())
+}
+
+/// The pixels `s`'s points are read from, as the file keeps them.
+pub(crate) fn point_pixels(s: &Scenario) -> Vec<[usize; 2]> {
+    s.point_pixels().iter().map(|&(c, r)| [c, r]).collect()
 }
 
 /// `[kalman]`.
@@ -151,8 +178,8 @@ impl ControllerFile {
     }
 
     /// Checks the file against the scenario it is to run in: the camera
-    /// period, the pixel blocks and (unless `allow_other_params`) the grid
-    /// and the rig parameters.
+    /// period and mapping, the pixel blocks and (unless
+    /// `allow_other_params`) the grid and the rig parameters.
     pub fn check_against(&self, scenario: &Scenario, allow_other_params: bool) -> Result<(), ControlError> {
         let p = &self.plant;
         // The controller sees the plate only through the camera, so it runs
@@ -177,6 +204,9 @@ impl ControllerFile {
                 allowed: format!("the scenario's camera period, {dt} s"),
             });
         }
+        if scenario.camera.enabled {
+            self.check_camera_mapping(scenario)?;
+        }
         if let Some(b) = &self.kalman.blocks {
             let (w, h) = (scenario.camera.width as usize, scenario.camera.height as usize);
             if !scenario.camera.enabled || (b.width, b.height) != (w, h) {
@@ -199,6 +229,43 @@ impl ControllerFile {
                 allowed: format!(
                     "the scenario's parameters, digest {digest}; redesign for them, or set controller.allow_other_params = true"
                 ),
+            });
+        }
+        Ok(())
+    }
+
+    /// The controller reads the plate through the camera, so its model's
+    /// points (and blocks) are where the design's mapping put them: another
+    /// mapping (another rig's camera mount) is another plant, whatever the
+    /// parameters.
+    fn check_camera_mapping(&self, scenario: &Scenario) -> Result<(), ControlError> {
+        let p = &self.plant;
+        let corners = scenario.camera.plate_corners_px;
+        let fmt = |c: &[[f64; 2]; 2]| format!("({}, {}) .. ({}, {}) px", c[0][0], c[0][1], c[1][0], c[1][1]);
+        let redesign =
+            "redesign with the rig's camera mapping (a parameter file's [camera], or the scenario's)";
+        let off = corners
+            .iter()
+            .flatten()
+            .zip(p.camera_plate_corners_px.iter().flatten())
+            .map(|(a, b)| (a - b).abs());
+        if off.fold(0.0, f64::max) > CORNER_TOLERANCE_PX {
+            return Err(ControlError::File {
+                key: "plant.camera_plate_corners_px".into(),
+                found: format!("a design for plate corners {}", fmt(&p.camera_plate_corners_px)),
+                allowed: format!(
+                    "the scenario camera's, {}, within {CORNER_TOLERANCE_PX} px; {redesign}",
+                    fmt(&corners)
+                ),
+            });
+        }
+        let pixels = point_pixels(scenario);
+        if let Some(i) = (0..N_PATCHES).find(|&i| p.camera_point_pixels.get(i) != Some(&pixels[i])) {
+            let found = p.camera_point_pixels.get(i).map_or("no pixel".into(), |q| format!("pixel {q:?}"));
+            return Err(ControlError::File {
+                key: format!("plant.camera_point_pixels[{i}]"),
+                found: format!("{found} for point {i}"),
+                allowed: format!("the scenario camera's, {:?}; {redesign}", pixels[i]),
             });
         }
         Ok(())

@@ -215,7 +215,7 @@ fn point_functionals(scenario: &Scenario, grid: &Grid) -> (Vec<Functional>, [f64
     if scenario.camera.enabled {
         let mapping = scenario.camera.mapping();
         let fp = PixelFootprints::new(&mapping, &rig.plate, grid);
-        let px = mapping.point_pixels(&rig.plate, &centres);
+        let px = scenario.point_pixels();
         let mut bg = [0.0; N_PATCHES];
         let f = px
             .iter()

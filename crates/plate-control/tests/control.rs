@@ -215,6 +215,45 @@ fn bad_weights_a_zero_horizon_and_a_file_for_another_plant_are_errors_naming_the
 }
 
 #[test]
+fn a_file_for_another_camera_mapping_is_refused_even_for_a_robustness_study() {
+    let s = scenario();
+    let file = lqi_file(&s);
+    // Rig 3's camera (shared/samples): the plate 56 x 52 px from (12.5, 55.5).
+    let mut rig3_camera = s.clone();
+    rig3_camera.camera.plate_corners_px = [[12.5, 55.5], [68.5, 3.5]];
+    let e = file.check_against(&rig3_camera, true).expect_err("refused");
+    assert!(
+        e.to_string().contains("(14, 58) .. (66, 6) px") && e.to_string().contains("(12.5, 55.5)"),
+        "{e}"
+    );
+    assert_eq!(key_of(e), "plant.camera_plate_corners_px");
+    // A quarter pixel is within the tolerance, and the points' pixels stay.
+    let mut nudged = s.clone();
+    nudged.camera.plate_corners_px = [[14.25, 58.0], [66.25, 6.0]];
+    file.check_against(&nudged, false).expect("a quarter pixel is the same mapping");
+    // The corners kept, one point moved to the next pixel.
+    let mut moved = s.clone();
+    let mut points = moved.camera.mapping().default_points(&moved.plate).to_vec();
+    points[5][0] += 1.0;
+    moved.camera.points_px = Some(points);
+    let e = file.check_against(&moved, true).expect_err("refused");
+    assert_eq!(key_of(e), "plant.camera_point_pixels[5]");
+    // A design through that camera runs on it.
+    lqi_file(&rig3_camera).check_against(&rig3_camera, false).expect("its own camera");
+    // A file written before the mapping was kept reads as the default mapping.
+    let text = file.to_toml().expect("toml");
+    let old: String = text
+        .lines()
+        .filter(|l| !l.starts_with("camera_plate_corners_px") && !l.starts_with("camera_point_pixels"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert_ne!(old, text, "the fields were written");
+    let back = ControllerFile::parse(&old).expect("an older file parses");
+    assert_eq!(back.plant.camera_plate_corners_px, file.plant.camera_plate_corners_px);
+    assert_eq!(back.plant.camera_point_pixels, file.plant.camera_point_pixels);
+}
+
+#[test]
 fn a_scenario_runs_its_lqi_through_build_controller_and_refuses_a_mismatched_file() {
     let mut s = scenario();
     let text = lqi_file(&s).to_toml().expect("toml");

@@ -226,6 +226,12 @@ impl Scenario {
         }
     }
 
+    /// The image pixel (col, row) each of the 16 points is read from: the
+    /// camera's points (default: the patch centres mapped), floored.
+    pub fn point_pixels(&self) -> [(usize, usize); N_PATCHES] {
+        self.camera.mapping().point_pixels(&self.plate, &self.patches.centres(&self.plate))
+    }
+
     /// Replaces the physical parameters of the rig (the parts of a
     /// parameter file).
     pub fn set_rig(&mut self, rig: &RigParams) {

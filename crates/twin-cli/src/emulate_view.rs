@@ -85,14 +85,13 @@ impl<'a> EmulatorView<'a> {
         s: &Scenario,
         injected: Receiver<Fault>,
     ) -> Self {
-        let rig = s.rig();
         let mapping = s.camera.mapping();
         // FFCs are shown from the frames' flags, scheduled or not.
         let faults = s.faults.iter().filter(|f| f.kind != FaultKind::CameraFfc).map(|f| (*f, Shown::Pending));
         Self {
             inner,
             sink,
-            point_pixels: mapping.point_pixels(&rig.plate, &rig.patches.centres(&rig.plate)),
+            point_pixels: s.point_pixels(),
             width: mapping.width as usize,
             noise_k: s.camera.noise_std_k,
             truth: None,

@@ -26,8 +26,7 @@ impl Simulation {
             CameraSim::new(&scenario.camera, &rig.plate, &grid, rig.losses.ambient_c, duration, &faults, seed)
         });
         let centres = rig.patches.centres(&rig.plate);
-        let point_pixels =
-            camera.as_ref().map(|_| scenario.camera.mapping().point_pixels(&rig.plate, &centres));
+        let point_pixels = camera.as_ref().map(|_| scenario.point_pixels());
         let (point_functionals, point_background): (Vec<_>, Vec<_>) = match (&camera, &point_pixels) {
             (Some(cam), Some(px)) => {
                 px.iter().map(|&(c, r)| cam.footprints().pixel_functional(&grid, c, r)).unzip()
