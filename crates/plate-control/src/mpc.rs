@@ -38,7 +38,16 @@ pub struct MpcOptions {
     pub move_blocks: usize,
     /// Largest command change, counts per s (None: only the limits).
     pub rate_limit_counts_per_s: Option<f64>,
-    /// Weight on squared moves between blocks, per W^2.
+    /// Weight on squared moves between blocks (and from the last command),
+    /// per W^2. Not 0 by default: the applied move lasts one frame and
+    /// costs a ninth of a block, so without a price on changing it the QP
+    /// can plan "cool this frame, heat from the next" against a binding
+    /// band, and re-plan the same every frame: on rig 3 that held a module
+    /// cooling with its point 0.4 K low after a -5 K change
+    /// (validation/control/foreign-rig3/README.md). 0.1 per W^2 ended it
+    /// there (so did 1 and 10); 1 also moved a block-fed MPC's points
+    /// by 1-4 mK from their setpoints (plate-sim tests/mpc_blocks.rs: 0.5
+    /// mK with 0 or 0.1).
     pub r_rate_per_w2: f64,
     /// Band on the plate's max - min over the band cells, K (None: no band);
     /// with `band_fraction`, the least band.
@@ -89,6 +98,9 @@ pub enum BandCellSet {
     Extremes,
 }
 
+/// The default of [`MpcOptions::r_rate_per_w2`], per W^2.
+pub const DEFAULT_R_RATE_PER_W2: f64 = 0.1;
+
 fn default_move_blocks() -> usize {
     MpcOptions::default().move_blocks
 }
@@ -99,7 +111,7 @@ impl Default for MpcOptions {
             block_frames: 9,
             move_blocks: 6,
             rate_limit_counts_per_s: Some(8000.0),
-            r_rate_per_w2: 0.0,
+            r_rate_per_w2: DEFAULT_R_RATE_PER_W2,
             band_k: None,
             band_fraction: None,
             band_disturbance_w_per_sqrt_s: None,
