@@ -6,6 +6,20 @@ use plate_io::{RecordingReader, RecordingWriter};
 use plate_test_kit::root;
 use predicates::prelude::*;
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
+
+/// This binary's tests run one at a time. Some write or open recordings in
+/// this process while the others spawn `twin` children, and the HDF5
+/// library opens files without `O_CLOEXEC`: a child forked in the instant
+/// between the library's open and plate-io marking the descriptor
+/// close-on-exec inherits it, and with it the file's lock, so a later
+/// `twin score` of that file fails as locked while the child lives (seen
+/// once, under load: `session.h5 is locked by another process`).
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
 
 fn twin() -> Command {
     let mut c = Command::cargo_bin("twin").expect("binary");
@@ -54,6 +68,7 @@ fn recording(dir: &Path) -> PathBuf {
 
 #[test]
 fn score_prints_the_table_and_writes_the_json_numbers() {
+    let _serial = serial();
     let dir = tempfile::tempdir().expect("tempdir");
     let rec = recording(dir.path());
     let times = RecordingReader::open(&rec).expect("recording").frame_times().to_vec();
@@ -136,6 +151,7 @@ fn score_prints_the_table_and_writes_the_json_numbers() {
 
 #[test]
 fn score_names_the_bad_line_and_refuses_a_recording_without_labels() {
+    let _serial = serial();
     let dir = tempfile::tempdir().expect("tempdir");
     let rec = recording(dir.path());
     let alarms_path = dir.path().join("bad.jsonl");
@@ -182,9 +198,7 @@ fn score_names_the_bad_line_and_refuses_a_recording_without_labels() {
 }
 
 /// `twin score ALARMS REC --session SESSION`, succeeding. (The session
-/// files are written by this test process while other tests spawn `twin`
-/// children: that these never inherit a recording's descriptor and lock is
-/// plate-io's `a_child_process_inherits_no_open_recording`.)
+/// files are written by this test process: see [`SERIAL`].)
 fn score_with_session(alarms: &Path, rec: &Path, session: &Path) -> assert_cmd::assert::Assert {
     twin().arg("score").arg(alarms).arg(rec).arg("--session").arg(session).assert().success()
 }
@@ -194,6 +208,7 @@ fn score_with_session(alarms: &Path, rec: &Path, session: &Path) -> assert_cmd::
 /// `frame_id`, and the fault then scores as detected on time.
 #[test]
 fn score_aligns_a_late_live_session_by_frame_id() {
+    let _serial = serial();
     let dir = tempfile::tempdir().expect("tempdir");
     let rec = recording(dir.path());
     let src = RecordingReader::open(&rec).expect("recording");
@@ -229,6 +244,7 @@ fn score_aligns_a_late_live_session_by_frame_id() {
 /// start only when moved by the later shift.
 #[test]
 fn score_follows_a_rebased_session_clock_frame_by_frame() {
+    let _serial = serial();
     let dir = tempfile::tempdir().expect("tempdir");
     let rec = recording(dir.path());
     let src = RecordingReader::open(&rec).expect("recording");
