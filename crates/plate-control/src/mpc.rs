@@ -31,9 +31,9 @@ use crate::plant::DiscretePlant;
 pub struct MpcOptions {
     /// Frames per prediction step after the first.
     pub block_frames: usize,
-    /// Independent moves over the horizon (move blocking: the steps after
-    /// the first share `move_blocks - 1` moves); the QP has 16 x this many
-    /// variables.
+    /// Independent moves over the horizon (move blocking: the first holds
+    /// over the first frame and block, the steps after them share
+    /// `move_blocks - 1` moves); the QP has 16 x this many variables.
     #[serde(default = "default_move_blocks")]
     pub move_blocks: usize,
     /// Largest command change, counts per s (None: only the limits).

@@ -11,8 +11,15 @@
 //!
 //! Prediction steps: step 0 is one frame, steps 1..N-1 hold `block_frames`
 //! frames each (30 steps of 9 frames see 1 + 29 x 9 frames, 30 s). Moves:
-//! step 0 has its own move (the one applied); steps 1..N-1 share
-//! `move_blocks - 1` further moves, split evenly (move blocking).
+//! the first move (the one applied) holds over steps 0 and 1, a frame and
+//! a block; steps 2..N-1 share `move_blocks - 1` further moves, split
+//! evenly (move blocking). Not step 0 alone: a one-frame move weighs a
+//! ninth of a block, so against a binding band the plan could "cool this
+//! frame, heat from the next", apply only the first, and plan the same
+//! the next frame (on rig 3 that held a module cooling with its point 0.4
+//! K low after a -5 K change: validation/control/foreign-rig3/README.md).
+//! Held over a block, the applied move is weighed as what it is, the
+//! command until the plan is renewed.
 //! Variables, in order: the moves u_0..u_{M-1} (W), then per band step the
 //! cells' max and min (K above the band cells' mean rest temperature, so
 //! that they are near 0 like the moves: an ADMM's iterates travel slowly to
@@ -137,11 +144,10 @@ impl MpcQp {
     pub fn new(plant: &DiscretePlant, spec: QpSpec) -> Self {
         let r = plant.n_states();
         let n_steps = spec.horizon.max(1);
-        let n_moves = spec.move_blocks.clamp(1, n_steps);
+        let n_moves = spec.move_blocks.clamp(1, n_steps.saturating_sub(1).max(1));
         let step_frames: Vec<usize> =
             (0..n_steps).map(|k| if k == 0 { 1 } else { spec.block_frames }).collect();
-        let move_of =
-            |k: usize| if k == 0 || n_moves == 1 { 0 } else { 1 + (k - 1) * (n_moves - 1) / (n_steps - 1) };
+        let move_of = |k: usize| move_of_step(k, n_steps, n_moves);
         let nv = N_PATCHES * n_moves;
         let ctc = plant.c_points.transpose() * &plant.c_points;
         let q_x = Mat::from_fn(r, r, |i, j| {
@@ -439,6 +445,12 @@ pub fn band_steps(n_steps: usize, every: usize, until: Option<usize>) -> Vec<usi
         v.push(n_steps);
     }
     v
+}
+
+/// The move prediction step `k` applies (of `n_moves`, over `n_steps`):
+/// the first over steps 0 and 1, the others over steps 2.. split evenly.
+pub fn move_of_step(k: usize, n_steps: usize, n_moves: usize) -> usize {
+    if k <= 1 || n_moves == 1 { 0 } else { 1 + (k - 2) * (n_moves - 1) / (n_steps - 2) }
 }
 
 /// The frame at which prediction step k (1..) ends: step 0 is one frame,

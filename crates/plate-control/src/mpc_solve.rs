@@ -90,7 +90,6 @@ pub struct QpSolver {
     /// too: the ADMM gets a short budget).
     last_hard: bool,
     band_k: Option<f64>,
-    n_moves: usize,
     /// Whether the next solve may start from the last solution.
     warm: bool,
     /// The soft band's rows max - min - slack <= band, and the dual on
@@ -133,12 +132,6 @@ const ADMM_SHORT_BUDGET: u32 = 25;
 /// each on the AMD EPYC host: benches/results.md).
 const BAND_ACTIVE_DUAL: f64 = 1e-3;
 
-/// A plan one frame later: the first move's slot stands for what was the
-/// second move's first frame.
-fn shift_one_frame(x: &mut [f64]) {
-    x.copy_within(N_PATCHES..2 * N_PATCHES, 0);
-}
-
 impl QpSolver {
     /// Sets the solver up on `qp`'s fixed P and A.
     pub fn new(qp: &MpcQp) -> Result<Self, MpcError> {
@@ -161,7 +154,6 @@ impl QpSolver {
             ipm,
             last_hard: false,
             band_k,
-            n_moves: qp.n_moves(),
             warm: false,
             polish,
             band_rows,
@@ -180,13 +172,10 @@ impl QpSolver {
     pub fn solve(&mut self, q: &[f64], b: &[f64]) -> Result<(Vec<f64>, SolveInfo), MpcError> {
         let t0 = Instant::now();
         let prev_ipm = self.last_ipm.take();
+        // Warm, the last plan is the guess as it stands: one frame later
+        // its first move still holds over the next frame and block.
         if !self.warm {
             self.admm.reset().map_err(MpcError::Setup)?;
-        } else if self.n_moves > 1 && !self.skip_admm {
-            // (Skipped, the ADMM's iterates are overwritten by the plan.)
-            let mut x = self.admm.x();
-            shift_one_frame(&mut x);
-            self.admm.warm_start_x(&x);
         }
         // After a frame the ADMM did not finish, a short budget and no
         // polishing (its guesses fail there: the band's rows are degenerate);
@@ -222,10 +211,7 @@ impl QpSolver {
                 // same way; the solution and duals seed the next frame's ADMM.
                 // From the last frame's interior-point plan when there is one.
                 let r = match prev_ipm {
-                    Some((mut x0, y0)) => {
-                        if self.n_moves > 1 {
-                            shift_one_frame(&mut x0);
-                        }
+                    Some((x0, y0)) => {
                         self.dense.solve_from(q, b, Some((&x0, &y0))).or_else(|_| self.dense.solve(q, b))
                     }
                     None => self.dense.solve(q, b),

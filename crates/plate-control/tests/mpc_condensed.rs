@@ -40,7 +40,8 @@ fn simulated_cost(
     let (mut j, mut states) = (0.0, Vec::new());
     for k in 0..N_STEPS {
         let len = if k == 0 { 1 } else { BLOCK };
-        let mv = if k == 0 { 0 } else { 1 + (k - 1) * (MOVES - 1) / (N_STEPS - 1) };
+        // The applied move holds over the first frame and the first block.
+        let mv = if k <= 1 { 0 } else { 1 + (k - 2) * (MOVES - 1) / (N_STEPS - 2) };
         for _ in 0..len {
             for i in 0..r {
                 x[i] = plant.decay[i] * x[i]
