@@ -39,13 +39,14 @@ pub struct MpcOptions {
     /// Largest command change, counts per s (None: only the limits).
     pub rate_limit_counts_per_s: Option<f64>,
     /// Weight on squared moves between blocks (and from the last command),
-    /// per W^2. Not 0 by default: the applied move lasts one frame and
-    /// costs a ninth of a block, so without a price on changing it the QP
-    /// can plan "cool this frame, heat from the next" against a binding
-    /// band, and re-plan the same every frame: on rig 3 that held a module
-    /// cooling with its point 0.4 K low after a -5 K change
-    /// (validation/control/foreign-rig3/README.md). 0.1 per W^2 ended it
-    /// there (so did 1 and 10); 1 also moved a block-fed MPC's points
+    /// per W^2. Not 0 by default: when the applied move lasted one frame
+    /// in the plan, the QP could plan "cool this frame, heat from the next"
+    /// against a binding band and re-plan the same every frame (on rig 3 it
+    /// held a module cooling with its point 0.4 K low after a -5 K change:
+    /// validation/control/foreign-rig3/README.md); 0.1 per W^2 ended it
+    /// there (so did 1 and 10). The plan now holds the applied move over
+    /// the first block too ([`crate::mpc_qp`]), which ended it with 0 as
+    /// well; 0.1 stays as a second guard. 1 moved a block-fed MPC's points
     /// by 1-4 mK from their setpoints (plate-sim tests/mpc_blocks.rs: 0.5
     /// mK with 0 or 0.1).
     pub r_rate_per_w2: f64,
