@@ -1,9 +1,10 @@
 //! The QP solver behind the MPC: the dense ADMM of [`crate::mpc_admm`],
 //! built once per controller (scaling, A'A, the Cholesky factor) and
 //! re-solved every frame after updating only q and b. Warm: each frame
-//! starts from the last frame's solution and duals, its plan shifted by
-//! the frame that has passed (the applied move's slot takes the next
-//! move's value), and with the step size rho the last solve ended on. It
+//! starts from the last frame's solution and duals as they stand (the
+//! plan's applied move holds over a frame and a block, so one frame later
+//! it is still the guess for the first move), and with the step size rho
+//! the last solve ended on. It
 //! replaced Clarabel (interior point: no warm start, a KKT factorization
 //! every iteration), which took 12-35 ms a frame on the plain MPC and
 //! 50-400 ms with the band (benches/results.md). Every solve's status is
