@@ -4,11 +4,11 @@
 //! starts from the last frame's solution and duals as they stand (the
 //! plan's applied move holds over a frame and a block, so one frame later
 //! it is still the guess for the first move), and with the step size rho
-//! the last solve ended on. It
-//! replaced Clarabel (interior point: no warm start, a KKT factorization
-//! every iteration), which took 12-35 ms a frame on the plain MPC and
-//! 50-400 ms with the band (benches/results.md). Every solve's status is
-//! checked: only Solved with finite values is a plan.
+//! the last solve ended on. It replaced Clarabel (interior point: no warm
+//! start, a KKT factorization every iteration), which took 12-35 ms a
+//! frame on the plain MPC and 50-400 ms with the band
+//! (benches/results.md). Every solve's status is checked: only Solved
+//! with finite values is a plan.
 //!
 //! A frame the ADMM does not finish within its budget (400 iterations,
 //! polishing included when the QP has no band; 25 without polishing on
